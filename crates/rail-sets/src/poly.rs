@@ -1,0 +1,395 @@
+//! Polynomial terms shared by vector and matrix polynomial zonotopes.
+//!
+//! A [`Poly`] is a sum of terms `coef_i * prod_k alpha_{ids[k]}^{E[i][k]}` over
+//! dependent factors `alpha in [-1, 1]`, identified by global `u32` ids (the sparse
+//! representation of Kochdumper & Althoff, "Sparse polynomial zonotopes", 2020). The
+//! constant term lives outside, in the owning set's centre.
+
+use nalgebra::SMatrix;
+
+/// Coefficient of a polynomial term: a vector or a matrix of `f64`.
+pub trait Coef: Copy + std::fmt::Debug {
+    fn zero() -> Self;
+    fn add(&self, o: &Self) -> Self;
+    fn scale(&self, s: f64) -> Self;
+    /// Entry-wise absolute value.
+    fn abs(&self) -> Self;
+    /// Size used to rank terms for reduction.
+    fn norm(&self) -> f64;
+    fn is_zero(&self) -> bool;
+    fn is_finite(&self) -> bool;
+}
+
+impl<const R: usize, const C: usize> Coef for SMatrix<f64, R, C> {
+    #[inline]
+    fn zero() -> Self {
+        SMatrix::zeros()
+    }
+    #[inline]
+    fn add(&self, o: &Self) -> Self {
+        self + o
+    }
+    #[inline]
+    fn scale(&self, s: f64) -> Self {
+        self * s
+    }
+    #[inline]
+    fn abs(&self) -> Self {
+        SMatrix::abs(self)
+    }
+    #[inline]
+    fn norm(&self) -> f64 {
+        self.iter().map(|x| x.abs()).sum()
+    }
+    #[inline]
+    fn is_zero(&self) -> bool {
+        self.iter().all(|&x| x == 0.0)
+    }
+    #[inline]
+    fn is_finite(&self) -> bool {
+        self.iter().all(|x| x.is_finite())
+    }
+}
+
+/// Dependent polynomial terms. `exps` holds `coeffs.len()` rows of `ids.len()` exponents.
+#[derive(Clone, Debug, PartialEq)]
+pub struct Poly<T> {
+    pub ids: Vec<u32>,
+    pub exps: Vec<u8>,
+    pub coeffs: Vec<T>,
+}
+
+impl<T: Coef> Default for Poly<T> {
+    fn default() -> Self {
+        Poly {
+            ids: Vec::new(),
+            exps: Vec::new(),
+            coeffs: Vec::new(),
+        }
+    }
+}
+
+/// Union of two sorted id lists, with the position of each operand's ids in the union.
+fn merge_ids(a: &[u32], b: &[u32]) -> (Vec<u32>, Vec<usize>, Vec<usize>) {
+    let mut u = Vec::with_capacity(a.len() + b.len());
+    let (mut i, mut j) = (0, 0);
+    let (mut ma, mut mb) = (Vec::with_capacity(a.len()), Vec::with_capacity(b.len()));
+    while i < a.len() || j < b.len() {
+        if j == b.len() || (i < a.len() && a[i] < b[j]) {
+            ma.push(u.len());
+            u.push(a[i]);
+            i += 1;
+        } else if i == a.len() || b[j] < a[i] {
+            mb.push(u.len());
+            u.push(b[j]);
+            j += 1;
+        } else {
+            ma.push(u.len());
+            mb.push(u.len());
+            u.push(a[i]);
+            i += 1;
+            j += 1;
+        }
+    }
+    (u, ma, mb)
+}
+
+impl<T: Coef> Poly<T> {
+    pub fn new() -> Self {
+        Self::default()
+    }
+
+    /// One term `coef * alpha_id^1`.
+    pub fn single(id: u32, coef: T) -> Self {
+        Poly {
+            ids: vec![id],
+            exps: vec![1],
+            coeffs: vec![coef],
+        }
+    }
+
+    #[inline]
+    pub fn len(&self) -> usize {
+        self.coeffs.len()
+    }
+
+    #[inline]
+    pub fn is_empty(&self) -> bool {
+        self.coeffs.is_empty()
+    }
+
+    #[inline]
+    pub fn n_ids(&self) -> usize {
+        self.ids.len()
+    }
+
+    /// Exponents of term `i`, one per entry of `ids`.
+    #[inline]
+    pub fn exps_of(&self, i: usize) -> &[u8] {
+        let p = self.ids.len();
+        &self.exps[i * p..(i + 1) * p]
+    }
+
+    /// True when every exponent of term `i` is even, so its monomial lies in `[0, 1]`.
+    #[inline]
+    pub fn all_even(&self, i: usize) -> bool {
+        self.exps_of(i).iter().all(|e| e % 2 == 0)
+    }
+
+    /// Sum of the entry-wise absolute coefficients.
+    pub fn abs_sum(&self) -> T {
+        self.coeffs
+            .iter()
+            .fold(T::zero(), |acc, c| acc.add(&c.abs()))
+    }
+
+    /// Value of the monomial of term `i` at the given factor values (missing ids: 0).
+    pub fn monomial(&self, i: usize, value_of: &dyn Fn(u32) -> f64) -> f64 {
+        self.exps_of(i)
+            .iter()
+            .zip(&self.ids)
+            .map(|(&e, &id)| value_of(id).powi(e as i32))
+            .product()
+    }
+
+    /// Re-express in a larger id list `ids` (a superset, sorted), given where ours go.
+    fn remapped_exps(&self, n_union: usize, map: &[usize]) -> Vec<u8> {
+        let p = self.ids.len();
+        let mut out = vec![0u8; self.len() * n_union];
+        for t in 0..self.len() {
+            for k in 0..p {
+                out[t * n_union + map[k]] = self.exps[t * p + k];
+            }
+        }
+        out
+    }
+
+    /// Append the terms of `o` (same factors mean the same variable: this is the exact sum
+    /// of the two polynomials, not a Minkowski sum).
+    pub fn extend(&mut self, o: &Poly<T>) {
+        if o.is_empty() {
+            return;
+        }
+        if self.ids == o.ids {
+            self.exps.extend_from_slice(&o.exps);
+            self.coeffs.extend_from_slice(&o.coeffs);
+            return;
+        }
+        let (u, ma, mb) = merge_ids(&self.ids, &o.ids);
+        let mut e = self.remapped_exps(u.len(), &ma);
+        e.extend(o.remapped_exps(u.len(), &mb));
+        self.ids = u;
+        self.exps = e;
+        self.coeffs.extend_from_slice(&o.coeffs);
+    }
+
+    /// Map every coefficient.
+    pub fn map<U: Coef>(&self, f: impl Fn(&T) -> U) -> Poly<U> {
+        Poly {
+            ids: self.ids.clone(),
+            exps: self.exps.clone(),
+            coeffs: self.coeffs.iter().map(f).collect(),
+        }
+    }
+
+    /// Merge terms with equal exponents, drop zero coefficients and ids no longer used.
+    /// Returns the largest number of terms merged into one (for the rounding bound).
+    pub fn compact(&mut self) -> usize {
+        let p = self.ids.len();
+        let n = self.len();
+        let mut max_mult = 1;
+        if n > 1 && p > 0 {
+            let mut order: Vec<usize> = (0..n).collect();
+            let exps = &self.exps;
+            order
+                .sort_unstable_by(|&a, &b| exps[a * p..(a + 1) * p].cmp(&exps[b * p..(b + 1) * p]));
+            let mut new_e = Vec::with_capacity(self.exps.len());
+            let mut new_c: Vec<T> = Vec::with_capacity(n);
+            let mut run = 0;
+            for (k, &t) in order.iter().enumerate() {
+                let row = &exps[t * p..(t + 1) * p];
+                if k > 0 && row == &new_e[new_e.len() - p..] {
+                    let last = new_c.len() - 1;
+                    new_c[last] = new_c[last].add(&self.coeffs[t]);
+                    run += 1;
+                    max_mult = max_mult.max(run);
+                } else {
+                    new_e.extend_from_slice(row);
+                    new_c.push(self.coeffs[t]);
+                    run = 1;
+                }
+            }
+            self.exps = new_e;
+            self.coeffs = new_c;
+        }
+        // Drop zero terms.
+        let n = self.len();
+        let mut w = 0;
+        for t in 0..n {
+            if !self.coeffs[t].is_zero() {
+                if w != t {
+                    self.coeffs[w] = self.coeffs[t];
+                    self.exps.copy_within(t * p..(t + 1) * p, w * p);
+                }
+                w += 1;
+            }
+        }
+        self.coeffs.truncate(w);
+        self.exps.truncate(w * p);
+        // Drop ids with exponent 0 in every term.
+        let used: Vec<bool> = (0..p)
+            .map(|k| (0..w).any(|t| self.exps[t * p + k] != 0))
+            .collect();
+        if used.iter().any(|u| !u) {
+            let keep: Vec<usize> = (0..p).filter(|&k| used[k]).collect();
+            let mut e = Vec::with_capacity(w * keep.len());
+            for t in 0..w {
+                for &k in &keep {
+                    e.push(self.exps[t * p + k]);
+                }
+            }
+            self.ids = keep.iter().map(|&k| self.ids[k]).collect();
+            self.exps = e;
+        }
+        max_mult
+    }
+
+    /// Product of `(ca + a)` and `(cb + b)` with bilinear `f`, without the constant term
+    /// `f(ca, cb)` (returned separately by the caller). Terms are merged.
+    /// Returns the terms and the largest merge multiplicity.
+    pub fn product<U: Coef, V: Coef>(
+        ca: &T,
+        a: &Poly<T>,
+        cb: &U,
+        b: &Poly<U>,
+        f: impl Fn(&T, &U) -> V,
+    ) -> (Poly<V>, usize) {
+        let (u, ma, mb) = merge_ids(&a.ids, &b.ids);
+        let p = u.len();
+        let ea = a.remapped_exps(p, &ma);
+        let eb = b.remapped_exps(p, &mb);
+        let n = a.len() + b.len() + a.len() * b.len();
+        let mut exps = Vec::with_capacity(n * p);
+        let mut coeffs = Vec::with_capacity(n);
+        for j in 0..b.len() {
+            exps.extend_from_slice(&eb[j * p..(j + 1) * p]);
+            coeffs.push(f(ca, &b.coeffs[j]));
+        }
+        for i in 0..a.len() {
+            exps.extend_from_slice(&ea[i * p..(i + 1) * p]);
+            coeffs.push(f(&a.coeffs[i], cb));
+        }
+        for i in 0..a.len() {
+            for j in 0..b.len() {
+                for k in 0..p {
+                    let s = ea[i * p + k] as u16 + eb[j * p + k] as u16;
+                    exps.push(u8::try_from(s).expect("exponent overflow (> 255)"));
+                }
+                coeffs.push(f(&a.coeffs[i], &b.coeffs[j]));
+            }
+        }
+        let mut out = Poly {
+            ids: u,
+            exps,
+            coeffs,
+        };
+        let mult = out.compact();
+        (out, mult)
+    }
+
+    /// Keep the `keep` largest terms (by [`Coef::norm`]); return the removed ones.
+    pub fn split_smallest(&mut self, keep: usize) -> Poly<T> {
+        let n = self.len();
+        if n <= keep {
+            return Poly {
+                ids: self.ids.clone(),
+                exps: Vec::new(),
+                coeffs: Vec::new(),
+            };
+        }
+        let p = self.ids.len();
+        let mut order: Vec<usize> = (0..n).collect();
+        let norms: Vec<f64> = self.coeffs.iter().map(|c| c.norm()).collect();
+        order.sort_unstable_by(|&a, &b| norms[b].total_cmp(&norms[a]));
+        let mut kept = Poly {
+            ids: self.ids.clone(),
+            exps: Vec::with_capacity(keep * p),
+            coeffs: Vec::with_capacity(keep),
+        };
+        let mut removed = Poly {
+            ids: self.ids.clone(),
+            exps: Vec::new(),
+            coeffs: Vec::new(),
+        };
+        for (r, &t) in order.iter().enumerate() {
+            let dst = if r < keep { &mut kept } else { &mut removed };
+            dst.exps.extend_from_slice(&self.exps[t * p..(t + 1) * p]);
+            dst.coeffs.push(self.coeffs[t]);
+        }
+        *self = kept;
+        self.compact();
+        removed
+    }
+
+    /// Substitute `alpha_id = v` (|v| <= 1) and merge. Returns the merge multiplicity.
+    pub fn substitute(&mut self, id: u32, v: f64) -> usize {
+        let Some(k) = self.ids.iter().position(|&x| x == id) else {
+            return 1;
+        };
+        let p = self.ids.len();
+        for t in 0..self.len() {
+            let e = self.exps[t * p + k];
+            if e > 0 {
+                self.coeffs[t] = self.coeffs[t].scale(v.powi(e as i32));
+                self.exps[t * p + k] = 0;
+            }
+        }
+        self.compact()
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use nalgebra::Vector2;
+
+    #[test]
+    fn merge_ids_union() {
+        let (u, a, b) = merge_ids(&[1, 4, 7], &[2, 4, 9]);
+        assert_eq!(u, vec![1, 2, 4, 7, 9]);
+        assert_eq!(a, vec![0, 2, 3]);
+        assert_eq!(b, vec![1, 2, 4]);
+    }
+
+    #[test]
+    fn compact_merges_equal_monomials() {
+        let mut p = Poly::single(3, Vector2::new(1.0, 0.0));
+        p.extend(&Poly::single(3, Vector2::new(0.5, 1.0)));
+        p.extend(&Poly::single(5, Vector2::new(0.0, 2.0)));
+        let m = p.compact();
+        assert_eq!(m, 2);
+        assert_eq!(p.len(), 2);
+        assert_eq!(p.ids, vec![3, 5]);
+    }
+
+    #[test]
+    fn product_multiplies_polynomials() {
+        // (1 + x)(2 + 3y) = 2 + 3y + 2x + 3xy
+        let a = Poly::single(0, Vector2::new(1.0, 0.0));
+        let b = Poly::single(1, Vector2::new(3.0, 0.0));
+        let (p, _) = Poly::product(
+            &Vector2::new(1.0, 0.0),
+            &a,
+            &Vector2::new(2.0, 0.0),
+            &b,
+            |u, v| Vector2::new(u.x * v.x, 0.0),
+        );
+        let x = 0.3;
+        let y = -0.7;
+        let val: f64 = 2.0
+            + (0..p.len())
+                .map(|i| p.coeffs[i].x * p.monomial(i, &|id| if id == 0 { x } else { y }))
+                .sum::<f64>();
+        assert!((val - (1.0 + x) * (2.0 + 3.0 * y)).abs() < 1e-12);
+    }
+}
