@@ -1,0 +1,102 @@
+//! Kinematic trees of revolute and fixed joints with box link volumes.
+
+use crate::error::RobotError;
+use nalgebra::{Matrix3, Vector3};
+use rail_sets::OrientedBox;
+
+/// A rigid transform `x -> rotation * x + translation`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct Pose {
+    pub rotation: Matrix3<f64>,
+    pub translation: Vector3<f64>,
+}
+
+impl Pose {
+    pub fn identity() -> Self {
+        Pose { rotation: Matrix3::identity(), translation: Vector3::zeros() }
+    }
+    pub fn compose(&self, o: &Pose) -> Pose {
+        Pose { rotation: self.rotation * o.rotation, translation: self.translation + self.rotation * o.translation }
+    }
+    pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
+        self.rotation * x + self.translation
+    }
+}
+
+/// How a link moves relative to its parent, after the fixed `origin` transform.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub enum Joint {
+    Fixed,
+    /// Rotation about the unit `axis` (in the link frame) by joint variable `index`.
+    Revolute { axis: Vector3<f64>, index: usize },
+}
+
+/// A link volume: an oriented box in the link's own frame.
+pub type LinkBox = OrientedBox;
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct Link {
+    pub name: String,
+    /// Parent link, `None` for the root (attached to the robot base).
+    pub parent: Option<usize>,
+    /// Transform from the parent frame to this link's frame at joint value 0.
+    pub origin: Pose,
+    pub joint: Joint,
+    /// Collision volumes; empty links take part in the kinematics only.
+    pub volumes: Vec<LinkBox>,
+}
+
+/// Position, velocity and acceleration limits per joint variable.
+#[derive(Clone, Debug, PartialEq)]
+pub struct JointLimits {
+    pub q_min: Vec<f64>,
+    pub q_max: Vec<f64>,
+    pub qd_max: Vec<f64>,
+    /// `None` when the model has no acceleration limits (URDF); plans must then give one.
+    pub qdd_max: Option<Vec<f64>>,
+}
+
+/// A robot: links in topological order (a parent precedes its children).
+#[derive(Clone, Debug, PartialEq)]
+pub struct RobotModel {
+    pub name: String,
+    pub links: Vec<Link>,
+    pub n_joints: usize,
+    pub limits: JointLimits,
+}
+
+impl RobotModel {
+    /// Check the invariants every algorithm relies on.
+    pub fn validate(&self) -> Result<(), RobotError> {
+        let mut seen = vec![false; self.n_joints];
+        for (i, l) in self.links.iter().enumerate() {
+            if let Some(p) = l.parent {
+                if p >= i {
+                    return Err(RobotError::invalid(format!("links[{i}].parent"), "parent must precede the link"));
+                }
+            }
+            if let Joint::Revolute { axis, index } = l.joint {
+                if index >= self.n_joints || seen[index] {
+                    return Err(RobotError::invalid(format!("links[{i}].joint"), "joint indices must be 0..n_joints, each once"));
+                }
+                seen[index] = true;
+                if (axis.norm() - 1.0).abs() > 1e-12 {
+                    return Err(RobotError::invalid(format!("links[{i}].axis"), "axis must be a unit vector"));
+                }
+            }
+        }
+        if seen.iter().any(|s| !s) {
+            return Err(RobotError::invalid("joints", "some joint variable drives no link"));
+        }
+        let l = &self.limits;
+        if l.q_min.len() != self.n_joints || l.q_max.len() != self.n_joints || l.qd_max.len() != self.n_joints {
+            return Err(RobotError::invalid("limits", "one limit per joint expected"));
+        }
+        Ok(())
+    }
+
+    /// Index of the link called `name`.
+    pub fn link_index(&self, name: &str) -> Option<usize> {
+        self.links.iter().position(|l| l.name == name)
+    }
+}

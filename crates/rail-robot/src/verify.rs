@@ -1,0 +1,226 @@
+//! Continuous-time head-plan verification (paper Cor. 4).
+//!
+//! The claim: [`Verdict::safe`] means every joint trajectory through the plan's knots whose
+//! accelerations stay within `accel_bound` between them keeps every link volume clear of
+//! every obstacle and every joint within its position and velocity limits, for all
+//! `t in [0, (N-1) dt]` (N knots, N-1 steps). Each knot interval is split into `partitions`
+//! equal sub-intervals; on each, sound joint bounds ([`crate::bounds`]) feed the forward
+//! occupancy enclosure ([`crate::occupancy`]), which is tested exactly against every box.
+
+use crate::bounds::KnotInterval;
+use crate::error::RobotError;
+use crate::model::{Pose, RobotModel};
+use crate::occupancy::{forward_occupancy, OccupancyConfig};
+use rail_sets::{zonotope_box_may_intersect, Interval, OrientedBox};
+
+/// A robot in a world of box obstacles.
+#[derive(Clone, Debug)]
+pub struct Scene {
+    pub robot: RobotModel,
+    pub base: Pose,
+    pub obstacles: Vec<OrientedBox>,
+}
+
+/// Knots `(i dt, q_i, qd_i)` and the acceleration bound of the tracking assumption.
+#[derive(Clone, Debug, PartialEq)]
+pub struct HeadPlan {
+    pub dt: f64,
+    pub q: Vec<Vec<f64>>,
+    pub qd: Vec<Vec<f64>>,
+    pub accel_bound: Vec<f64>,
+}
+
+impl HeadPlan {
+    pub fn n_steps(&self) -> usize {
+        self.q.len().saturating_sub(1)
+    }
+
+    /// Check shapes and values against a robot with `n` joints.
+    pub fn validate(&self, n: usize) -> Result<(), RobotError> {
+        if !(self.dt.is_finite() && self.dt > 0.0) {
+            return Err(RobotError::invalid("dt", format!("must be a finite number > 0, got {}", self.dt)));
+        }
+        if self.q.len() < 2 {
+            return Err(RobotError::invalid("q", format!("a plan needs at least 2 knots, got {}", self.q.len())));
+        }
+        if self.qd.len() != self.q.len() {
+            return Err(RobotError::invalid("qd", format!("{} knots, but q has {}", self.qd.len(), self.q.len())));
+        }
+        for (name, rows) in [("q", &self.q), ("qd", &self.qd)] {
+            for (i, row) in rows.iter().enumerate() {
+                if row.len() != n {
+                    return Err(RobotError::invalid(format!("{name}[{i}]"), format!("expected {n} joint values, got {}", row.len())));
+                }
+                if let Some(j) = row.iter().position(|x| !x.is_finite()) {
+                    return Err(RobotError::invalid(format!("{name}[{i}][{j}]"), "must be a finite number"));
+                }
+            }
+        }
+        if self.accel_bound.len() != n {
+            return Err(RobotError::invalid("accel_bound", format!("expected {n} values, got {}", self.accel_bound.len())));
+        }
+        if let Some(j) = self.accel_bound.iter().position(|a| !(a.is_finite() && *a > 0.0)) {
+            return Err(RobotError::invalid(format!("accel_bound[{j}]"), "must be a finite number > 0"));
+        }
+        Ok(())
+    }
+}
+
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct VerifierConfig {
+    /// Equal time partitions per knot interval (Cor. 4's `m` per step).
+    pub partitions: usize,
+    pub occupancy: OccupancyConfig,
+    /// Stop at the first conflict or violation (the filter only needs the verdict).
+    pub stop_at_first: bool,
+}
+
+impl Default for VerifierConfig {
+    fn default() -> Self {
+        VerifierConfig { partitions: 2, occupancy: OccupancyConfig::default(), stop_at_first: false }
+    }
+}
+
+/// A link volume that may touch an obstacle during a step.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct Conflict {
+    pub step: usize,
+    pub link: String,
+    pub obstacle: usize,
+}
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum ViolationKind {
+    /// The joint may leave `[q_min, q_max]`.
+    Position,
+    /// The joint speed may exceed `qd_max`.
+    Velocity,
+    /// No trajectory with `|qdd| <= accel_bound` connects the two knots: the tracking
+    /// assumption cannot hold, so nothing can be certified.
+    InfeasibleKnots,
+}
+
+impl ViolationKind {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            ViolationKind::Position => "position",
+            ViolationKind::Velocity => "velocity",
+            ViolationKind::InfeasibleKnots => "infeasible_knots",
+        }
+    }
+}
+
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub struct LimitViolation {
+    pub step: usize,
+    pub joint: usize,
+    pub kind: ViolationKind,
+}
+
+#[derive(Clone, Debug, PartialEq, Eq, Default)]
+pub struct Verdict {
+    pub safe: bool,
+    pub collision_free: bool,
+    pub limits_ok: bool,
+    pub conflicts: Vec<Conflict>,
+    pub violations: Vec<LimitViolation>,
+}
+
+/// A verifier bound to one scene (obstacle hulls computed once).
+pub struct HeadPlanVerifier<'a> {
+    scene: &'a Scene,
+    cfg: VerifierConfig,
+    obstacle_hulls: Vec<[Interval; 3]>,
+}
+
+impl<'a> HeadPlanVerifier<'a> {
+    pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Self {
+        assert!(cfg.partitions >= 1, "partitions must be >= 1");
+        let obstacle_hulls = scene.obstacles.iter().map(|o| o.aabb()).collect();
+        HeadPlanVerifier { scene, cfg, obstacle_hulls }
+    }
+
+    pub fn config(&self) -> &VerifierConfig {
+        &self.cfg
+    }
+
+    /// Joint bounds for sub-interval `part` of step `step`, and the limit violations there.
+    fn joint_bounds(&self, plan: &HeadPlan, step: usize, part: usize, out: &mut Vec<Interval>, viol: &mut Vec<LimitViolation>) {
+        let lim = &self.scene.robot.limits;
+        let m = self.cfg.partitions as f64;
+        out.clear();
+        for j in 0..plan.accel_bound.len() {
+            let k = KnotInterval {
+                q0: plan.q[step][j],
+                v0: plan.qd[step][j],
+                q1: plan.q[step + 1][j],
+                v1: plan.qd[step + 1][j],
+                duration: plan.dt,
+                accel: plan.accel_bound[j],
+            };
+            let (ta, tb) = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
+            if part == 0 && !k.feasible() {
+                viol.push(LimitViolation { step, joint: j, kind: ViolationKind::InfeasibleKnots });
+            }
+            let qb = k.position_bounds(ta, tb);
+            let vb = k.velocity_bounds(ta, tb);
+            let mut push = |kind| {
+                if !viol.iter().any(|v| v.step == step && v.joint == j && v.kind == kind) {
+                    viol.push(LimitViolation { step, joint: j, kind });
+                }
+            };
+            if qb.lo < lim.q_min[j] || qb.hi > lim.q_max[j] {
+                push(ViolationKind::Position);
+            }
+            if vb.mag() > lim.qd_max[j] {
+                push(ViolationKind::Velocity);
+            }
+            out.push(qb);
+        }
+    }
+
+    /// Verify a plan already validated against the robot (see [`HeadPlan::validate`]).
+    pub fn verify(&self, plan: &HeadPlan) -> Verdict {
+        let robot = &self.scene.robot;
+        let mut v = Verdict::default();
+        let mut joints = Vec::with_capacity(robot.n_joints);
+        'steps: for step in 0..plan.n_steps() {
+            for part in 0..self.cfg.partitions {
+                self.joint_bounds(plan, step, part, &mut joints, &mut v.violations);
+                if self.cfg.stop_at_first && !v.violations.is_empty() {
+                    break 'steps;
+                }
+                if self.scene.obstacles.is_empty() {
+                    continue;
+                }
+                for vo in forward_occupancy(robot, &self.scene.base, &joints, &self.cfg.occupancy) {
+                    for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
+                        if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) {
+                            continue;
+                        }
+                        let name = &robot.links[vo.link].name;
+                        if v.conflicts.iter().any(|c| c.step == step && c.obstacle == oi && &c.link == name) {
+                            continue;
+                        }
+                        if zonotope_box_may_intersect(&vo.zonotope, obs) {
+                            v.conflicts.push(Conflict { step, link: name.clone(), obstacle: oi });
+                            if self.cfg.stop_at_first {
+                                break 'steps;
+                            }
+                        }
+                    }
+                }
+            }
+        }
+        v.collision_free = v.conflicts.is_empty();
+        v.limits_ok = v.violations.is_empty();
+        v.safe = v.collision_free && v.limits_ok;
+        if self.cfg.stop_at_first && !v.safe {
+            // Only the verdict is meaningful after an early stop; say so by flagging both
+            // parts that were not checked to the end as not proven.
+            v.collision_free &= v.violations.is_empty();
+            v.limits_ok &= v.conflicts.is_empty();
+        }
+        v
+    }
+}
