@@ -3,14 +3,14 @@
 use crate::geom::{add, norm, obb_from_quaternion, obb_overlap, scale, sub, Obb};
 use crate::panda::{panda_link_obbs, Limits};
 use crate::trajectory::{advance, SegStart, Trajectory, Q};
-use std::f64::consts::TAU;
 use rand::Rng;
+use std::f64::consts::TAU;
 
 /// Draws `n` random boxes close to the arm as it moves along `traj`.
 ///
 /// Each box is anchored at the centre of a random link at a random time and
-/// pushed away by a random direction of length 0.05..0.35 m, with half
-/// extents 0.02..0.15 m and a uniformly random rotation. Link boxes are about
+/// pushed away by a random direction of length 0.12..0.45 m, with half
+/// extents 0.02..0.10 m and a uniformly random rotation. Link boxes are about
 /// 0.1 m across, so the offsets straddle contact: a good fraction of the
 /// boxes collide and a good fraction narrowly miss, which is where verifier
 /// bugs show.
@@ -26,8 +26,8 @@ pub fn random_obstacles_near(
         .map(|_| {
             let (q, _) = traj.state_with(&starts, rng.gen::<f64>() * traj.duration());
             let anchor = panda_link_obbs(&q, base_pos, base_wxyz)[rng.gen_range(0..9)].center;
-            let offset = scale(random_unit_vector(rng), rng.gen_range(0.05..=0.35));
-            let half = std::array::from_fn(|_| rng.gen_range(0.02..=0.15));
+            let offset = scale(random_unit_vector(rng), rng.gen_range(0.12..=0.45));
+            let half = std::array::from_fn(|_| rng.gen_range(0.02..=0.10));
             obb_from_quaternion(add(anchor, offset), half, random_quaternion(rng))
         })
         .collect()
@@ -95,12 +95,23 @@ pub fn audit(
     limits: &Limits,
     samples_per_second: f64,
 ) -> AuditVerdict {
-    assert!(samples_per_second > 0.0 && samples_per_second.is_finite(), "samples_per_second must be positive");
+    assert!(
+        samples_per_second > 0.0 && samples_per_second.is_finite(),
+        "samples_per_second must be positive"
+    );
     // A trajectory without segments is the single state (q0, qd0) at t = 0.
     let still = [([0.0; 7], 0.0)];
-    let segments = if traj.segments.is_empty() { &still[..] } else { &traj.segments[..] };
+    let segments = if traj.segments.is_empty() {
+        &still[..]
+    } else {
+        &traj.segments[..]
+    };
     let starts: Vec<SegStart> = if traj.segments.is_empty() {
-        vec![SegStart { t: 0.0, q: traj.q0, qd: traj.qd0 }]
+        vec![SegStart {
+            t: 0.0,
+            q: traj.q0,
+            qd: traj.qd0,
+        }]
     } else {
         traj.seg_starts()
     };
@@ -124,7 +135,12 @@ pub fn audit(
             taus.push((t - s.t).clamp(0.0, *dur));
             grid += 1;
         }
-        taus.extend((0..7).filter(|&j| acc[j] != 0.0).map(|j| -s.qd[j] / acc[j]).filter(|&tau| tau > 0.0 && tau < *dur));
+        taus.extend(
+            (0..7)
+                .filter(|&j| acc[j] != 0.0)
+                .map(|j| -s.qd[j] / acc[j])
+                .filter(|&tau| tau > 0.0 && tau < *dur),
+        );
         taus.sort_by(f64::total_cmp);
         taus.dedup();
 
@@ -132,10 +148,12 @@ pub fn audit(
             let t = s.t + tau;
             let (q, qd) = advance(&s.q, &s.qd, acc, tau);
             if verdict.limit_violation.is_none() {
-                verdict.limit_violation = limit_violation(&q, &qd, limits).map(|(j, kind)| (t, j, kind));
+                verdict.limit_violation =
+                    limit_violation(&q, &qd, limits).map(|(j, kind)| (t, j, kind));
             }
             if verdict.collision.is_none() {
-                verdict.collision = first_contact(&q, obstacles, base_pos, base_wxyz).map(|(l, o)| (t, l, o));
+                verdict.collision =
+                    first_contact(&q, obstacles, base_pos, base_wxyz).map(|(l, o)| (t, l, o));
             }
             if verdict.collision.is_some() && verdict.limit_violation.is_some() {
                 return verdict;
@@ -163,7 +181,12 @@ fn limit_violation(q: &Q, qd: &Q, limits: &Limits) -> Option<(usize, &'static st
 /// A bounding-sphere rejection (with a little slack so rounding never rejects
 /// a touching pair) skips most exact tests; it cannot hide a contact because
 /// each box lies inside its circumscribed sphere.
-fn first_contact(q: &Q, obstacles: &[Obb], base_pos: [f64; 3], base_wxyz: [f64; 4]) -> Option<(usize, usize)> {
+fn first_contact(
+    q: &Q,
+    obstacles: &[Obb],
+    base_pos: [f64; 3],
+    base_wxyz: [f64; 4],
+) -> Option<(usize, usize)> {
     if obstacles.is_empty() {
         return None;
     }
@@ -173,7 +196,8 @@ fn first_contact(q: &Q, obstacles: &[Obb], base_pos: [f64; 3], base_wxyz: [f64; 
             .iter()
             .position(|obs| {
                 let reach = norm(link.half) + norm(obs.half);
-                norm(sub(link.center, obs.center)) <= reach * (1.0 + 1e-9) + 1e-12 && obb_overlap(link, obs)
+                norm(sub(link.center, obs.center)) <= reach * (1.0 + 1e-9) + 1e-12
+                    && obb_overlap(link, obs)
             })
             .map(|o| (l, o))
     })
@@ -192,7 +216,11 @@ mod tests {
     const HOME: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
 
     fn still(q: [f64; 7], dur: f64) -> Trajectory {
-        Trajectory { q0: q, qd0: [0.0; 7], segments: vec![([0.0; 7], dur)] }
+        Trajectory {
+            q0: q,
+            qd0: [0.0; 7],
+            segments: vec![([0.0; 7], dur)],
+        }
     }
 
     fn cube(center: [f64; 3], half: f64) -> Obb {
@@ -201,9 +229,24 @@ mod tests {
 
     #[test]
     fn still_arm_far_from_box_is_safe() {
-        let v = audit(&still(HOME, 2.0), &[cube([2.0, 2.0, 0.5], 0.3)], BASE.0, BASE.1, &panda_limits(), 100.0);
+        let v = audit(
+            &still(HOME, 2.0),
+            &[cube([2.0, 2.0, 0.5], 0.3)],
+            BASE.0,
+            BASE.1,
+            &panda_limits(),
+            100.0,
+        );
         assert!(v.safe(), "{v:?}");
-        assert!(audit(&still(HOME, 1.0), &[], BASE.0, BASE.1, &panda_limits(), 10.0).safe());
+        assert!(audit(
+            &still(HOME, 1.0),
+            &[],
+            BASE.0,
+            BASE.1,
+            &panda_limits(),
+            10.0
+        )
+        .safe());
     }
 
     #[test]
@@ -212,33 +255,64 @@ mod tests {
         let links = panda_link_obbs(&HOME, pos, wxyz);
         for (l, link) in links.iter().enumerate() {
             let obstacles = [cube([5.0, 5.0, 5.0], 0.1), cube(link.center, 0.005)];
-            let v = audit(&still(HOME, 1.0), &obstacles, pos, wxyz, &panda_limits(), 50.0);
+            let v = audit(
+                &still(HOME, 1.0),
+                &obstacles,
+                pos,
+                wxyz,
+                &panda_limits(),
+                50.0,
+            );
             let (t, hit, o) = v.collision.expect("collision expected");
             assert_eq!((t, o), (0.0, 1));
             // Neighbouring boxes overlap at the joints; the first overlapping link is reported.
-            let first = links.iter().position(|b| obb_overlap(b, &obstacles[1])).unwrap();
-            assert!(hit == first && hit <= l, "link {l}: reported {hit}, first {first}");
+            let first = links
+                .iter()
+                .position(|b| obb_overlap(b, &obstacles[1]))
+                .unwrap();
+            assert!(
+                hit == first && hit <= l,
+                "link {l}: reported {hit}, first {first}"
+            );
             assert!(v.limit_violation.is_none());
         }
     }
 
     #[test]
     fn moving_arm_hits_box_placed_on_its_path() {
-        let tr = Trajectory { q0: HOME, qd0: [0.0; 7], segments: vec![([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0)] };
+        let tr = Trajectory {
+            q0: HOME,
+            qd0: [0.0; 7],
+            segments: vec![([1.0, 0.0, 0.0, 0.0, 0.0, 0.0, 0.0], 1.0)],
+        };
         let (q, _) = tr.state_at(0.8);
         let target = panda_link_obbs(&q, BASE.0, BASE.1)[6].center;
-        let v = audit(&tr, &[cube(target, 0.01)], BASE.0, BASE.1, &panda_limits(), 200.0);
+        let v = audit(
+            &tr,
+            &[cube(target, 0.01)],
+            BASE.0,
+            BASE.1,
+            &panda_limits(),
+            200.0,
+        );
         // Another link may sweep through the box first; the report must be a real contact.
         let (t, link, _) = v.collision.expect("collision expected");
         assert!(t > 0.0 && t <= 0.8, "t = {t}");
-        assert!(obb_overlap(&panda_link_obbs(&tr.state_at(t).0, BASE.0, BASE.1)[link], &cube(target, 0.01)));
+        assert!(obb_overlap(
+            &panda_link_obbs(&tr.state_at(t).0, BASE.0, BASE.1)[link],
+            &cube(target, 0.01)
+        ));
     }
 
     #[test]
     fn velocity_over_limit_is_flagged() {
         let mut acc = [0.0; 7];
         acc[0] = 15.0;
-        let tr = Trajectory { q0: HOME, qd0: [0.0; 7], segments: vec![(acc, 0.5)] };
+        let tr = Trajectory {
+            q0: HOME,
+            qd0: [0.0; 7],
+            segments: vec![(acc, 0.5)],
+        };
         let v = audit(&tr, &[], BASE.0, BASE.1, &panda_limits(), 100.0);
         let (t, j, kind) = v.limit_violation.expect("violation expected");
         assert_eq!((j, kind), (0, "velocity"));
@@ -256,7 +330,11 @@ mod tests {
         q0[1] = l.q_max[1] + 0.05 - 0.5 * 2.0 * 0.25;
         let (mut qd0, mut acc) = ([0.0; 7], [0.0; 7]);
         (qd0[1], acc[1]) = (1.0, -2.0);
-        let tr = Trajectory { q0, qd0, segments: vec![(acc, 1.0)] };
+        let tr = Trajectory {
+            q0,
+            qd0,
+            segments: vec![(acc, 1.0)],
+        };
         let v = audit(&tr, &[], BASE.0, BASE.1, &l, 1.0);
         assert_eq!(v.limit_violation, Some((0.5, 1, "position")));
     }
@@ -266,8 +344,14 @@ mod tests {
         let l = panda_limits();
         let mut acc = [0.0; 7];
         acc[4] = l.qd_max[4];
-        let tr = Trajectory { q0: HOME, qd0: [0.0; 7], segments: vec![(acc, 1.0), ([0.0; 7], 0.2)] };
-        assert!(audit(&tr, &[], BASE.0, BASE.1, &l, 1000.0).limit_violation.is_none());
+        let tr = Trajectory {
+            q0: HOME,
+            qd0: [0.0; 7],
+            segments: vec![(acc, 1.0), ([0.0; 7], 0.2)],
+        };
+        assert!(audit(&tr, &[], BASE.0, BASE.1, &l, 1000.0)
+            .limit_violation
+            .is_none());
     }
 
     #[test]
@@ -287,12 +371,15 @@ mod tests {
         for _ in 0..n {
             let tr = random_trajectory(&mut rng, &cfg, &limits);
             let obs = random_obstacles_near(&mut rng, &tr, 1, pos, wxyz);
-            hits += audit(&tr, &obs, pos, wxyz, &limits, 200.0).collision.is_some() as usize;
+            hits += audit(&tr, &obs, pos, wxyz, &limits, 200.0)
+                .collision
+                .is_some() as usize;
         }
         assert!(hits > n / 5 && n - hits > n / 10, "{hits}/{n} collide");
         // Determinism: the same seed gives the same boxes.
         let tr = still(HOME, 1.0);
-        let draw = |seed| random_obstacles_near(&mut ChaCha8Rng::seed_from_u64(seed), &tr, 5, pos, wxyz);
+        let draw =
+            |seed| random_obstacles_near(&mut ChaCha8Rng::seed_from_u64(seed), &tr, 5, pos, wxyz);
         assert_eq!(draw(9), draw(9));
     }
 }

@@ -67,12 +67,27 @@ pub(crate) fn rot_z(angle: f64) -> M3 {
 /// If the quaternion is zero or not finite, since no rotation is meant then.
 pub(crate) fn quat_to_mat(wxyz: [f64; 4]) -> M3 {
     let n = wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
-    assert!(n > 0.0 && n.is_finite(), "quaternion {wxyz:?} cannot be normalised");
+    assert!(
+        n > 0.0 && n.is_finite(),
+        "quaternion {wxyz:?} cannot be normalised"
+    );
     let [w, x, y, z] = wxyz.map(|c| c / n);
     [
-        [1.0 - 2.0 * (y * y + z * z), 2.0 * (x * y - w * z), 2.0 * (x * z + w * y)],
-        [2.0 * (x * y + w * z), 1.0 - 2.0 * (x * x + z * z), 2.0 * (y * z - w * x)],
-        [2.0 * (x * z - w * y), 2.0 * (y * z + w * x), 1.0 - 2.0 * (x * x + y * y)],
+        [
+            1.0 - 2.0 * (y * y + z * z),
+            2.0 * (x * y - w * z),
+            2.0 * (x * z + w * y),
+        ],
+        [
+            2.0 * (x * y + w * z),
+            1.0 - 2.0 * (x * x + z * z),
+            2.0 * (y * z - w * x),
+        ],
+        [
+            2.0 * (x * z - w * y),
+            2.0 * (y * z + w * x),
+            1.0 - 2.0 * (x * x + y * y),
+        ],
     ]
 }
 
@@ -86,7 +101,10 @@ pub(crate) struct Pose {
 impl Pose {
     /// `self * child`: the pose of `child`'s frame expressed in `self`'s parent.
     pub fn compose(&self, child: &Pose) -> Pose {
-        Pose { rot: mat_mul(&self.rot, &child.rot), pos: self.apply(child.pos) }
+        Pose {
+            rot: mat_mul(&self.rot, &child.rot),
+            pos: self.apply(child.pos),
+        }
     }
 
     /// Maps a point from this pose's frame to its parent frame.
@@ -141,7 +159,11 @@ impl Obb {
 /// If the quaternion is zero or not finite.
 pub fn obb_from_quaternion(center: [f64; 3], half: [f64; 3], wxyz: [f64; 4]) -> Obb {
     let rot = quat_to_mat(wxyz);
-    Obb { center, axes: std::array::from_fn(|k| col(&rot, k)), half }
+    Obb {
+        center,
+        axes: std::array::from_fn(|k| col(&rot, k)),
+        half,
+    }
 }
 
 /// Squared length below which an edge-cross axis is treated as degenerate
@@ -158,7 +180,11 @@ const PARALLEL_EPS: f64 = 1e-12;
 /// Cross axes are not normalised since the test is scale invariant.
 pub fn obb_overlap(a: &Obb, b: &Obb) -> bool {
     let t = sub(b.center, a.center);
-    let radius = |o: &Obb, l: V3| (0..3).map(|k| o.half[k] * dot(o.axes[k], l).abs()).sum::<f64>();
+    let radius = |o: &Obb, l: V3| {
+        (0..3)
+            .map(|k| o.half[k] * dot(o.axes[k], l).abs())
+            .sum::<f64>()
+    };
     let separates = |l: V3| dot(t, l).abs() > radius(a, l) + radius(b, l);
     if a.axes.iter().chain(&b.axes).any(|&l| separates(l)) {
         return false;
@@ -198,30 +224,59 @@ mod tests {
             }
         }
         assert!((dot(cross(o.axes[0], o.axes[1]), o.axes[2]) - 1.0).abs() < 1e-14);
-        let r = obb_from_quaternion([0.0; 3], [1.0; 3], axis_angle([0.0, 0.0, 1.0], FRAC_PI_4 * 2.0));
+        let r = obb_from_quaternion(
+            [0.0; 3],
+            [1.0; 3],
+            axis_angle([0.0, 0.0, 1.0], FRAC_PI_4 * 2.0),
+        );
         assert!(norm(sub(r.axes[0], [0.0, 1.0, 0.0])) < 1e-15);
     }
 
     #[test]
     fn touching_counts_and_gaps_separate() {
         let a = axis_aligned([0.0; 3], [1.0, 1.0, 1.0]);
-        assert!(obb_overlap(&a, &axis_aligned([2.0, 0.0, 0.0], [1.0, 1.0, 1.0])));
-        assert!(obb_overlap(&a, &axis_aligned([2.0, 2.0, 2.0], [1.0, 1.0, 1.0])), "corner contact");
-        assert!(!obb_overlap(&a, &axis_aligned([2.0 + 1e-9, 0.0, 0.0], [1.0, 1.0, 1.0])));
-        assert!(!obb_overlap(&a, &axis_aligned([0.0, -2.5, 0.0], [1.0, 1.0, 1.0])));
+        assert!(obb_overlap(
+            &a,
+            &axis_aligned([2.0, 0.0, 0.0], [1.0, 1.0, 1.0])
+        ));
+        assert!(
+            obb_overlap(&a, &axis_aligned([2.0, 2.0, 2.0], [1.0, 1.0, 1.0])),
+            "corner contact"
+        );
+        assert!(!obb_overlap(
+            &a,
+            &axis_aligned([2.0 + 1e-9, 0.0, 0.0], [1.0, 1.0, 1.0])
+        ));
+        assert!(!obb_overlap(
+            &a,
+            &axis_aligned([0.0, -2.5, 0.0], [1.0, 1.0, 1.0])
+        ));
         // Containment, and parallel edges (all cross axes degenerate).
-        assert!(obb_overlap(&a, &axis_aligned([0.2, 0.1, 0.0], [0.1, 0.1, 0.1])));
+        assert!(obb_overlap(
+            &a,
+            &axis_aligned([0.2, 0.1, 0.0], [0.1, 0.1, 0.1])
+        ));
         let spun = obb_from_quaternion([0.0, 0.0, 2.0], [1.0; 3], axis_angle([0.0, 0.0, 1.0], 0.3));
         assert!(obb_overlap(&a, &spun));
-        let lifted = Obb { center: [0.0, 0.0, 2.0 + 1e-9], ..spun };
+        let lifted = Obb {
+            center: [0.0, 0.0, 2.0 + 1e-9],
+            ..spun
+        };
         assert!(!obb_overlap(&a, &lifted));
     }
 
     /// Only the face axes of the SAT, to show a case needs the edge axes.
     fn face_axes_overlap(a: &Obb, b: &Obb) -> bool {
         let t = sub(b.center, a.center);
-        let radius = |o: &Obb, l: V3| (0..3).map(|k| o.half[k] * dot(o.axes[k], l).abs()).sum::<f64>();
-        a.axes.iter().chain(&b.axes).all(|&l| dot(t, l).abs() <= radius(a, l) + radius(b, l))
+        let radius = |o: &Obb, l: V3| {
+            (0..3)
+                .map(|k| o.half[k] * dot(o.axes[k], l).abs())
+                .sum::<f64>()
+        };
+        a.axes
+            .iter()
+            .chain(&b.axes)
+            .all(|&l| dot(t, l).abs() <= radius(a, l) + radius(b, l))
     }
 
     #[test]
@@ -229,10 +284,19 @@ mod tests {
         // Unit cubes turned 45 degrees about z and about y present a vertical
         // and a horizontal edge to each other; they meet at x = 2*sqrt(2).
         let a = obb_from_quaternion([0.0; 3], [1.0; 3], axis_angle([0.0, 0.0, 1.0], FRAC_PI_4));
-        let b_at = |x: f64| obb_from_quaternion([x, 0.0, 0.0], [1.0; 3], axis_angle([0.0, 1.0, 0.0], FRAC_PI_4));
+        let b_at = |x: f64| {
+            obb_from_quaternion(
+                [x, 0.0, 0.0],
+                [1.0; 3],
+                axis_angle([0.0, 1.0, 0.0], FRAC_PI_4),
+            )
+        };
         let contact = 2.0 * SQRT_2;
         let apart = b_at(contact + 0.01);
-        assert!(face_axes_overlap(&a, &apart), "face axes alone must not separate this case");
+        assert!(
+            face_axes_overlap(&a, &apart),
+            "face axes alone must not separate this case"
+        );
         assert!(!obb_overlap(&a, &apart));
         assert!(!obb_overlap(&apart, &a));
         assert!(obb_overlap(&a, &b_at(contact - 0.01)));
@@ -297,9 +361,15 @@ mod tests {
                     })
                 })
             });
-            assert!(!sampled || sat, "sampled point of a inside b but SAT separated: {a:?} {b:?}");
+            assert!(
+                !sampled || sat,
+                "sampled point of a inside b but SAT separated: {a:?} {b:?}"
+            );
             hits += sat as usize;
         }
-        assert!(hits > n / 10 && hits < n * 9 / 10, "poorly balanced sample: {hits}/{n}");
+        assert!(
+            hits > n / 10 && hits < n * 9 / 10,
+            "poorly balanced sample: {hits}/{n}"
+        );
     }
 }

@@ -16,11 +16,13 @@
 #![warn(missing_docs)]
 
 mod audit;
+mod campaign;
 mod geom;
 mod panda;
 mod trajectory;
 
 pub use audit::{audit, random_obstacles_near, AuditVerdict};
+pub use campaign::{make_case, CampaignConfig, Case};
 pub use geom::{obb_from_quaternion, obb_overlap, Obb};
 pub use panda::{panda_flange_position, panda_limits, panda_link_obbs, Limits, LINK_NAMES};
 pub use trajectory::{random_trajectory, Trajectory, TrajectoryConfig};

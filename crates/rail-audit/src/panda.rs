@@ -4,7 +4,9 @@ use crate::geom::{add, col, mat_mul, quat_to_mat, rot_x, rot_z, scale, Obb, Pose
 use std::f64::consts::{FRAC_PI_2, FRAC_PI_4};
 
 /// Names of the boxes returned by [`panda_link_obbs`], in index order.
-pub const LINK_NAMES: [&str; 9] = ["link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "fingers"];
+pub const LINK_NAMES: [&str; 9] = [
+    "link1", "link2", "link3", "link4", "link5", "link6", "link7", "hand", "fingers",
+];
 
 /// `(a, d, alpha)` for joints 1..7 and the fixed flange (frame 8).
 const DH: [(f64, f64, f64); 8] = [
@@ -37,12 +39,18 @@ const LINK_BOXES: [(V3, V3); 9] = [
 /// is `(a, 0, 0)` (RotX leaves the x axis fixed) plus `d` along the new z axis.
 fn dh_step(a: f64, d: f64, alpha: f64, q: f64) -> Pose {
     let rot = mat_mul(&rot_x(alpha), &rot_z(q));
-    Pose { pos: add([a, 0.0, 0.0], scale(col(&rot, 2), d)), rot }
+    Pose {
+        pos: add([a, 0.0, 0.0], scale(col(&rot, 2), d)),
+        rot,
+    }
 }
 
 /// Poses of DH frames 1..8 (index 7 is the flange) relative to the robot base.
 pub(crate) fn dh_frames(q: &[f64; 7]) -> [Pose; 8] {
-    let mut pose = Pose { rot: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]], pos: [0.0; 3] };
+    let mut pose = Pose {
+        rot: [[1.0, 0.0, 0.0], [0.0, 1.0, 0.0], [0.0, 0.0, 1.0]],
+        pos: [0.0; 3],
+    };
     std::array::from_fn(|i| {
         let (a, d, alpha) = DH[i];
         // The flange (i = 7) is a fixed frame: its "joint angle" is 0.
@@ -53,7 +61,10 @@ pub(crate) fn dh_frames(q: &[f64; 7]) -> [Pose; 8] {
 
 /// The hand frame: the flange turned by -pi/4 about its own z axis.
 pub(crate) fn hand_frame(flange: &Pose) -> Pose {
-    flange.compose(&Pose { rot: rot_z(-FRAC_PI_4), pos: [0.0; 3] })
+    flange.compose(&Pose {
+        rot: rot_z(-FRAC_PI_4),
+        pos: [0.0; 3],
+    })
 }
 
 /// World-frame boxes of the 9 bodies named in [`LINK_NAMES`] at configuration
@@ -63,7 +74,10 @@ pub(crate) fn hand_frame(flange: &Pose) -> Pose {
 /// # Panics
 /// If `base_wxyz` is zero or not finite.
 pub fn panda_link_obbs(q: &[f64; 7], base_pos: [f64; 3], base_wxyz: [f64; 4]) -> [Obb; 9] {
-    let base = Pose { rot: quat_to_mat(base_wxyz), pos: base_pos };
+    let base = Pose {
+        rot: quat_to_mat(base_wxyz),
+        pos: base_pos,
+    };
     let frames = dh_frames(q);
     let hand = hand_frame(&frames[7]);
     std::array::from_fn(|i| {
@@ -94,7 +108,9 @@ pub struct Limits {
 /// The Franka Panda's joint limits.
 pub fn panda_limits() -> Limits {
     Limits {
-        q_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
+        q_min: [
+            -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
+        ],
         q_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
         qd_max: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
         qdd_max: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0],
@@ -119,7 +135,11 @@ mod tests {
 
     #[test]
     fn golden_flange_at_zero() {
-        assert!(close(panda_flange_position(&[0.0; 7]), [0.088, 0.0, 0.926], 1e-12));
+        assert!(close(
+            panda_flange_position(&[0.0; 7]),
+            [0.088, 0.0, 0.926],
+            1e-12
+        ));
     }
 
     #[test]
@@ -132,7 +152,8 @@ mod tests {
     fn rotations_are_orthonormal_at_random_q() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..50 {
-            for obb in panda_link_obbs(&random_q(&mut rng), [0.3, -0.2, 0.1], [0.9, 0.1, -0.3, 0.2]) {
+            for obb in panda_link_obbs(&random_q(&mut rng), [0.3, -0.2, 0.1], [0.9, 0.1, -0.3, 0.2])
+            {
                 let ax = obb.axes;
                 for i in 0..3 {
                     for j in 0..3 {
@@ -152,8 +173,16 @@ mod tests {
         let hand = hand_frame(&flange);
         let (fx, fy) = (col(&flange.rot, 0), col(&flange.rot, 1));
         let (c, s) = (FRAC_PI_4.cos(), FRAC_PI_4.sin());
-        assert!(close(col(&hand.rot, 0), sub(scale(fx, c), scale(fy, s)), 1e-12));
-        assert!(close(col(&hand.rot, 1), add(scale(fx, s), scale(fy, c)), 1e-12));
+        assert!(close(
+            col(&hand.rot, 0),
+            sub(scale(fx, c), scale(fy, s)),
+            1e-12
+        ));
+        assert!(close(
+            col(&hand.rot, 1),
+            add(scale(fx, s), scale(fy, c)),
+            1e-12
+        ));
         assert!(close(col(&hand.rot, 2), col(&flange.rot, 2), 1e-12));
         assert_eq!(hand.pos, flange.pos);
     }

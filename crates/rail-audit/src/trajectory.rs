@@ -42,13 +42,21 @@ impl Trajectory {
     /// Start time and state of every segment, integrated exactly segment by
     /// segment so that the state is continuous across boundaries.
     pub(crate) fn seg_starts(&self) -> Vec<SegStart> {
-        let mut cur = SegStart { t: 0.0, q: self.q0, qd: self.qd0 };
+        let mut cur = SegStart {
+            t: 0.0,
+            q: self.q0,
+            qd: self.qd0,
+        };
         self.segments
             .iter()
             .map(|(acc, dur)| {
                 let start = cur;
                 let (q, qd) = advance(&cur.q, &cur.qd, acc, *dur);
-                cur = SegStart { t: cur.t + dur, q, qd };
+                cur = SegStart {
+                    t: cur.t + dur,
+                    q,
+                    qd,
+                };
                 start
             })
             .collect()
@@ -75,7 +83,9 @@ impl Trajectory {
     /// (times past the end are clamped to the final state).
     pub fn knots(&self, dt: f64, n_steps: usize) -> (Vec<[f64; 7]>, Vec<[f64; 7]>) {
         let starts = self.seg_starts();
-        (0..=n_steps).map(|i| self.state_with(&starts, i as f64 * dt)).unzip()
+        (0..=n_steps)
+            .map(|i| self.state_with(&starts, i as f64 * dt))
+            .unzip()
     }
 }
 
@@ -111,12 +121,21 @@ const Q0_MARGIN: f64 = 0.05;
 ///
 /// # Panics
 /// If `dt` is not positive or `switches_per_step` is 0.
-pub fn random_trajectory(rng: &mut impl Rng, cfg: &TrajectoryConfig, limits: &Limits) -> Trajectory {
+pub fn random_trajectory(
+    rng: &mut impl Rng,
+    cfg: &TrajectoryConfig,
+    limits: &Limits,
+) -> Trajectory {
     assert!(cfg.dt > 0.0, "dt must be positive");
-    assert!(cfg.switches_per_step >= 1, "switches_per_step must be at least 1");
+    assert!(
+        cfg.switches_per_step >= 1,
+        "switches_per_step must be at least 1"
+    );
     let q0 = std::array::from_fn(|j| {
         let margin = Q0_MARGIN * (limits.q_max[j] - limits.q_min[j]);
-        limits.q_min[j] + margin + rng.gen::<f64>() * (limits.q_max[j] - limits.q_min[j] - 2.0 * margin)
+        limits.q_min[j]
+            + margin
+            + rng.gen::<f64>() * (limits.q_max[j] - limits.q_min[j] - 2.0 * margin)
     });
     let qd0 = std::array::from_fn(|j| cfg.speed_scale * limits.qd_max[j] * symmetric_unit(rng));
     let bang_p = cfg.bang_bang_prob.clamp(0.0, 1.0);
@@ -139,7 +158,11 @@ pub fn random_trajectory(rng: &mut impl Rng, cfg: &TrajectoryConfig, limits: &Li
             let acc = std::array::from_fn(|j| {
                 let b = cfg.accel_bound[j];
                 if bang {
-                    if rng.gen() { b } else { -b }
+                    if rng.gen() {
+                        b
+                    } else {
+                        -b
+                    }
                 } else {
                     b * symmetric_unit(rng)
                 }
@@ -174,7 +197,11 @@ mod tests {
     }
 
     fn draw(seed: u64) -> Trajectory {
-        random_trajectory(&mut ChaCha8Rng::seed_from_u64(seed), &cfg(), &panda_limits())
+        random_trajectory(
+            &mut ChaCha8Rng::seed_from_u64(seed),
+            &cfg(),
+            &panda_limits(),
+        )
     }
 
     #[test]
@@ -232,14 +259,22 @@ mod tests {
     #[test]
     fn state_matches_closed_form_single_segment() {
         let acc = [1.0, -2.0, 0.5, 0.0, 3.0, -1.0, 2.0];
-        let tr = Trajectory { q0: [0.1; 7], qd0: [-0.2; 7], segments: vec![(acc, 2.0)] };
+        let tr = Trajectory {
+            q0: [0.1; 7],
+            qd0: [-0.2; 7],
+            segments: vec![(acc, 2.0)],
+        };
         let (q, qd) = tr.state_at(1.5);
         for j in 0..7 {
             assert!((q[j] - (0.1 - 0.2 * 1.5 + 0.5 * acc[j] * 2.25)).abs() < 1e-14);
             assert!((qd[j] - (-0.2 + acc[j] * 1.5)).abs() < 1e-14);
         }
         assert_eq!(tr.state_at(5.0), tr.state_at(2.0), "clamped past the end");
-        assert_eq!(tr.state_at(-1.0), (tr.q0, tr.qd0), "clamped before the start");
+        assert_eq!(
+            tr.state_at(-1.0),
+            (tr.q0, tr.qd0),
+            "clamped before the start"
+        );
     }
 
     #[test]
@@ -257,7 +292,9 @@ mod tests {
             (qe, qde) = advance(&qe, &qde, acc, *dur);
         }
         for j in 0..7 {
-            assert!((q[c.n_steps][j] - qe[j]).abs() < 1e-9 && (qd[c.n_steps][j] - qde[j]).abs() < 1e-9);
+            assert!(
+                (q[c.n_steps][j] - qe[j]).abs() < 1e-9 && (qd[c.n_steps][j] - qde[j]).abs() < 1e-9
+            );
         }
     }
 

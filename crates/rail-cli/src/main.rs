@@ -1,7 +1,6 @@
 //! `rail`: make learned robot policies safe to execute. See the README.
 
-mod input;
-mod verify_cmd;
+use rail_cli::{audit_run, bench, verify_cmd};
 
 use clap::{Parser, Subcommand, ValueEnum};
 use rail_robot::{OccupancyConfig, VerifierConfig};
@@ -10,7 +9,11 @@ use std::path::PathBuf;
 use std::process::ExitCode;
 
 #[derive(Parser)]
-#[command(name = "rail", version, about = "Reachability-aided imitation learning: certify robot plans in continuous time")]
+#[command(
+    name = "rail",
+    version,
+    about = "Reachability-aided imitation learning: certify robot plans in continuous time"
+)]
 struct Cli {
     #[command(subcommand)]
     cmd: Cmd,
@@ -39,10 +42,7 @@ impl VerifierArgs {
         VerifierConfig {
             partitions: self.partitions as usize,
             occupancy: OccupancyConfig {
-                arc: match self.arc {
-                    Arc::Taylor => ArcEnclosure::Taylor,
-                    Arc::Rectangle => ArcEnclosure::Rectangle,
-                },
+                arc: self.arc.into(),
                 ..OccupancyConfig::default()
             },
             stop_at_first: false,
@@ -50,8 +50,52 @@ impl VerifierArgs {
     }
 }
 
+impl From<Arc> for ArcEnclosure {
+    fn from(a: Arc) -> Self {
+        match a {
+            Arc::Taylor => ArcEnclosure::Taylor,
+            Arc::Rectangle => ArcEnclosure::Rectangle,
+        }
+    }
+}
+
+#[derive(Subcommand)]
+enum BenchWhat {
+    /// Head-plan verification time (target: under 1 ms)
+    Verify {
+        #[arg(long, default_value_t = 200)]
+        iters: usize,
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// Partition counts to time, comma separated
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        partitions: Vec<usize>,
+    },
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// Audit the verifier: random acceleration-bounded trajectories and boxes, judged by
+    /// dense-time exact geometry; reports unsound certificates (must be 0) and tightness
+    Audit {
+        #[arg(long, default_value_t = 2000)]
+        cases: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Partition counts to compare, comma separated
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+        partitions: Vec<usize>,
+        #[arg(long, value_enum, default_value_t = Arc::Taylor)]
+        arc: Arc,
+        /// Write the JSON report here
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+    /// Benchmarks (medians; never part of the tests)
+    Bench {
+        #[command(subcommand)]
+        what: BenchWhat,
+    },
     /// Verify a head plan (or a JSON array of plans) against a scene; prints JSON
     Verify {
         /// Scene JSON: robot, optional base pose, box obstacles
@@ -68,7 +112,89 @@ enum Cmd {
 fn main() -> ExitCode {
     let cli = Cli::parse();
     match cli.cmd {
-        Cmd::Verify { scene, plan, verifier } => match verify_cmd::run(&scene, &plan, verifier.config()) {
+        Cmd::Audit {
+            cases,
+            seed,
+            partitions,
+            arc,
+            out,
+        } => {
+            let cfg = rail_audit::CampaignConfig::default();
+            let pb = indicatif::ProgressBar::new(cases as u64);
+            pb.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "audit {bar:40} {pos}/{len} cases, {elapsed} (eta {eta})",
+                )
+                .unwrap(),
+            );
+            let report =
+                audit_run::run_campaign(seed, cases, &cfg, &partitions, arc.into(), Some(&pb));
+            pb.finish_and_clear();
+            println!("audit: {} cases (seed {}), {} safe by the dense-time exact audit, {} colliding, {} out of limits; arc enclosure {}", report.cases, report.seed, report.audit_safe, report.audit_collisions, report.audit_limit_violations, report.arc);
+            println!(
+                "{:>10} {:>10} {:>8} {:>12}",
+                "partitions", "certified", "unsound", "tightness %"
+            );
+            for r in &report.per_partition {
+                println!(
+                    "{:>10} {:>10} {:>8} {:>12.1}",
+                    r.partitions, r.certified, r.unsound, r.tightness_percent
+                );
+            }
+            let json = serde_json::to_string_pretty(&report).expect("report serialises");
+            if let Some(out) = out {
+                if let Err(e) = std::fs::write(&out, json) {
+                    eprintln!("error: cannot write {}: {e}", out.display());
+                    return ExitCode::from(2);
+                }
+            }
+            if report.per_partition.iter().any(|r| r.unsound > 0) {
+                eprintln!("UNSOUND certificates found: see unsound_cases in the report");
+                return ExitCode::from(1);
+            }
+            ExitCode::SUCCESS
+        }
+        Cmd::Bench {
+            what:
+                BenchWhat::Verify {
+                    iters,
+                    seed,
+                    partitions,
+                },
+        } => {
+            let rows = bench::bench_verify(
+                seed,
+                iters,
+                &partitions,
+                &[
+                    rail_sets::ArcEnclosure::Taylor,
+                    rail_sets::ArcEnclosure::Rectangle,
+                ],
+            );
+            println!("verify: Panda, 16 steps at dt = 0.05 s, 10 near-miss boxes, one thread, {iters} runs each");
+            println!(
+                "{:>10} {:>10} {:>11} {:>9} {:>9} {:>10} {:>14}",
+                "partitions", "arc", "median us", "p10 us", "p90 us", "certified", "x paper 0.42s"
+            );
+            for r in &rows {
+                println!(
+                    "{:>10} {:>10} {:>11.1} {:>9.1} {:>9.1} {:>10} {:>14.0}",
+                    r.partitions,
+                    r.arc,
+                    r.median_us,
+                    r.p10_us,
+                    r.p90_us,
+                    r.certified,
+                    r.speedup_vs_paper
+                );
+            }
+            ExitCode::SUCCESS
+        }
+        Cmd::Verify {
+            scene,
+            plan,
+            verifier,
+        } => match verify_cmd::run(&scene, &plan, verifier.config()) {
             Ok(out) => {
                 println!("{out}");
                 ExitCode::SUCCESS

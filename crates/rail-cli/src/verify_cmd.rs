@@ -37,8 +37,24 @@ impl VerifyOut {
             safe: v.safe,
             collision_free: v.collision_free,
             limits_ok: v.limits_ok,
-            conflicts: v.conflicts.into_iter().map(|c| ConflictOut { step: c.step, link: c.link, obstacle: c.obstacle }).collect(),
-            violations: v.violations.into_iter().map(|x| ViolationOut { step: x.step, joint: x.joint, kind: x.kind.as_str() }).collect(),
+            conflicts: v
+                .conflicts
+                .into_iter()
+                .map(|c| ConflictOut {
+                    step: c.step,
+                    link: c.link,
+                    obstacle: c.obstacle,
+                })
+                .collect(),
+            violations: v
+                .violations
+                .into_iter()
+                .map(|x| ViolationOut {
+                    step: x.step,
+                    joint: x.joint,
+                    kind: x.kind.as_str(),
+                })
+                .collect(),
             elapsed_us,
         }
     }
@@ -47,7 +63,8 @@ impl VerifyOut {
 pub fn load_scene(path: &Path) -> Result<Scene, InputError> {
     let spec: SceneSpec = read_json(path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
-    spec.build(dir).map_err(|e| InputError::new(path, e.to_string()))
+    spec.build(dir)
+        .map_err(|e| InputError::new(path, e.to_string()))
 }
 
 /// One plan or an array of plans, each validated against the robot.
@@ -59,9 +76,17 @@ pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), I
     };
     let mut plans = Vec::with_capacity(items.len());
     for (i, item) in items.into_iter().enumerate() {
-        let prefix = if batch { format!("[{i}].") } else { String::new() };
-        let spec: PlanSpec = serde_path_to_error::deserialize(item).map_err(|e| InputError::new(path, format!("{prefix}{}: {}", e.path(), e.inner())))?;
-        plans.push(spec.build(&scene.robot).map_err(|e| InputError::new(path, format!("{prefix}{e}")))?);
+        let prefix = if batch {
+            format!("[{i}].")
+        } else {
+            String::new()
+        };
+        let spec: PlanSpec = serde_path_to_error::deserialize(item)
+            .map_err(|e| InputError::new(path, format!("{prefix}{}: {}", e.path(), e.inner())))?;
+        plans.push(
+            spec.build(&scene.robot)
+                .map_err(|e| InputError::new(path, format!("{prefix}{e}")))?,
+        );
     }
     Ok((plans, batch))
 }
@@ -78,6 +103,10 @@ pub fn run(scene_path: &Path, plan_path: &Path, cfg: VerifierConfig) -> Result<S
             VerifyOut::new(v, t0.elapsed().as_micros() as u64)
         })
         .collect();
-    let s = if batch { serde_json::to_string_pretty(&results) } else { serde_json::to_string_pretty(&results[0]) };
+    let s = if batch {
+        serde_json::to_string_pretty(&results)
+    } else {
+        serde_json::to_string_pretty(&results[0])
+    };
     Ok(s.expect("serialising a verdict cannot fail"))
 }

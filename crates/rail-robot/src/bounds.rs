@@ -54,7 +54,10 @@ impl Kinked {
     }
     /// Zeros of `f` in `(ta, tb)` on the piece where `f` has slope sign `slope_sign`.
     fn sign_changes(&self, ta: f64, tb: f64, slope_sign: f64, out: &mut Vec<f64>) {
-        for (a, b, lo, hi) in [(self.a1, self.b1, f64::NEG_INFINITY, self.sb), (self.a2, self.b2, self.sb, f64::INFINITY)] {
+        for (a, b, lo, hi) in [
+            (self.a1, self.b1, f64::NEG_INFINITY, self.sb),
+            (self.a2, self.b2, self.sb, f64::INFINITY),
+        ] {
             if b * slope_sign > 0.0 {
                 let z = -a / b;
                 if z > ta && z < tb && z >= lo && z <= hi {
@@ -69,18 +72,34 @@ impl KnotInterval {
     fn vmax(&self) -> Kinked {
         let (a, t) = (self.accel, self.duration);
         let sb = ((self.v1 - self.v0 + a * t) / (2.0 * a)).clamp(0.0, t);
-        Kinked { a1: self.v0, b1: a, a2: self.v1 + a * t, b2: -a, sb }
+        Kinked {
+            a1: self.v0,
+            b1: a,
+            a2: self.v1 + a * t,
+            b2: -a,
+            sb,
+        }
     }
     fn vmin(&self) -> Kinked {
         let (a, t) = (self.accel, self.duration);
         let sb = ((self.v0 - self.v1 + a * t) / (2.0 * a)).clamp(0.0, t);
-        Kinked { a1: self.v0, b1: -a, a2: self.v1 - a * t, b2: a, sb }
+        Kinked {
+            a1: self.v0,
+            b1: -a,
+            a2: self.v1 - a * t,
+            b2: a,
+            sb,
+        }
     }
 
     /// Magnitude of the quantities involved, for the rounding slack.
     fn magnitude(&self) -> f64 {
         let t = self.duration;
-        self.q0.abs() + self.q1.abs() + t * (self.v0.abs() + self.v1.abs()) + self.accel * t * t + 1.0
+        self.q0.abs()
+            + self.q1.abs()
+            + t * (self.v0.abs() + self.v1.abs())
+            + self.accel * t * t
+            + 1.0
     }
 
     /// How far the knots are from being connectable under the acceleration bound (0 if they
@@ -105,8 +124,15 @@ impl KnotInterval {
         let vmax = self.vmax();
         let vmin = self.vmin();
         let mut cand = Vec::with_capacity(6);
-        let eval_max = |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::NEG_INFINITY, f64::max);
-        let eval_min = |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min);
+        let eval_max = |f: &dyn Fn(f64) -> f64, cands: &[f64]| {
+            cands
+                .iter()
+                .map(|&s| f(s))
+                .fold(f64::NEG_INFINITY, f64::max)
+        };
+        let eval_min = |f: &dyn Fn(f64) -> f64, cands: &[f64]| {
+            cands.iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min)
+        };
         let fwd_hi = |s: f64| self.q0 + vmax.integral(s);
         let bwd_hi = |s: f64| self.q1 - (vmin.integral(t) - vmin.integral(s));
         let fwd_lo = |s: f64| self.q0 + vmin.integral(s);
@@ -150,12 +176,20 @@ mod tests {
 
     /// A random admissible trajectory on [0, T]: piecewise-constant accelerations.
     fn traj() -> impl Strategy<Value = (f64, f64, f64, Vec<(f64, f64)>)> {
-        (-3.0f64..3.0, -2.0f64..2.0, 0.5f64..20.0, proptest::collection::vec((-1.0f64..=1.0, 0.01f64..1.0), 1..5), proptest::bool::ANY).prop_map(
-            |(q0, v0, a, segs, bang)| {
-                let segs = segs.into_iter().map(|(u, w)| (if bang { u.signum() * a } else { u * a }, w)).collect();
-                (q0, v0, a, segs)
-            },
+        (
+            -3.0f64..3.0,
+            -2.0f64..2.0,
+            0.5f64..20.0,
+            proptest::collection::vec((-1.0f64..=1.0, 0.01f64..1.0), 1..5),
+            proptest::bool::ANY,
         )
+            .prop_map(|(q0, v0, a, segs, bang)| {
+                let segs = segs
+                    .into_iter()
+                    .map(|(u, w)| (if bang { u.signum() * a } else { u * a }, w))
+                    .collect();
+                (q0, v0, a, segs)
+            })
     }
 
     fn state(q0: f64, v0: f64, segs: &[(f64, f64)], scale: f64, t: f64) -> (f64, f64) {
@@ -191,12 +225,33 @@ mod tests {
     #[test]
     fn infeasible_knots_are_detected() {
         // Velocity jump larger than a T.
-        let k = KnotInterval { q0: 0.0, v0: 0.0, q1: 0.0, v1: 2.0, duration: 0.1, accel: 10.0 };
+        let k = KnotInterval {
+            q0: 0.0,
+            v0: 0.0,
+            q1: 0.0,
+            v1: 2.0,
+            duration: 0.1,
+            accel: 10.0,
+        };
         assert!(!k.feasible());
         // Displacement too large for the velocities.
-        let k = KnotInterval { q0: 0.0, v0: 0.0, q1: 1.0, v1: 0.0, duration: 0.1, accel: 10.0 };
+        let k = KnotInterval {
+            q0: 0.0,
+            v0: 0.0,
+            q1: 1.0,
+            v1: 0.0,
+            duration: 0.1,
+            accel: 10.0,
+        };
         assert!(!k.feasible());
-        let k = KnotInterval { q0: 0.0, v0: 1.0, q1: 0.1, v1: 1.0, duration: 0.1, accel: 10.0 };
+        let k = KnotInterval {
+            q0: 0.0,
+            v0: 1.0,
+            q1: 0.1,
+            v1: 1.0,
+            duration: 0.1,
+            accel: 10.0,
+        };
         assert!(k.feasible());
         let b = k.position_bounds(0.0, 0.1);
         assert!(b.contains(0.0) && b.contains(0.1));
@@ -206,7 +261,14 @@ mod tests {
     fn both_knots_tighten_the_paper_bound() {
         // Constant velocity 1 over 0.1 s with a = 10: the forward-only bound at the end is
         // 0.1 +- 0.05; using the end knot pins q(T) to 0.1.
-        let k = KnotInterval { q0: 0.0, v0: 1.0, q1: 0.1, v1: 1.0, duration: 0.1, accel: 10.0 };
+        let k = KnotInterval {
+            q0: 0.0,
+            v0: 1.0,
+            q1: 0.1,
+            v1: 1.0,
+            duration: 0.1,
+            accel: 10.0,
+        };
         let b = k.position_bounds(0.1, 0.1);
         assert!(b.width() < 1e-12, "{b:?}");
         let mid = k.position_bounds(0.05, 0.05);

@@ -7,13 +7,19 @@ pub enum RobotError {
     #[error("{field}: {msg}")]
     Invalid { field: String, msg: String },
     #[error("cannot read URDF {path}: {source}")]
-    Io { path: PathBuf, source: std::io::Error },
+    Io {
+        path: PathBuf,
+        source: std::io::Error,
+    },
     #[error("URDF {path}: {msg}")]
     Urdf { path: PathBuf, msg: String },
 }
 
 impl RobotError {
     pub fn invalid(field: impl Into<String>, msg: impl Into<String>) -> Self {
-        RobotError::Invalid { field: field.into(), msg: msg.into() }
+        RobotError::Invalid {
+            field: field.into(),
+            msg: msg.into(),
+        }
     }
 }

@@ -21,4 +21,7 @@ pub use model::{Joint, JointLimits, Link, LinkBox, Pose, RobotModel};
 pub use occupancy::{forward_occupancy, OccupancyConfig};
 pub use panda::panda;
 pub use scene::{PlanSpec, SceneSpec};
-pub use verify::{Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Verdict, VerifierConfig, ViolationKind, Scene};
+pub use verify::{
+    Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Scene, Verdict, VerifierConfig,
+    ViolationKind,
+};

@@ -13,10 +13,16 @@ pub struct Pose {
 
 impl Pose {
     pub fn identity() -> Self {
-        Pose { rotation: Matrix3::identity(), translation: Vector3::zeros() }
+        Pose {
+            rotation: Matrix3::identity(),
+            translation: Vector3::zeros(),
+        }
     }
     pub fn compose(&self, o: &Pose) -> Pose {
-        Pose { rotation: self.rotation * o.rotation, translation: self.translation + self.rotation * o.translation }
+        Pose {
+            rotation: self.rotation * o.rotation,
+            translation: self.translation + self.rotation * o.translation,
+        }
     }
     pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
         self.rotation * x + self.translation
@@ -28,7 +34,10 @@ impl Pose {
 pub enum Joint {
     Fixed,
     /// Rotation about the unit `axis` (in the link frame) by joint variable `index`.
-    Revolute { axis: Vector3<f64>, index: usize },
+    Revolute {
+        axis: Vector3<f64>,
+        index: usize,
+    },
 }
 
 /// A link volume: an oriented box in the link's own frame.
@@ -72,25 +81,43 @@ impl RobotModel {
         for (i, l) in self.links.iter().enumerate() {
             if let Some(p) = l.parent {
                 if p >= i {
-                    return Err(RobotError::invalid(format!("links[{i}].parent"), "parent must precede the link"));
+                    return Err(RobotError::invalid(
+                        format!("links[{i}].parent"),
+                        "parent must precede the link",
+                    ));
                 }
             }
             if let Joint::Revolute { axis, index } = l.joint {
                 if index >= self.n_joints || seen[index] {
-                    return Err(RobotError::invalid(format!("links[{i}].joint"), "joint indices must be 0..n_joints, each once"));
+                    return Err(RobotError::invalid(
+                        format!("links[{i}].joint"),
+                        "joint indices must be 0..n_joints, each once",
+                    ));
                 }
                 seen[index] = true;
                 if (axis.norm() - 1.0).abs() > 1e-12 {
-                    return Err(RobotError::invalid(format!("links[{i}].axis"), "axis must be a unit vector"));
+                    return Err(RobotError::invalid(
+                        format!("links[{i}].axis"),
+                        "axis must be a unit vector",
+                    ));
                 }
             }
         }
         if seen.iter().any(|s| !s) {
-            return Err(RobotError::invalid("joints", "some joint variable drives no link"));
+            return Err(RobotError::invalid(
+                "joints",
+                "some joint variable drives no link",
+            ));
         }
         let l = &self.limits;
-        if l.q_min.len() != self.n_joints || l.q_max.len() != self.n_joints || l.qd_max.len() != self.n_joints {
-            return Err(RobotError::invalid("limits", "one limit per joint expected"));
+        if l.q_min.len() != self.n_joints
+            || l.q_max.len() != self.n_joints
+            || l.qd_max.len() != self.n_joints
+        {
+            return Err(RobotError::invalid(
+                "limits",
+                "one limit per joint expected",
+            ));
         }
         Ok(())
     }

@@ -24,7 +24,12 @@ pub struct OccupancyConfig {
 
 impl Default for OccupancyConfig {
     fn default() -> Self {
-        OccupancyConfig { arc: ArcEnclosure::Taylor, max_dep_terms: 24, max_indep: 8, max_generators: 18 }
+        OccupancyConfig {
+            arc: ArcEnclosure::Taylor,
+            max_dep_terms: 24,
+            max_indep: 8,
+            max_generators: 18,
+        }
     }
 }
 
@@ -38,11 +43,19 @@ pub struct VolumeOccupancy {
 }
 
 /// Enclosures of every link volume for all configurations with `q_i in joints[i]`.
-pub fn forward_occupancy(model: &RobotModel, base: &Pose, joints: &[Interval], cfg: &OccupancyConfig) -> Vec<VolumeOccupancy> {
+pub fn forward_occupancy(
+    model: &RobotModel,
+    base: &Pose,
+    joints: &[Interval],
+    cfg: &OccupancyConfig,
+) -> Vec<VolumeOccupancy> {
     assert_eq!(joints.len(), model.n_joints);
     let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
     let mut out = Vec::new();
-    let base_frame = (MatPolyZonotope::constant(base.rotation), PolyZonotope3::point(base.translation));
+    let base_frame = (
+        MatPolyZonotope::constant(base.rotation),
+        PolyZonotope3::point(base.translation),
+    );
     for (li, link) in model.links.iter().enumerate() {
         let (r_parent, p_parent) = match link.parent {
             Some(p) => &frames[p],
@@ -61,14 +74,20 @@ pub fn forward_occupancy(model: &RobotModel, base: &Pose, joints: &[Interval], c
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
                 dep: Default::default(),
-                indep: (0..3).map(|k| vol.rotation.column(k) * vol.half_extents[k]).collect(),
+                indep: (0..3)
+                    .map(|k| vol.rotation.column(k) * vol.half_extents[k])
+                    .collect(),
                 rem: Vector3::zeros(),
             };
             let set = p.add(&center).add(&r.mul_pz(&gens));
             let mut z = set.to_zonotope();
             z.reduce_girard(cfg.max_generators);
             let hull = z.interval_hull();
-            out.push(VolumeOccupancy { link: li, zonotope: z, hull });
+            out.push(VolumeOccupancy {
+                link: li,
+                zonotope: z,
+                hull,
+            });
         }
         frames.push((r, p));
     }
@@ -123,7 +142,11 @@ mod tests {
             assert!((vo.zonotope.center - c).norm() < 1e-9);
             let r = vo.zonotope.radius();
             let true_r = (poses[vo.link].rotation * vol.rotation).abs() * vol.half_extents;
-            assert!((r - true_r).abs().max() < 1e-9, "{} {r} vs {true_r}", m.links[vo.link].name);
+            assert!(
+                (r - true_r).abs().max() < 1e-9,
+                "{} {r} vs {true_r}",
+                m.links[vo.link].name
+            );
         }
     }
 }

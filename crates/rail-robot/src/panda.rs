@@ -17,7 +17,9 @@ pub const PANDA_DH: [(f64, f64, f64); 8] = [
     (0.0, 0.107, 0.0),
 ];
 
-pub const Q_MIN: [f64; 7] = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973];
+pub const Q_MIN: [f64; 7] = [
+    -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
+];
 pub const Q_MAX: [f64; 7] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
 pub const QD_MAX: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
 pub const QDD_MAX: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
@@ -60,7 +62,10 @@ fn aabb_box(min: [f64; 3], max: [f64; 3]) -> LinkBox {
 /// RotZ leaves the z axis fixed, so TransZ(d) moves before it.
 fn dh_origin(a: f64, d: f64, alpha: f64) -> Pose {
     let r = rot_x(alpha);
-    Pose { rotation: r, translation: Vector3::new(a, 0.0, 0.0) + r * Vector3::new(0.0, 0.0, d) }
+    Pose {
+        rotation: r,
+        translation: Vector3::new(a, 0.0, 0.0) + r * Vector3::new(0.0, 0.0, d),
+    }
 }
 
 /// The Panda with links `link1..link7`, `link8` (flange, no volume), `hand`, `fingers`.
@@ -72,18 +77,30 @@ pub fn panda() -> RobotModel {
             name: name.to_string(),
             parent: if i == 0 { None } else { Some(i - 1) },
             origin: dh_origin(a, d, alpha),
-            joint: Joint::Revolute { axis: Vector3::z(), index: i },
+            joint: Joint::Revolute {
+                axis: Vector3::z(),
+                index: i,
+            },
             volumes: vec![aabb_box(min, max)],
         });
     }
     let (a, d, alpha) = PANDA_DH[7];
-    links.push(Link { name: "link8".into(), parent: Some(6), origin: dh_origin(a, d, alpha), joint: Joint::Fixed, volumes: vec![] });
+    links.push(Link {
+        name: "link8".into(),
+        parent: Some(6),
+        origin: dh_origin(a, d, alpha),
+        joint: Joint::Fixed,
+        volumes: vec![],
+    });
     let (c, s) = ((-FRAC_PI_4).cos(), (-FRAC_PI_4).sin());
     let hand_rot = Matrix3::new(c, -s, 0.0, s, c, 0.0, 0.0, 0.0, 1.0);
     links.push(Link {
         name: "hand".into(),
         parent: Some(7),
-        origin: Pose { rotation: hand_rot, translation: Vector3::zeros() },
+        origin: Pose {
+            rotation: hand_rot,
+            translation: Vector3::zeros(),
+        },
         joint: Joint::Fixed,
         volumes: vec![aabb_box(HAND_BOX.0, HAND_BOX.1)],
     });
@@ -98,7 +115,12 @@ pub fn panda() -> RobotModel {
         name: "panda".into(),
         links,
         n_joints: 7,
-        limits: JointLimits { q_min: Q_MIN.to_vec(), q_max: Q_MAX.to_vec(), qd_max: QD_MAX.to_vec(), qdd_max: Some(QDD_MAX.to_vec()) },
+        limits: JointLimits {
+            q_min: Q_MIN.to_vec(),
+            q_max: Q_MAX.to_vec(),
+            qd_max: QD_MAX.to_vec(),
+            qdd_max: Some(QDD_MAX.to_vec()),
+        },
     }
 }
 
@@ -124,9 +146,20 @@ mod tests {
     fn ready_pose_tcp() {
         // Franka's "ready" pose puts the TCP (0.1034 beyond the flange) at about
         // (0.307, 0, 0.487) with the gripper pointing down.
-        let q = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
+        let q = [
+            0.0,
+            -FRAC_PI_4,
+            0.0,
+            -3.0 * FRAC_PI_4,
+            0.0,
+            FRAC_PI_2,
+            FRAC_PI_4,
+        ];
         let poses = link_poses(&panda(), &Pose::identity(), &q);
         let tcp = poses[7].apply(&Vector3::new(0.0, 0.0, 0.1034));
-        assert!((tcp - Vector3::new(0.3069, 0.0, 0.4869)).norm() < 1e-3, "{tcp}");
+        assert!(
+            (tcp - Vector3::new(0.3069, 0.0, 0.4869)).norm() < 1e-3,
+            "{tcp}"
+        );
     }
 }

@@ -58,7 +58,10 @@ pub struct PlanSpec {
 
 fn finite<const N: usize>(v: &[f64; N], field: &str) -> Result<(), RobotError> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(RobotError::invalid(format!("{field}[{i}]"), "must be a finite number")),
+        Some(i) => Err(RobotError::invalid(
+            format!("{field}[{i}]"),
+            "must be a finite number",
+        )),
         None => Ok(()),
     }
 }
@@ -68,9 +71,14 @@ pub fn quaternion(q: &[f64; 4], field: &str) -> Result<UnitQuaternion<f64>, Robo
     finite(q, field)?;
     let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
     if n < 1e-9 {
-        return Err(RobotError::invalid(field, "quaternion [w, x, y, z] must be non-zero"));
+        return Err(RobotError::invalid(
+            field,
+            "quaternion [w, x, y, z] must be non-zero",
+        ));
     }
-    Ok(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3])))
+    Ok(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
+        q[0], q[1], q[2], q[3],
+    )))
 }
 
 impl SceneSpec {
@@ -79,18 +87,32 @@ impl SceneSpec {
     pub fn build(&self, dir: &Path) -> Result<Scene, RobotError> {
         let robot: RobotModel = match &self.robot {
             RobotSpec::Builtin(name) if name == "panda" => panda(),
-            RobotSpec::Builtin(name) => return Err(RobotError::invalid("robot", format!("unknown robot \"{name}\" (built in: \"panda\"; or give {{\"urdf\": PATH}})"))),
-            RobotSpec::Urdf { urdf } => load_urdf(&if urdf.is_absolute() { urdf.clone() } else { dir.join(urdf) })?,
+            RobotSpec::Builtin(name) => return Err(RobotError::invalid(
+                "robot",
+                format!(
+                    "unknown robot \"{name}\" (built in: \"panda\"; or give {{\"urdf\": PATH}})"
+                ),
+            )),
+            RobotSpec::Urdf { urdf } => load_urdf(&if urdf.is_absolute() {
+                urdf.clone()
+            } else {
+                dir.join(urdf)
+            })?,
         };
         let base = match &self.base {
             None => Pose::identity(),
             Some(b) => {
                 finite(&b.position, "base.position")?;
                 let rot = match &b.rotation {
-                    Some(q) => *quaternion(q, "base.rotation")?.to_rotation_matrix().matrix(),
+                    Some(q) => *quaternion(q, "base.rotation")?
+                        .to_rotation_matrix()
+                        .matrix(),
                     None => nalgebra::Matrix3::identity(),
                 };
-                Pose { rotation: rot, translation: Vector3::from(b.position) }
+                Pose {
+                    rotation: rot,
+                    translation: Vector3::from(b.position),
+                }
             }
         };
         let mut obstacles = Vec::with_capacity(self.obstacles.len());
@@ -98,15 +120,28 @@ impl SceneSpec {
             finite(&o.center, &format!("obstacles[{i}].center"))?;
             finite(&o.half_extents, &format!("obstacles[{i}].half_extents"))?;
             if let Some(k) = o.half_extents.iter().position(|h| *h < 0.0) {
-                return Err(RobotError::invalid(format!("obstacles[{i}].half_extents[{k}]"), "must be >= 0"));
+                return Err(RobotError::invalid(
+                    format!("obstacles[{i}].half_extents[{k}]"),
+                    "must be >= 0",
+                ));
             }
             let rotation = match &o.rotation {
-                Some(q) => *quaternion(q, &format!("obstacles[{i}].rotation"))?.to_rotation_matrix().matrix(),
+                Some(q) => *quaternion(q, &format!("obstacles[{i}].rotation"))?
+                    .to_rotation_matrix()
+                    .matrix(),
                 None => nalgebra::Matrix3::identity(),
             };
-            obstacles.push(OrientedBox { center: Vector3::from(o.center), rotation, half_extents: Vector3::from(o.half_extents) });
+            obstacles.push(OrientedBox {
+                center: Vector3::from(o.center),
+                rotation,
+                half_extents: Vector3::from(o.half_extents),
+            });
         }
-        Ok(Scene { robot, base, obstacles })
+        Ok(Scene {
+            robot,
+            base,
+            obstacles,
+        })
     }
 }
 
@@ -116,9 +151,22 @@ impl PlanSpec {
         let accel_bound = match (&self.accel_bound, &robot.limits.qdd_max) {
             (Some(a), _) => a.clone(),
             (None, Some(a)) => a.clone(),
-            (None, None) => return Err(RobotError::invalid("accel_bound", format!("required: robot \"{}\" has no acceleration limits", robot.name))),
+            (None, None) => {
+                return Err(RobotError::invalid(
+                    "accel_bound",
+                    format!(
+                        "required: robot \"{}\" has no acceleration limits",
+                        robot.name
+                    ),
+                ))
+            }
         };
-        let plan = HeadPlan { dt: self.dt, q: self.q.clone(), qd: self.qd.clone(), accel_bound };
+        let plan = HeadPlan {
+            dt: self.dt,
+            q: self.q.clone(),
+            qd: self.qd.clone(),
+            accel_bound,
+        };
         plan.validate(robot.n_joints)?;
         Ok(plan)
     }

@@ -9,8 +9,14 @@ use std::collections::HashMap;
 use std::path::Path;
 
 fn parse_vec(s: Option<&str>, default: [f64; 3], what: &str) -> Result<Vector3<f64>, String> {
-    let Some(s) = s else { return Ok(Vector3::from(default)) };
-    let v: Vec<f64> = s.split_whitespace().map(|x| x.parse::<f64>()).collect::<Result<_, _>>().map_err(|_| format!("{what}: \"{s}\" is not three numbers"))?;
+    let Some(s) = s else {
+        return Ok(Vector3::from(default));
+    };
+    let v: Vec<f64> = s
+        .split_whitespace()
+        .map(|x| x.parse::<f64>())
+        .collect::<Result<_, _>>()
+        .map_err(|_| format!("{what}: \"{s}\" is not three numbers"))?;
     if v.len() != 3 || v.iter().any(|x| !x.is_finite()) {
         return Err(format!("{what}: \"{s}\" is not three finite numbers"));
     }
@@ -36,15 +42,25 @@ pub fn rpy_matrix(rpy: &Vector3<f64>) -> Matrix3<f64> {
 }
 
 fn origin_of(node: Option<roxmltree::Node>, what: &str) -> Result<Pose, String> {
-    let Some(o) = node else { return Ok(Pose::identity()) };
+    let Some(o) = node else {
+        return Ok(Pose::identity());
+    };
     let xyz = parse_vec(o.attribute("xyz"), [0.0; 3], &format!("{what} origin xyz"))?;
     let rpy = parse_vec(o.attribute("rpy"), [0.0; 3], &format!("{what} origin rpy"))?;
-    Ok(Pose { rotation: rpy_matrix(&rpy), translation: xyz })
+    Ok(Pose {
+        rotation: rpy_matrix(&rpy),
+        translation: xyz,
+    })
 }
 
 fn num(n: roxmltree::Node, attr: &str, what: &str) -> Result<f64, String> {
-    let s = n.attribute(attr).ok_or_else(|| format!("{what}: missing attribute {attr}"))?;
-    let v: f64 = s.trim().parse().map_err(|_| format!("{what}: {attr}=\"{s}\" is not a number"))?;
+    let s = n
+        .attribute(attr)
+        .ok_or_else(|| format!("{what}: missing attribute {attr}"))?;
+    let v: f64 = s
+        .trim()
+        .parse()
+        .map_err(|_| format!("{what}: {attr}=\"{s}\" is not a number"))?;
     if !v.is_finite() {
         return Err(format!("{what}: {attr} must be finite"));
     }
@@ -60,26 +76,46 @@ fn collision_box(c: roxmltree::Node, link: &str) -> Result<LinkBox, String> {
     let what = format!("link {link} collision");
     let pose = origin_of(child(c, "origin"), &what)?;
     let geom = child(c, "geometry").ok_or_else(|| format!("{what}: missing <geometry>"))?;
-    let shape = geom.children().find(|n| n.is_element()).ok_or_else(|| format!("{what}: empty <geometry>"))?;
+    let shape = geom
+        .children()
+        .find(|n| n.is_element())
+        .ok_or_else(|| format!("{what}: empty <geometry>"))?;
     let half = match shape.tag_name().name() {
-        "box" => parse_vec(shape.attribute("size"), [f64::NAN; 3], &format!("{what} box size"))? * 0.5,
+        "box" => {
+            parse_vec(
+                shape.attribute("size"),
+                [f64::NAN; 3],
+                &format!("{what} box size"),
+            )? * 0.5
+        }
         "cylinder" => {
             let r = num(shape, "radius", &what)?;
             let l = num(shape, "length", &what)?;
             Vector3::new(r, r, 0.5 * l)
         }
         "sphere" => Vector3::repeat(num(shape, "radius", &what)?),
-        other => return Err(format!("{what}: geometry <{other}> is not supported (use box, cylinder or sphere)")),
+        other => {
+            return Err(format!(
+                "{what}: geometry <{other}> is not supported (use box, cylinder or sphere)"
+            ))
+        }
     };
     if half.iter().any(|h| !h.is_finite() || *h < 0.0) {
         return Err(format!("{what}: sizes must be finite and >= 0"));
     }
-    Ok(LinkBox { center: pose.translation, rotation: pose.rotation, half_extents: half })
+    Ok(LinkBox {
+        center: pose.translation,
+        rotation: pose.rotation,
+        half_extents: half,
+    })
 }
 
 /// Parse URDF text; `path` only labels errors.
 pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
-    let err = |msg: String| RobotError::Urdf { path: path.to_path_buf(), msg };
+    let err = |msg: String| RobotError::Urdf {
+        path: path.to_path_buf(),
+        msg,
+    };
     let doc = roxmltree::Document::parse(text).map_err(|e| err(format!("not valid XML: {e}")))?;
     let robot = doc.root_element();
     if !robot.has_tag_name("robot") {
@@ -88,8 +124,16 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
     let mut volumes: HashMap<String, Vec<LinkBox>> = HashMap::new();
     let mut link_order = Vec::new();
     for l in robot.children().filter(|n| n.has_tag_name("link")) {
-        let name = l.attribute("name").ok_or_else(|| err("a <link> has no name".into()))?.to_string();
-        let boxes = l.children().filter(|n| n.has_tag_name("collision")).map(|c| collision_box(c, &name)).collect::<Result<Vec<_>, _>>().map_err(err)?;
+        let name = l
+            .attribute("name")
+            .ok_or_else(|| err("a <link> has no name".into()))?
+            .to_string();
+        let boxes = l
+            .children()
+            .filter(|n| n.has_tag_name("collision"))
+            .map(|c| collision_box(c, &name))
+            .collect::<Result<Vec<_>, _>>()
+            .map_err(err)?;
         if volumes.insert(name.clone(), boxes).is_some() {
             return Err(err(format!("link {name} defined twice")));
         }
@@ -106,9 +150,15 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
     for j in robot.children().filter(|n| n.has_tag_name("joint")) {
         let name = j.attribute("name").unwrap_or("?");
         let what = format!("joint {name}");
-        let ty = j.attribute("type").ok_or_else(|| err(format!("{what}: missing type")))?;
-        let parent = child(j, "parent").and_then(|p| p.attribute("link")).ok_or_else(|| err(format!("{what}: missing <parent link>")))?;
-        let childl = child(j, "child").and_then(|p| p.attribute("link")).ok_or_else(|| err(format!("{what}: missing <child link>")))?;
+        let ty = j
+            .attribute("type")
+            .ok_or_else(|| err(format!("{what}: missing type")))?;
+        let parent = child(j, "parent")
+            .and_then(|p| p.attribute("link"))
+            .ok_or_else(|| err(format!("{what}: missing <parent link>")))?;
+        let childl = child(j, "child")
+            .and_then(|p| p.attribute("link"))
+            .ok_or_else(|| err(format!("{what}: missing <child link>")))?;
         for l in [parent, childl] {
             if !volumes.contains_key(l) {
                 return Err(err(format!("{what}: unknown link {l}")));
@@ -118,7 +168,12 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
         let (joint, lim) = match ty {
             "fixed" => (Joint::Fixed, None),
             "revolute" | "continuous" => {
-                let axis = parse_vec(child(j, "axis").and_then(|a| a.attribute("xyz")), [1.0, 0.0, 0.0], &format!("{what} axis")).map_err(err)?;
+                let axis = parse_vec(
+                    child(j, "axis").and_then(|a| a.attribute("xyz")),
+                    [1.0, 0.0, 0.0],
+                    &format!("{what} axis"),
+                )
+                .map_err(err)?;
                 if axis.norm() < 1e-9 {
                     return Err(err(format!("{what}: axis must be non-zero")));
                 }
@@ -129,7 +184,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
                 };
                 let (lo, hi) = if ty == "revolute" {
                     let l = l.unwrap();
-                    (num(l, "lower", &what).map_err(err)?, num(l, "upper", &what).map_err(err)?)
+                    (
+                        num(l, "lower", &what).map_err(err)?,
+                        num(l, "upper", &what).map_err(err)?,
+                    )
                 } else {
                     (f64::NEG_INFINITY, f64::INFINITY)
                 };
@@ -138,20 +196,46 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
                 }
                 let index = n_joints;
                 n_joints += 1;
-                (Joint::Revolute { axis: axis.normalize(), index }, Some((lo, hi, vel)))
+                (
+                    Joint::Revolute {
+                        axis: axis.normalize(),
+                        index,
+                    },
+                    Some((lo, hi, vel)),
+                )
             }
-            other => return Err(err(format!("{what}: joint type {other} is not supported (revolute, continuous, fixed)"))),
+            other => {
+                return Err(err(format!(
+                    "{what}: joint type {other} is not supported (revolute, continuous, fixed)"
+                )))
+            }
         };
         if let Some(l) = lim {
             limits.push(l);
         }
-        if by_child.insert(childl.to_string(), J { parent: parent.to_string(), origin, joint }).is_some() {
+        if by_child
+            .insert(
+                childl.to_string(),
+                J {
+                    parent: parent.to_string(),
+                    origin,
+                    joint,
+                },
+            )
+            .is_some()
+        {
             return Err(err(format!("link {childl} has two parent joints")));
         }
     }
-    let roots: Vec<&String> = link_order.iter().filter(|l| !by_child.contains_key(*l)).collect();
+    let roots: Vec<&String> = link_order
+        .iter()
+        .filter(|l| !by_child.contains_key(*l))
+        .collect();
     if roots.len() != 1 {
-        return Err(err(format!("expected exactly one root link, found {}", roots.len())));
+        return Err(err(format!(
+            "expected exactly one root link, found {}",
+            roots.len()
+        )));
     }
     // Topological order: breadth first from the root.
     let mut links: Vec<Link> = Vec::new();
@@ -163,7 +247,13 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
             None => (None, Pose::identity(), Joint::Fixed),
         };
         index.insert(name.clone(), links.len());
-        links.push(Link { name: name.clone(), parent, origin, joint, volumes: volumes[&name].clone() });
+        links.push(Link {
+            name: name.clone(),
+            parent,
+            origin,
+            joint,
+            volumes: volumes[&name].clone(),
+        });
         for l in &link_order {
             if by_child.get(l).is_some_and(|j| j.parent == name) {
                 queue.push_back(l.clone());
@@ -171,7 +261,9 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
         }
     }
     if links.len() != link_order.len() {
-        return Err(err("the links do not form one tree (a cycle or a detached link)".into()));
+        return Err(err(
+            "the links do not form one tree (a cycle or a detached link)".into(),
+        ));
     }
     let model = RobotModel {
         name: robot.attribute("name").unwrap_or("urdf").to_string(),
@@ -190,7 +282,10 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
 
 /// Read and parse a URDF file.
 pub fn load_urdf(path: &Path) -> Result<RobotModel, RobotError> {
-    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io { path: path.to_path_buf(), source })?;
+    let text = std::fs::read_to_string(path).map_err(|source| RobotError::Io {
+        path: path.to_path_buf(),
+        source,
+    })?;
     parse_urdf(&text, path)
 }
 
@@ -212,10 +307,17 @@ mod tests {
         let m = parse_urdf(TWO_LINK, Path::new("two.urdf")).unwrap();
         assert_eq!(m.n_joints, 1);
         assert_eq!(m.links.len(), 3);
-        assert_eq!(m.links[1].volumes[0].half_extents, Vector3::new(0.05, 0.05, 0.25));
+        assert_eq!(
+            m.links[1].volumes[0].half_extents,
+            Vector3::new(0.05, 0.05, 0.25)
+        );
         // Rotating j1 by pi/2 about y sends the tool from z = 0.6 to x = 0.5.
         let p = link_poses(&m, &Pose::identity(), &[std::f64::consts::FRAC_PI_2]);
-        assert!((p[2].translation - Vector3::new(0.5, 0.0, 0.1)).norm() < 1e-12, "{}", p[2].translation);
+        assert!(
+            (p[2].translation - Vector3::new(0.5, 0.0, 0.1)).norm() < 1e-12,
+            "{}",
+            p[2].translation
+        );
         assert_eq!(m.limits.qd_max, vec![2.0]);
         assert!(m.limits.qdd_max.is_none());
     }
@@ -224,14 +326,28 @@ mod tests {
     fn rejects_bad_urdf_with_a_reason() {
         let cases = [
             ("<robot><link name='a'/>", "not valid XML"),
-            (r#"<robot><link name="a"/><link name="b"/><joint name="j" type="prismatic"><parent link="a"/><child link="b"/></joint></robot>"#, "prismatic"),
-            (r#"<robot><link name="a"><collision><geometry><mesh filename="x.stl"/></geometry></collision></link></robot>"#, "mesh"),
+            (
+                r#"<robot><link name="a"/><link name="b"/><joint name="j" type="prismatic"><parent link="a"/><child link="b"/></joint></robot>"#,
+                "prismatic",
+            ),
+            (
+                r#"<robot><link name="a"><collision><geometry><mesh filename="x.stl"/></geometry></collision></link></robot>"#,
+                "mesh",
+            ),
             (r#"<robot><link name="a"/><link name="b"/></robot>"#, "root"),
-            (r#"<robot><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="0" upper="1"/></joint></robot>"#, "velocity"),
-            (r#"<robot><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="zz"/></joint></robot>"#, "unknown link zz"),
+            (
+                r#"<robot><link name="a"/><link name="b"/><joint name="j" type="revolute"><parent link="a"/><child link="b"/><limit lower="0" upper="1"/></joint></robot>"#,
+                "velocity",
+            ),
+            (
+                r#"<robot><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="zz"/></joint></robot>"#,
+                "unknown link zz",
+            ),
         ];
         for (text, needle) in cases {
-            let e = parse_urdf(text, Path::new("bad.urdf")).unwrap_err().to_string();
+            let e = parse_urdf(text, Path::new("bad.urdf"))
+                .unwrap_err()
+                .to_string();
             assert!(e.contains(needle), "{e}");
         }
     }

@@ -38,29 +38,54 @@ impl HeadPlan {
     /// Check shapes and values against a robot with `n` joints.
     pub fn validate(&self, n: usize) -> Result<(), RobotError> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
-            return Err(RobotError::invalid("dt", format!("must be a finite number > 0, got {}", self.dt)));
+            return Err(RobotError::invalid(
+                "dt",
+                format!("must be a finite number > 0, got {}", self.dt),
+            ));
         }
         if self.q.len() < 2 {
-            return Err(RobotError::invalid("q", format!("a plan needs at least 2 knots, got {}", self.q.len())));
+            return Err(RobotError::invalid(
+                "q",
+                format!("a plan needs at least 2 knots, got {}", self.q.len()),
+            ));
         }
         if self.qd.len() != self.q.len() {
-            return Err(RobotError::invalid("qd", format!("{} knots, but q has {}", self.qd.len(), self.q.len())));
+            return Err(RobotError::invalid(
+                "qd",
+                format!("{} knots, but q has {}", self.qd.len(), self.q.len()),
+            ));
         }
         for (name, rows) in [("q", &self.q), ("qd", &self.qd)] {
             for (i, row) in rows.iter().enumerate() {
                 if row.len() != n {
-                    return Err(RobotError::invalid(format!("{name}[{i}]"), format!("expected {n} joint values, got {}", row.len())));
+                    return Err(RobotError::invalid(
+                        format!("{name}[{i}]"),
+                        format!("expected {n} joint values, got {}", row.len()),
+                    ));
                 }
                 if let Some(j) = row.iter().position(|x| !x.is_finite()) {
-                    return Err(RobotError::invalid(format!("{name}[{i}][{j}]"), "must be a finite number"));
+                    return Err(RobotError::invalid(
+                        format!("{name}[{i}][{j}]"),
+                        "must be a finite number",
+                    ));
                 }
             }
         }
         if self.accel_bound.len() != n {
-            return Err(RobotError::invalid("accel_bound", format!("expected {n} values, got {}", self.accel_bound.len())));
+            return Err(RobotError::invalid(
+                "accel_bound",
+                format!("expected {n} values, got {}", self.accel_bound.len()),
+            ));
         }
-        if let Some(j) = self.accel_bound.iter().position(|a| !(a.is_finite() && *a > 0.0)) {
-            return Err(RobotError::invalid(format!("accel_bound[{j}]"), "must be a finite number > 0"));
+        if let Some(j) = self
+            .accel_bound
+            .iter()
+            .position(|a| !(a.is_finite() && *a > 0.0))
+        {
+            return Err(RobotError::invalid(
+                format!("accel_bound[{j}]"),
+                "must be a finite number > 0",
+            ));
         }
         Ok(())
     }
@@ -77,7 +102,11 @@ pub struct VerifierConfig {
 
 impl Default for VerifierConfig {
     fn default() -> Self {
-        VerifierConfig { partitions: 2, occupancy: OccupancyConfig::default(), stop_at_first: false }
+        VerifierConfig {
+            partitions: 2,
+            occupancy: OccupancyConfig::default(),
+            stop_at_first: false,
+        }
     }
 }
 
@@ -137,7 +166,11 @@ impl<'a> HeadPlanVerifier<'a> {
     pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Self {
         assert!(cfg.partitions >= 1, "partitions must be >= 1");
         let obstacle_hulls = scene.obstacles.iter().map(|o| o.aabb()).collect();
-        HeadPlanVerifier { scene, cfg, obstacle_hulls }
+        HeadPlanVerifier {
+            scene,
+            cfg,
+            obstacle_hulls,
+        }
     }
 
     pub fn config(&self) -> &VerifierConfig {
@@ -145,7 +178,14 @@ impl<'a> HeadPlanVerifier<'a> {
     }
 
     /// Joint bounds for sub-interval `part` of step `step`, and the limit violations there.
-    fn joint_bounds(&self, plan: &HeadPlan, step: usize, part: usize, out: &mut Vec<Interval>, viol: &mut Vec<LimitViolation>) {
+    fn joint_bounds(
+        &self,
+        plan: &HeadPlan,
+        step: usize,
+        part: usize,
+        out: &mut Vec<Interval>,
+        viol: &mut Vec<LimitViolation>,
+    ) {
         let lim = &self.scene.robot.limits;
         let m = self.cfg.partitions as f64;
         out.clear();
@@ -160,13 +200,24 @@ impl<'a> HeadPlanVerifier<'a> {
             };
             let (ta, tb) = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
             if part == 0 && !k.feasible() {
-                viol.push(LimitViolation { step, joint: j, kind: ViolationKind::InfeasibleKnots });
+                viol.push(LimitViolation {
+                    step,
+                    joint: j,
+                    kind: ViolationKind::InfeasibleKnots,
+                });
             }
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
             let mut push = |kind| {
-                if !viol.iter().any(|v| v.step == step && v.joint == j && v.kind == kind) {
-                    viol.push(LimitViolation { step, joint: j, kind });
+                if !viol
+                    .iter()
+                    .any(|v| v.step == step && v.joint == j && v.kind == kind)
+                {
+                    viol.push(LimitViolation {
+                        step,
+                        joint: j,
+                        kind,
+                    });
                 }
             };
             if qb.lo < lim.q_min[j] || qb.hi > lim.q_max[j] {
@@ -194,16 +245,29 @@ impl<'a> HeadPlanVerifier<'a> {
                     continue;
                 }
                 for vo in forward_occupancy(robot, &self.scene.base, &joints, &self.cfg.occupancy) {
-                    for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
+                    for (oi, (obs, oh)) in self
+                        .scene
+                        .obstacles
+                        .iter()
+                        .zip(&self.obstacle_hulls)
+                        .enumerate()
+                    {
                         if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) {
                             continue;
                         }
                         let name = &robot.links[vo.link].name;
-                        if v.conflicts.iter().any(|c| c.step == step && c.obstacle == oi && &c.link == name) {
+                        if v.conflicts
+                            .iter()
+                            .any(|c| c.step == step && c.obstacle == oi && &c.link == name)
+                        {
                             continue;
                         }
                         if zonotope_box_may_intersect(&vo.zonotope, obs) {
-                            v.conflicts.push(Conflict { step, link: name.clone(), obstacle: oi });
+                            v.conflicts.push(Conflict {
+                                step,
+                                link: name.clone(),
+                                obstacle: oi,
+                            });
                             if self.cfg.stop_at_first {
                                 break 'steps;
                             }

@@ -1,0 +1,6 @@
+//! The library behind the `rail` binary: command implementations that tests can call.
+
+pub mod audit_run;
+pub mod bench;
+pub mod input;
+pub mod verify_cmd;
