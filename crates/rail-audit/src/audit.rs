@@ -148,12 +148,10 @@ pub fn audit(
             let t = s.t + tau;
             let (q, qd) = advance(&s.q, &s.qd, acc, tau);
             if verdict.limit_violation.is_none() {
-                verdict.limit_violation =
-                    limit_violation(&q, &qd, limits).map(|(j, kind)| (t, j, kind));
+                verdict.limit_violation = limit_violation(&q, &qd, limits).map(|(j, kind)| (t, j, kind));
             }
             if verdict.collision.is_none() {
-                verdict.collision =
-                    first_contact(&q, obstacles, base_pos, base_wxyz).map(|(l, o)| (t, l, o));
+                verdict.collision = first_contact(&q, obstacles, base_pos, base_wxyz).map(|(l, o)| (t, l, o));
             }
             if verdict.collision.is_some() && verdict.limit_violation.is_some() {
                 return verdict;
@@ -181,12 +179,7 @@ fn limit_violation(q: &Q, qd: &Q, limits: &Limits) -> Option<(usize, &'static st
 /// A bounding-sphere rejection (with a little slack so rounding never rejects
 /// a touching pair) skips most exact tests; it cannot hide a contact because
 /// each box lies inside its circumscribed sphere.
-fn first_contact(
-    q: &Q,
-    obstacles: &[Obb],
-    base_pos: [f64; 3],
-    base_wxyz: [f64; 4],
-) -> Option<(usize, usize)> {
+fn first_contact(q: &Q, obstacles: &[Obb], base_pos: [f64; 3], base_wxyz: [f64; 4]) -> Option<(usize, usize)> {
     if obstacles.is_empty() {
         return None;
     }
@@ -196,8 +189,7 @@ fn first_contact(
             .iter()
             .position(|obs| {
                 let reach = norm(link.half) + norm(obs.half);
-                norm(sub(link.center, obs.center)) <= reach * (1.0 + 1e-9) + 1e-12
-                    && obb_overlap(link, obs)
+                norm(sub(link.center, obs.center)) <= reach * (1.0 + 1e-9) + 1e-12 && obb_overlap(link, obs)
             })
             .map(|o| (l, o))
     })
@@ -238,15 +230,7 @@ mod tests {
             100.0,
         );
         assert!(v.safe(), "{v:?}");
-        assert!(audit(
-            &still(HOME, 1.0),
-            &[],
-            BASE.0,
-            BASE.1,
-            &panda_limits(),
-            10.0
-        )
-        .safe());
+        assert!(audit(&still(HOME, 1.0), &[], BASE.0, BASE.1, &panda_limits(), 10.0).safe());
     }
 
     #[test]
@@ -255,25 +239,12 @@ mod tests {
         let links = panda_link_obbs(&HOME, pos, wxyz);
         for (l, link) in links.iter().enumerate() {
             let obstacles = [cube([5.0, 5.0, 5.0], 0.1), cube(link.center, 0.005)];
-            let v = audit(
-                &still(HOME, 1.0),
-                &obstacles,
-                pos,
-                wxyz,
-                &panda_limits(),
-                50.0,
-            );
+            let v = audit(&still(HOME, 1.0), &obstacles, pos, wxyz, &panda_limits(), 50.0);
             let (t, hit, o) = v.collision.expect("collision expected");
             assert_eq!((t, o), (0.0, 1));
             // Neighbouring boxes overlap at the joints; the first overlapping link is reported.
-            let first = links
-                .iter()
-                .position(|b| obb_overlap(b, &obstacles[1]))
-                .unwrap();
-            assert!(
-                hit == first && hit <= l,
-                "link {l}: reported {hit}, first {first}"
-            );
+            let first = links.iter().position(|b| obb_overlap(b, &obstacles[1])).unwrap();
+            assert!(hit == first && hit <= l, "link {l}: reported {hit}, first {first}");
             assert!(v.limit_violation.is_none());
         }
     }
@@ -287,14 +258,7 @@ mod tests {
         };
         let (q, _) = tr.state_at(0.8);
         let target = panda_link_obbs(&q, BASE.0, BASE.1)[6].center;
-        let v = audit(
-            &tr,
-            &[cube(target, 0.01)],
-            BASE.0,
-            BASE.1,
-            &panda_limits(),
-            200.0,
-        );
+        let v = audit(&tr, &[cube(target, 0.01)], BASE.0, BASE.1, &panda_limits(), 200.0);
         // Another link may sweep through the box first; the report must be a real contact.
         let (t, link, _) = v.collision.expect("collision expected");
         assert!(t > 0.0 && t <= 0.8, "t = {t}");
@@ -349,9 +313,7 @@ mod tests {
             qd0: [0.0; 7],
             segments: vec![(acc, 1.0), ([0.0; 7], 0.2)],
         };
-        assert!(audit(&tr, &[], BASE.0, BASE.1, &l, 1000.0)
-            .limit_violation
-            .is_none());
+        assert!(audit(&tr, &[], BASE.0, BASE.1, &l, 1000.0).limit_violation.is_none());
     }
 
     #[test]
@@ -371,15 +333,12 @@ mod tests {
         for _ in 0..n {
             let tr = random_trajectory(&mut rng, &cfg, &limits);
             let obs = random_obstacles_near(&mut rng, &tr, 1, pos, wxyz);
-            hits += audit(&tr, &obs, pos, wxyz, &limits, 200.0)
-                .collision
-                .is_some() as usize;
+            hits += audit(&tr, &obs, pos, wxyz, &limits, 200.0).collision.is_some() as usize;
         }
         assert!(hits > n / 5 && n - hits > n / 10, "{hits}/{n} collide");
         // Determinism: the same seed gives the same boxes.
         let tr = still(HOME, 1.0);
-        let draw =
-            |seed| random_obstacles_near(&mut ChaCha8Rng::seed_from_u64(seed), &tr, 5, pos, wxyz);
+        let draw = |seed| random_obstacles_near(&mut ChaCha8Rng::seed_from_u64(seed), &tr, 5, pos, wxyz);
         assert_eq!(draw(9), draw(9));
     }
 }

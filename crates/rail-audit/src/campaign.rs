@@ -83,13 +83,7 @@ pub fn make_case(seed: u64, index: u64, cfg: &CampaignConfig) -> Case {
     };
     let trajectory = random_trajectory(&mut rng, &tcfg, &limits);
     let (q, qd) = trajectory.knots(cfg.dt, cfg.n_steps);
-    let obstacles = random_obstacles_near(
-        &mut rng,
-        &trajectory,
-        cfg.n_obstacles,
-        cfg.base_pos,
-        cfg.base_wxyz,
-    );
+    let obstacles = random_obstacles_near(&mut rng, &trajectory, cfg.n_obstacles, cfg.base_pos, cfg.base_wxyz);
     let truth = audit(
         &trajectory,
         &obstacles,
@@ -119,9 +113,7 @@ mod tests {
         let b = make_case(7, 3, &cfg);
         assert_eq!(a.q, b.q);
         assert_eq!(a.obstacles, b.obstacles);
-        let safe = (0..40)
-            .filter(|&i| make_case(7, i, &cfg).truth.safe())
-            .count();
+        let safe = (0..40).filter(|&i| make_case(7, i, &cfg).truth.safe()).count();
         assert!(safe > 2 && safe < 38, "{safe} of 40 safe");
     }
 }

@@ -67,10 +67,7 @@ pub(crate) fn rot_z(angle: f64) -> M3 {
 /// If the quaternion is zero or not finite, since no rotation is meant then.
 pub(crate) fn quat_to_mat(wxyz: [f64; 4]) -> M3 {
     let n = wxyz.iter().map(|c| c * c).sum::<f64>().sqrt();
-    assert!(
-        n > 0.0 && n.is_finite(),
-        "quaternion {wxyz:?} cannot be normalised"
-    );
+    assert!(n > 0.0 && n.is_finite(), "quaternion {wxyz:?} cannot be normalised");
     let [w, x, y, z] = wxyz.map(|c| c / n);
     [
         [
@@ -180,11 +177,7 @@ const PARALLEL_EPS: f64 = 1e-12;
 /// Cross axes are not normalised since the test is scale invariant.
 pub fn obb_overlap(a: &Obb, b: &Obb) -> bool {
     let t = sub(b.center, a.center);
-    let radius = |o: &Obb, l: V3| {
-        (0..3)
-            .map(|k| o.half[k] * dot(o.axes[k], l).abs())
-            .sum::<f64>()
-    };
+    let radius = |o: &Obb, l: V3| (0..3).map(|k| o.half[k] * dot(o.axes[k], l).abs()).sum::<f64>();
     let separates = |l: V3| dot(t, l).abs() > radius(a, l) + radius(b, l);
     if a.axes.iter().chain(&b.axes).any(|&l| separates(l)) {
         return false;
@@ -224,38 +217,22 @@ mod tests {
             }
         }
         assert!((dot(cross(o.axes[0], o.axes[1]), o.axes[2]) - 1.0).abs() < 1e-14);
-        let r = obb_from_quaternion(
-            [0.0; 3],
-            [1.0; 3],
-            axis_angle([0.0, 0.0, 1.0], FRAC_PI_4 * 2.0),
-        );
+        let r = obb_from_quaternion([0.0; 3], [1.0; 3], axis_angle([0.0, 0.0, 1.0], FRAC_PI_4 * 2.0));
         assert!(norm(sub(r.axes[0], [0.0, 1.0, 0.0])) < 1e-15);
     }
 
     #[test]
     fn touching_counts_and_gaps_separate() {
         let a = axis_aligned([0.0; 3], [1.0, 1.0, 1.0]);
-        assert!(obb_overlap(
-            &a,
-            &axis_aligned([2.0, 0.0, 0.0], [1.0, 1.0, 1.0])
-        ));
+        assert!(obb_overlap(&a, &axis_aligned([2.0, 0.0, 0.0], [1.0, 1.0, 1.0])));
         assert!(
             obb_overlap(&a, &axis_aligned([2.0, 2.0, 2.0], [1.0, 1.0, 1.0])),
             "corner contact"
         );
-        assert!(!obb_overlap(
-            &a,
-            &axis_aligned([2.0 + 1e-9, 0.0, 0.0], [1.0, 1.0, 1.0])
-        ));
-        assert!(!obb_overlap(
-            &a,
-            &axis_aligned([0.0, -2.5, 0.0], [1.0, 1.0, 1.0])
-        ));
+        assert!(!obb_overlap(&a, &axis_aligned([2.0 + 1e-9, 0.0, 0.0], [1.0, 1.0, 1.0])));
+        assert!(!obb_overlap(&a, &axis_aligned([0.0, -2.5, 0.0], [1.0, 1.0, 1.0])));
         // Containment, and parallel edges (all cross axes degenerate).
-        assert!(obb_overlap(
-            &a,
-            &axis_aligned([0.2, 0.1, 0.0], [0.1, 0.1, 0.1])
-        ));
+        assert!(obb_overlap(&a, &axis_aligned([0.2, 0.1, 0.0], [0.1, 0.1, 0.1])));
         let spun = obb_from_quaternion([0.0, 0.0, 2.0], [1.0; 3], axis_angle([0.0, 0.0, 1.0], 0.3));
         assert!(obb_overlap(&a, &spun));
         let lifted = Obb {
@@ -268,11 +245,7 @@ mod tests {
     /// Only the face axes of the SAT, to show a case needs the edge axes.
     fn face_axes_overlap(a: &Obb, b: &Obb) -> bool {
         let t = sub(b.center, a.center);
-        let radius = |o: &Obb, l: V3| {
-            (0..3)
-                .map(|k| o.half[k] * dot(o.axes[k], l).abs())
-                .sum::<f64>()
-        };
+        let radius = |o: &Obb, l: V3| (0..3).map(|k| o.half[k] * dot(o.axes[k], l).abs()).sum::<f64>();
         a.axes
             .iter()
             .chain(&b.axes)
@@ -284,13 +257,7 @@ mod tests {
         // Unit cubes turned 45 degrees about z and about y present a vertical
         // and a horizontal edge to each other; they meet at x = 2*sqrt(2).
         let a = obb_from_quaternion([0.0; 3], [1.0; 3], axis_angle([0.0, 0.0, 1.0], FRAC_PI_4));
-        let b_at = |x: f64| {
-            obb_from_quaternion(
-                [x, 0.0, 0.0],
-                [1.0; 3],
-                axis_angle([0.0, 1.0, 0.0], FRAC_PI_4),
-            )
-        };
+        let b_at = |x: f64| obb_from_quaternion([x, 0.0, 0.0], [1.0; 3], axis_angle([0.0, 1.0, 0.0], FRAC_PI_4));
         let contact = 2.0 * SQRT_2;
         let apart = b_at(contact + 0.01);
         assert!(
@@ -354,9 +321,10 @@ mod tests {
             let sampled = grid.iter().any(|&u| {
                 grid.iter().any(|&v| {
                     grid.iter().any(|&w| {
-                        let p = [u, v, w].iter().enumerate().fold(a.center, |p, (k, s)| {
-                            add(p, scale(a.axes[k], s * a.half[k]))
-                        });
+                        let p = [u, v, w]
+                            .iter()
+                            .enumerate()
+                            .fold(a.center, |p, (k, s)| add(p, scale(a.axes[k], s * a.half[k])));
                         b.contains(p)
                     })
                 })
@@ -367,9 +335,6 @@ mod tests {
             );
             hits += sat as usize;
         }
-        assert!(
-            hits > n / 10 && hits < n * 9 / 10,
-            "poorly balanced sample: {hits}/{n}"
-        );
+        assert!(hits > n / 10 && hits < n * 9 / 10, "poorly balanced sample: {hits}/{n}");
     }
 }

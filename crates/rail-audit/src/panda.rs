@@ -108,9 +108,7 @@ pub struct Limits {
 /// The Franka Panda's joint limits.
 pub fn panda_limits() -> Limits {
     Limits {
-        q_min: [
-            -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
-        ],
+        q_min: [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973],
         q_max: [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973],
         qd_max: [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61],
         qdd_max: [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0],
@@ -135,11 +133,7 @@ mod tests {
 
     #[test]
     fn golden_flange_at_zero() {
-        assert!(close(
-            panda_flange_position(&[0.0; 7]),
-            [0.088, 0.0, 0.926],
-            1e-12
-        ));
+        assert!(close(panda_flange_position(&[0.0; 7]), [0.088, 0.0, 0.926], 1e-12));
     }
 
     #[test]
@@ -152,8 +146,7 @@ mod tests {
     fn rotations_are_orthonormal_at_random_q() {
         let mut rng = ChaCha8Rng::seed_from_u64(1);
         for _ in 0..50 {
-            for obb in panda_link_obbs(&random_q(&mut rng), [0.3, -0.2, 0.1], [0.9, 0.1, -0.3, 0.2])
-            {
+            for obb in panda_link_obbs(&random_q(&mut rng), [0.3, -0.2, 0.1], [0.9, 0.1, -0.3, 0.2]) {
                 let ax = obb.axes;
                 for i in 0..3 {
                     for j in 0..3 {
@@ -173,16 +166,8 @@ mod tests {
         let hand = hand_frame(&flange);
         let (fx, fy) = (col(&flange.rot, 0), col(&flange.rot, 1));
         let (c, s) = (FRAC_PI_4.cos(), FRAC_PI_4.sin());
-        assert!(close(
-            col(&hand.rot, 0),
-            sub(scale(fx, c), scale(fy, s)),
-            1e-12
-        ));
-        assert!(close(
-            col(&hand.rot, 1),
-            add(scale(fx, s), scale(fy, c)),
-            1e-12
-        ));
+        assert!(close(col(&hand.rot, 0), sub(scale(fx, c), scale(fy, s)), 1e-12));
+        assert!(close(col(&hand.rot, 1), add(scale(fx, s), scale(fy, c)), 1e-12));
         assert!(close(col(&hand.rot, 2), col(&flange.rot, 2), 1e-12));
         assert_eq!(hand.pos, flange.pos);
     }

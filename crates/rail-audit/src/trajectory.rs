@@ -52,11 +52,7 @@ impl Trajectory {
             .map(|(acc, dur)| {
                 let start = cur;
                 let (q, qd) = advance(&cur.q, &cur.qd, acc, *dur);
-                cur = SegStart {
-                    t: cur.t + dur,
-                    q,
-                    qd,
-                };
+                cur = SegStart { t: cur.t + dur, q, qd };
                 start
             })
             .collect()
@@ -83,9 +79,7 @@ impl Trajectory {
     /// (times past the end are clamped to the final state).
     pub fn knots(&self, dt: f64, n_steps: usize) -> (Vec<[f64; 7]>, Vec<[f64; 7]>) {
         let starts = self.seg_starts();
-        (0..=n_steps)
-            .map(|i| self.state_with(&starts, i as f64 * dt))
-            .unzip()
+        (0..=n_steps).map(|i| self.state_with(&starts, i as f64 * dt)).unzip()
     }
 }
 
@@ -121,21 +115,12 @@ const Q0_MARGIN: f64 = 0.05;
 ///
 /// # Panics
 /// If `dt` is not positive or `switches_per_step` is 0.
-pub fn random_trajectory(
-    rng: &mut impl Rng,
-    cfg: &TrajectoryConfig,
-    limits: &Limits,
-) -> Trajectory {
+pub fn random_trajectory(rng: &mut impl Rng, cfg: &TrajectoryConfig, limits: &Limits) -> Trajectory {
     assert!(cfg.dt > 0.0, "dt must be positive");
-    assert!(
-        cfg.switches_per_step >= 1,
-        "switches_per_step must be at least 1"
-    );
+    assert!(cfg.switches_per_step >= 1, "switches_per_step must be at least 1");
     let q0 = std::array::from_fn(|j| {
         let margin = Q0_MARGIN * (limits.q_max[j] - limits.q_min[j]);
-        limits.q_min[j]
-            + margin
-            + rng.gen::<f64>() * (limits.q_max[j] - limits.q_min[j] - 2.0 * margin)
+        limits.q_min[j] + margin + rng.gen::<f64>() * (limits.q_max[j] - limits.q_min[j] - 2.0 * margin)
     });
     let qd0 = std::array::from_fn(|j| cfg.speed_scale * limits.qd_max[j] * symmetric_unit(rng));
     let bang_p = cfg.bang_bang_prob.clamp(0.0, 1.0);
@@ -197,11 +182,7 @@ mod tests {
     }
 
     fn draw(seed: u64) -> Trajectory {
-        random_trajectory(
-            &mut ChaCha8Rng::seed_from_u64(seed),
-            &cfg(),
-            &panda_limits(),
-        )
+        random_trajectory(&mut ChaCha8Rng::seed_from_u64(seed), &cfg(), &panda_limits())
     }
 
     #[test]
@@ -270,11 +251,7 @@ mod tests {
             assert!((qd[j] - (-0.2 + acc[j] * 1.5)).abs() < 1e-14);
         }
         assert_eq!(tr.state_at(5.0), tr.state_at(2.0), "clamped past the end");
-        assert_eq!(
-            tr.state_at(-1.0),
-            (tr.q0, tr.qd0),
-            "clamped before the start"
-        );
+        assert_eq!(tr.state_at(-1.0), (tr.q0, tr.qd0), "clamped before the start");
     }
 
     #[test]
@@ -292,9 +269,7 @@ mod tests {
             (qe, qde) = advance(&qe, &qde, acc, *dur);
         }
         for j in 0..7 {
-            assert!(
-                (q[c.n_steps][j] - qe[j]).abs() < 1e-9 && (qd[c.n_steps][j] - qde[j]).abs() < 1e-9
-            );
+            assert!((q[c.n_steps][j] - qe[j]).abs() < 1e-9 && (qd[c.n_steps][j] - qde[j]).abs() < 1e-9);
         }
     }
 

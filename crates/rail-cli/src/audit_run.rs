@@ -26,9 +26,7 @@ pub fn case_to_problem(case: &Case, cfg: &CampaignConfig) -> (Scene, HeadPlan) {
         })
         .collect();
     let w = cfg.base_wxyz;
-    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        w[0], w[1], w[2], w[3],
-    ));
+    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w[0], w[1], w[2], w[3]));
     let base = Pose {
         rotation: *rot.to_rotation_matrix().matrix(),
         translation: Vector3::from(cfg.base_pos),

@@ -64,12 +64,7 @@ pub struct BenchRow {
     pub speedup_vs_paper: f64,
 }
 
-pub fn bench_verify(
-    seed: u64,
-    iters: usize,
-    partitions: &[usize],
-    arcs: &[ArcEnclosure],
-) -> Vec<BenchRow> {
+pub fn bench_verify(seed: u64, iters: usize, partitions: &[usize], arcs: &[ArcEnclosure]) -> Vec<BenchRow> {
     let (scene, plan) = bench_problem(seed);
     let mut rows = Vec::new();
     for &arc in arcs {

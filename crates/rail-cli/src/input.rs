@@ -29,8 +29,7 @@ impl std::error::Error for InputError {}
 
 /// Parse a JSON file into `T`; errors carry the JSON path of the bad field.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, InputError> {
-    let text = std::fs::read_to_string(path)
-        .map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
     let de = &mut serde_json::Deserializer::from_str(&text);
     serde_path_to_error::deserialize(de).map_err(|e| {
         let p = e.path().to_string();

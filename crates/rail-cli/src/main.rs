@@ -122,13 +122,10 @@ fn main() -> ExitCode {
             let cfg = rail_audit::CampaignConfig::default();
             let pb = indicatif::ProgressBar::new(cases as u64);
             pb.set_style(
-                indicatif::ProgressStyle::with_template(
-                    "audit {bar:40} {pos}/{len} cases, {elapsed} (eta {eta})",
-                )
-                .unwrap(),
+                indicatif::ProgressStyle::with_template("audit {bar:40} {pos}/{len} cases, {elapsed} (eta {eta})")
+                    .unwrap(),
             );
-            let report =
-                audit_run::run_campaign(seed, cases, &cfg, &partitions, arc.into(), Some(&pb));
+            let report = audit_run::run_campaign(seed, cases, &cfg, &partitions, arc.into(), Some(&pb));
             pb.finish_and_clear();
             println!("audit: {} cases (seed {}), {} safe by the dense-time exact audit, {} colliding, {} out of limits; arc enclosure {}", report.cases, report.seed, report.audit_safe, report.audit_collisions, report.audit_limit_violations, report.arc);
             println!(
@@ -166,10 +163,7 @@ fn main() -> ExitCode {
                 seed,
                 iters,
                 &partitions,
-                &[
-                    rail_sets::ArcEnclosure::Taylor,
-                    rail_sets::ArcEnclosure::Rectangle,
-                ],
+                &[rail_sets::ArcEnclosure::Taylor, rail_sets::ArcEnclosure::Rectangle],
             );
             println!("verify: Panda, 16 steps at dt = 0.05 s, 10 near-miss boxes, one thread, {iters} runs each");
             println!(
@@ -179,22 +173,12 @@ fn main() -> ExitCode {
             for r in &rows {
                 println!(
                     "{:>10} {:>10} {:>11.1} {:>9.1} {:>9.1} {:>10} {:>14.0}",
-                    r.partitions,
-                    r.arc,
-                    r.median_us,
-                    r.p10_us,
-                    r.p90_us,
-                    r.certified,
-                    r.speedup_vs_paper
+                    r.partitions, r.arc, r.median_us, r.p10_us, r.p90_us, r.certified, r.speedup_vs_paper
                 );
             }
             ExitCode::SUCCESS
         }
-        Cmd::Verify {
-            scene,
-            plan,
-            verifier,
-        } => match verify_cmd::run(&scene, &plan, verifier.config()) {
+        Cmd::Verify { scene, plan, verifier } => match verify_cmd::run(&scene, &plan, verifier.config()) {
             Ok(out) => {
                 println!("{out}");
                 ExitCode::SUCCESS

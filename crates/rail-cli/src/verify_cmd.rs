@@ -63,8 +63,7 @@ impl VerifyOut {
 pub fn load_scene(path: &Path) -> Result<Scene, InputError> {
     let spec: SceneSpec = read_json(path)?;
     let dir = path.parent().unwrap_or(Path::new("."));
-    spec.build(dir)
-        .map_err(|e| InputError::new(path, e.to_string()))
+    spec.build(dir).map_err(|e| InputError::new(path, e.to_string()))
 }
 
 /// One plan or an array of plans, each validated against the robot.
@@ -76,11 +75,7 @@ pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), I
     };
     let mut plans = Vec::with_capacity(items.len());
     for (i, item) in items.into_iter().enumerate() {
-        let prefix = if batch {
-            format!("[{i}].")
-        } else {
-            String::new()
-        };
+        let prefix = if batch { format!("[{i}].") } else { String::new() };
         let spec: PlanSpec = serde_path_to_error::deserialize(item)
             .map_err(|e| InputError::new(path, format!("{prefix}{}: {}", e.path(), e.inner())))?;
         plans.push(

@@ -95,11 +95,7 @@ impl KnotInterval {
     /// Magnitude of the quantities involved, for the rounding slack.
     fn magnitude(&self) -> f64 {
         let t = self.duration;
-        self.q0.abs()
-            + self.q1.abs()
-            + t * (self.v0.abs() + self.v1.abs())
-            + self.accel * t * t
-            + 1.0
+        self.q0.abs() + self.q1.abs() + t * (self.v0.abs() + self.v1.abs()) + self.accel * t * t + 1.0
     }
 
     /// How far the knots are from being connectable under the acceleration bound (0 if they
@@ -124,15 +120,10 @@ impl KnotInterval {
         let vmax = self.vmax();
         let vmin = self.vmin();
         let mut cand = Vec::with_capacity(6);
-        let eval_max = |f: &dyn Fn(f64) -> f64, cands: &[f64]| {
-            cands
-                .iter()
-                .map(|&s| f(s))
-                .fold(f64::NEG_INFINITY, f64::max)
-        };
-        let eval_min = |f: &dyn Fn(f64) -> f64, cands: &[f64]| {
-            cands.iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min)
-        };
+        let eval_max =
+            |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::NEG_INFINITY, f64::max);
+        let eval_min =
+            |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min);
         let fwd_hi = |s: f64| self.q0 + vmax.integral(s);
         let bwd_hi = |s: f64| self.q1 - (vmin.integral(t) - vmin.integral(s));
         let fwd_lo = |s: f64| self.q0 + vmin.integral(s);

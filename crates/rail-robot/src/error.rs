@@ -7,10 +7,7 @@ pub enum RobotError {
     #[error("{field}: {msg}")]
     Invalid { field: String, msg: String },
     #[error("cannot read URDF {path}: {source}")]
-    Io {
-        path: PathBuf,
-        source: std::io::Error,
-    },
+    Io { path: PathBuf, source: std::io::Error },
     #[error("URDF {path}: {msg}")]
     Urdf { path: PathBuf, msg: String },
 }

@@ -21,7 +21,4 @@ pub use model::{Joint, JointLimits, Link, LinkBox, Pose, RobotModel};
 pub use occupancy::{forward_occupancy, OccupancyConfig};
 pub use panda::panda;
 pub use scene::{PlanSpec, SceneSpec};
-pub use verify::{
-    Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Scene, Verdict, VerifierConfig,
-    ViolationKind,
-};
+pub use verify::{Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Scene, Verdict, VerifierConfig, ViolationKind};

@@ -104,20 +104,11 @@ impl RobotModel {
             }
         }
         if seen.iter().any(|s| !s) {
-            return Err(RobotError::invalid(
-                "joints",
-                "some joint variable drives no link",
-            ));
+            return Err(RobotError::invalid("joints", "some joint variable drives no link"));
         }
         let l = &self.limits;
-        if l.q_min.len() != self.n_joints
-            || l.q_max.len() != self.n_joints
-            || l.qd_max.len() != self.n_joints
-        {
-            return Err(RobotError::invalid(
-                "limits",
-                "one limit per joint expected",
-            ));
+        if l.q_min.len() != self.n_joints || l.q_max.len() != self.n_joints || l.qd_max.len() != self.n_joints {
+            return Err(RobotError::invalid("limits", "one limit per joint expected"));
         }
         Ok(())
     }

@@ -26,9 +26,9 @@ impl Default for OccupancyConfig {
     fn default() -> Self {
         OccupancyConfig {
             arc: ArcEnclosure::Taylor,
-            max_dep_terms: 24,
-            max_indep: 8,
-            max_generators: 18,
+            max_dep_terms: 8,
+            max_indep: 4,
+            max_generators: 12,
         }
     }
 }
@@ -63,7 +63,12 @@ pub fn forward_occupancy(
         };
         let mut p = p_parent.add(&r_parent.mul_const_vec(&link.origin.translation));
         p.reduce(cfg.max_dep_terms, cfg.max_indep);
-        let mut r = r_parent.right_mul_const(&link.origin.rotation);
+        // Identity origins (flange, hand, fingers) need no product.
+        let mut r = if link.origin.rotation == nalgebra::Matrix3::identity() {
+            r_parent.clone()
+        } else {
+            r_parent.right_mul_const(&link.origin.rotation)
+        };
         if let Joint::Revolute { axis, index } = link.joint {
             let cs = cos_sin_enclosure(joints[index], cfg.arc, 2 * index as u32);
             r = r.mul_mat(&rotation_set(&axis, &cs));
@@ -74,9 +79,7 @@ pub fn forward_occupancy(
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
                 dep: Default::default(),
-                indep: (0..3)
-                    .map(|k| vol.rotation.column(k) * vol.half_extents[k])
-                    .collect(),
+                indep: (0..3).map(|k| vol.rotation.column(k) * vol.half_extents[k]).collect(),
                 rem: Vector3::zeros(),
             };
             let set = p.add(&center).add(&r.mul_pz(&gens));

@@ -17,9 +17,7 @@ pub const PANDA_DH: [(f64, f64, f64); 8] = [
     (0.0, 0.107, 0.0),
 ];
 
-pub const Q_MIN: [f64; 7] = [
-    -2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973,
-];
+pub const Q_MIN: [f64; 7] = [-2.8973, -1.7628, -2.8973, -3.0718, -2.8973, -0.0175, -2.8973];
 pub const Q_MAX: [f64; 7] = [2.8973, 1.7628, 2.8973, -0.0698, 2.8973, 3.7525, 2.8973];
 pub const QD_MAX: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
 pub const QDD_MAX: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
@@ -146,20 +144,9 @@ mod tests {
     fn ready_pose_tcp() {
         // Franka's "ready" pose puts the TCP (0.1034 beyond the flange) at about
         // (0.307, 0, 0.487) with the gripper pointing down.
-        let q = [
-            0.0,
-            -FRAC_PI_4,
-            0.0,
-            -3.0 * FRAC_PI_4,
-            0.0,
-            FRAC_PI_2,
-            FRAC_PI_4,
-        ];
+        let q = [0.0, -FRAC_PI_4, 0.0, -3.0 * FRAC_PI_4, 0.0, FRAC_PI_2, FRAC_PI_4];
         let poses = link_poses(&panda(), &Pose::identity(), &q);
         let tcp = poses[7].apply(&Vector3::new(0.0, 0.0, 0.1034));
-        assert!(
-            (tcp - Vector3::new(0.3069, 0.0, 0.4869)).norm() < 1e-3,
-            "{tcp}"
-        );
+        assert!((tcp - Vector3::new(0.3069, 0.0, 0.4869)).norm() < 1e-3, "{tcp}");
     }
 }

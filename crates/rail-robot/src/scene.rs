@@ -58,10 +58,7 @@ pub struct PlanSpec {
 
 fn finite<const N: usize>(v: &[f64; N], field: &str) -> Result<(), RobotError> {
     match v.iter().position(|x| !x.is_finite()) {
-        Some(i) => Err(RobotError::invalid(
-            format!("{field}[{i}]"),
-            "must be a finite number",
-        )),
+        Some(i) => Err(RobotError::invalid(format!("{field}[{i}]"), "must be a finite number")),
         None => Ok(()),
     }
 }
@@ -71,10 +68,7 @@ pub fn quaternion(q: &[f64; 4], field: &str) -> Result<UnitQuaternion<f64>, Robo
     finite(q, field)?;
     let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
     if n < 1e-9 {
-        return Err(RobotError::invalid(
-            field,
-            "quaternion [w, x, y, z] must be non-zero",
-        ));
+        return Err(RobotError::invalid(field, "quaternion [w, x, y, z] must be non-zero"));
     }
     Ok(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
         q[0], q[1], q[2], q[3],
@@ -87,12 +81,12 @@ impl SceneSpec {
     pub fn build(&self, dir: &Path) -> Result<Scene, RobotError> {
         let robot: RobotModel = match &self.robot {
             RobotSpec::Builtin(name) if name == "panda" => panda(),
-            RobotSpec::Builtin(name) => return Err(RobotError::invalid(
-                "robot",
-                format!(
-                    "unknown robot \"{name}\" (built in: \"panda\"; or give {{\"urdf\": PATH}})"
-                ),
-            )),
+            RobotSpec::Builtin(name) => {
+                return Err(RobotError::invalid(
+                    "robot",
+                    format!("unknown robot \"{name}\" (built in: \"panda\"; or give {{\"urdf\": PATH}})"),
+                ))
+            }
             RobotSpec::Urdf { urdf } => load_urdf(&if urdf.is_absolute() {
                 urdf.clone()
             } else {
@@ -104,9 +98,7 @@ impl SceneSpec {
             Some(b) => {
                 finite(&b.position, "base.position")?;
                 let rot = match &b.rotation {
-                    Some(q) => *quaternion(q, "base.rotation")?
-                        .to_rotation_matrix()
-                        .matrix(),
+                    Some(q) => *quaternion(q, "base.rotation")?.to_rotation_matrix().matrix(),
                     None => nalgebra::Matrix3::identity(),
                 };
                 Pose {
@@ -137,11 +129,7 @@ impl SceneSpec {
                 half_extents: Vector3::from(o.half_extents),
             });
         }
-        Ok(Scene {
-            robot,
-            base,
-            obstacles,
-        })
+        Ok(Scene { robot, base, obstacles })
     }
 }
 
@@ -154,10 +142,7 @@ impl PlanSpec {
             (None, None) => {
                 return Err(RobotError::invalid(
                     "accel_bound",
-                    format!(
-                        "required: robot \"{}\" has no acceleration limits",
-                        robot.name
-                    ),
+                    format!("required: robot \"{}\" has no acceleration limits", robot.name),
                 ))
             }
         };

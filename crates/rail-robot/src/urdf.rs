@@ -81,13 +81,7 @@ fn collision_box(c: roxmltree::Node, link: &str) -> Result<LinkBox, String> {
         .find(|n| n.is_element())
         .ok_or_else(|| format!("{what}: empty <geometry>"))?;
     let half = match shape.tag_name().name() {
-        "box" => {
-            parse_vec(
-                shape.attribute("size"),
-                [f64::NAN; 3],
-                &format!("{what} box size"),
-            )? * 0.5
-        }
+        "box" => parse_vec(shape.attribute("size"), [f64::NAN; 3], &format!("{what} box size"))? * 0.5,
         "cylinder" => {
             let r = num(shape, "radius", &what)?;
             let l = num(shape, "length", &what)?;
@@ -180,7 +174,11 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
                 let l = child(j, "limit");
                 let vel = match l.and_then(|l| l.attribute("velocity")) {
                     Some(_) => num(l.unwrap(), "velocity", &what).map_err(err)?,
-                    None => return Err(err(format!("{what}: <limit velocity=...> is required (the verifier checks speed limits)"))),
+                    None => {
+                        return Err(err(format!(
+                            "{what}: <limit velocity=...> is required (the verifier checks speed limits)"
+                        )))
+                    }
                 };
                 let (lo, hi) = if ty == "revolute" {
                     let l = l.unwrap();
@@ -227,15 +225,9 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
             return Err(err(format!("link {childl} has two parent joints")));
         }
     }
-    let roots: Vec<&String> = link_order
-        .iter()
-        .filter(|l| !by_child.contains_key(*l))
-        .collect();
+    let roots: Vec<&String> = link_order.iter().filter(|l| !by_child.contains_key(*l)).collect();
     if roots.len() != 1 {
-        return Err(err(format!(
-            "expected exactly one root link, found {}",
-            roots.len()
-        )));
+        return Err(err(format!("expected exactly one root link, found {}", roots.len())));
     }
     // Topological order: breadth first from the root.
     let mut links: Vec<Link> = Vec::new();
@@ -261,9 +253,7 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
         }
     }
     if links.len() != link_order.len() {
-        return Err(err(
-            "the links do not form one tree (a cycle or a detached link)".into(),
-        ));
+        return Err(err("the links do not form one tree (a cycle or a detached link)".into()));
     }
     let model = RobotModel {
         name: robot.attribute("name").unwrap_or("urdf").to_string(),
@@ -307,10 +297,7 @@ mod tests {
         let m = parse_urdf(TWO_LINK, Path::new("two.urdf")).unwrap();
         assert_eq!(m.n_joints, 1);
         assert_eq!(m.links.len(), 3);
-        assert_eq!(
-            m.links[1].volumes[0].half_extents,
-            Vector3::new(0.05, 0.05, 0.25)
-        );
+        assert_eq!(m.links[1].volumes[0].half_extents, Vector3::new(0.05, 0.05, 0.25));
         // Rotating j1 by pi/2 about y sends the tool from z = 0.6 to x = 0.5.
         let p = link_poses(&m, &Pose::identity(), &[std::f64::consts::FRAC_PI_2]);
         assert!(
@@ -345,9 +332,7 @@ mod tests {
             ),
         ];
         for (text, needle) in cases {
-            let e = parse_urdf(text, Path::new("bad.urdf"))
-                .unwrap_err()
-                .to_string();
+            let e = parse_urdf(text, Path::new("bad.urdf")).unwrap_err().to_string();
             assert!(e.contains(needle), "{e}");
         }
     }

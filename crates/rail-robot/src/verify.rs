@@ -77,11 +77,7 @@ impl HeadPlan {
                 format!("expected {n} values, got {}", self.accel_bound.len()),
             ));
         }
-        if let Some(j) = self
-            .accel_bound
-            .iter()
-            .position(|a| !(a.is_finite() && *a > 0.0))
-        {
+        if let Some(j) = self.accel_bound.iter().position(|a| !(a.is_finite() && *a > 0.0)) {
             return Err(RobotError::invalid(
                 format!("accel_bound[{j}]"),
                 "must be a finite number > 0",
@@ -209,15 +205,8 @@ impl<'a> HeadPlanVerifier<'a> {
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
             let mut push = |kind| {
-                if !viol
-                    .iter()
-                    .any(|v| v.step == step && v.joint == j && v.kind == kind)
-                {
-                    viol.push(LimitViolation {
-                        step,
-                        joint: j,
-                        kind,
-                    });
+                if !viol.iter().any(|v| v.step == step && v.joint == j && v.kind == kind) {
+                    viol.push(LimitViolation { step, joint: j, kind });
                 }
             };
             if qb.lo < lim.q_min[j] || qb.hi > lim.q_max[j] {
@@ -245,13 +234,7 @@ impl<'a> HeadPlanVerifier<'a> {
                     continue;
                 }
                 for vo in forward_occupancy(robot, &self.scene.base, &joints, &self.cfg.occupancy) {
-                    for (oi, (obs, oh)) in self
-                        .scene
-                        .obstacles
-                        .iter()
-                        .zip(&self.obstacle_hulls)
-                        .enumerate()
-                    {
+                    for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
                         if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) {
                             continue;
                         }

@@ -83,9 +83,8 @@ impl MatPolyZonotope {
         let (dep, mult) = Poly::product(&self.center, &self.dep, &o.center, &o.dep, |a, b| a * b);
         let a_abs = round_up_mat(self.abs_poly());
         let b_abs = round_up_mat(o.abs_poly());
-        let rem = a_abs * o.rem
-            + round_up_mat(self.rem) * (b_abs + o.rem)
-            + (a_abs * b_abs).map(|v| dot_error(3 + mult, v));
+        let rem =
+            a_abs * o.rem + round_up_mat(self.rem) * (b_abs + o.rem) + (a_abs * b_abs).map(|v| dot_error(3 + mult, v));
         MatPolyZonotope {
             center: self.center * o.center,
             dep,
@@ -172,25 +171,20 @@ mod tests {
     }
 
     fn mpz(id0: u32) -> impl Strategy<Value = MatPolyZonotope> {
-        (
-            mat(),
-            proptest::collection::vec((mat(), 0u32..3, 1u8..=2), 0..5),
-            mat(),
-        )
-            .prop_map(move |(c, terms, r)| {
-                let mut dep = Poly::new();
-                for (g, id, e) in terms {
-                    let mut t = Poly::single(id0 + id, g);
-                    t.exps[0] = e;
-                    dep.extend(&t);
-                }
-                dep.compact();
-                MatPolyZonotope {
-                    center: c,
-                    dep,
-                    rem: r.abs() * 0.05,
-                }
-            })
+        (mat(), proptest::collection::vec((mat(), 0u32..3, 1u8..=2), 0..5), mat()).prop_map(move |(c, terms, r)| {
+            let mut dep = Poly::new();
+            for (g, id, e) in terms {
+                let mut t = Poly::single(id0 + id, g);
+                t.exps[0] = e;
+                dep.extend(&t);
+            }
+            dep.compact();
+            MatPolyZonotope {
+                center: c,
+                dep,
+                rem: r.abs() * 0.05,
+            }
+        })
     }
 
     proptest! {

@@ -23,14 +23,8 @@ impl OrientedBox {
     }
 
     /// From a quaternion `[w, x, y, z]` (normalised here).
-    pub fn from_quaternion(
-        center: Vector3<f64>,
-        half_extents: Vector3<f64>,
-        wxyz: [f64; 4],
-    ) -> Self {
-        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-            wxyz[0], wxyz[1], wxyz[2], wxyz[3],
-        ));
+    pub fn from_quaternion(center: Vector3<f64>, half_extents: Vector3<f64>, wxyz: [f64; 4]) -> Self {
+        let q = UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(wxyz[0], wxyz[1], wxyz[2], wxyz[3]));
         OrientedBox {
             center,
             rotation: *q.to_rotation_matrix().matrix(),
@@ -40,9 +34,7 @@ impl OrientedBox {
 
     /// As a zonotope (three generators).
     pub fn to_zonotope(&self) -> Zonotope<3> {
-        let gens = (0..3)
-            .map(|k| self.rotation.column(k) * self.half_extents[k])
-            .collect();
+        let gens = (0..3).map(|k| self.rotation.column(k) * self.half_extents[k]).collect();
         Zonotope::new(self.center, gens)
     }
 
@@ -50,10 +42,7 @@ impl OrientedBox {
     pub fn aabb(&self) -> [Interval; 3] {
         let r = self.rotation.abs() * self.half_extents;
         std::array::from_fn(|k| {
-            Interval::centered(
-                self.center[k],
-                up(r[k] * (1.0 + 1e-15) + 1e-15 * self.center[k].abs()),
-            )
+            Interval::centered(self.center[k], up(r[k] * (1.0 + 1e-15) + 1e-15 * self.center[k].abs()))
         })
     }
 }
@@ -77,10 +66,7 @@ pub fn zonotope_box_may_intersect(z: &Zonotope<3>, b: &OrientedBox) -> bool {
             return false;
         }
     }
-    let mut gens: Vec<Vector3<f64>> = local
-        .all_generators()
-        .filter(|g| g.abs().max() > 0.0)
-        .collect();
+    let mut gens: Vec<Vector3<f64>> = local.all_generators().filter(|g| g.abs().max() > 0.0).collect();
     for k in 0..3 {
         if b.half_extents[k] > 0.0 {
             let mut e = Vector3::zeros();
@@ -181,22 +167,13 @@ mod tests {
     #[test]
     fn flat_and_degenerate_boxes() {
         let plate = OrientedBox::axis_aligned(Vector3::zeros(), Vector3::new(1.0, 1.0, 0.0));
-        let above = Zonotope::new(
-            Vector3::new(0.0, 0.0, 0.2),
-            vec![Vector3::new(0.1, 0.0, 0.0)],
-        );
+        let above = Zonotope::new(Vector3::new(0.0, 0.0, 0.2), vec![Vector3::new(0.1, 0.0, 0.0)]);
         assert!(!zonotope_box_may_intersect(&above, &plate));
-        let through = Zonotope::new(
-            Vector3::new(0.0, 0.0, 0.2),
-            vec![Vector3::new(0.0, 0.0, 0.3)],
-        );
+        let through = Zonotope::new(Vector3::new(0.0, 0.0, 0.2), vec![Vector3::new(0.0, 0.0, 0.3)]);
         assert!(zonotope_box_may_intersect(&through, &plate));
         // A point just off a corner of a rotated cube, diagonal direction.
-        let cube = OrientedBox::from_quaternion(
-            Vector3::zeros(),
-            Vector3::repeat(0.5),
-            [0.9238795, 0.0, 0.0, 0.3826834],
-        );
+        let cube =
+            OrientedBox::from_quaternion(Vector3::zeros(), Vector3::repeat(0.5), [0.9238795, 0.0, 0.0, 0.3826834]);
         let p = Zonotope::point(Vector3::new(0.7072, 0.0, 0.0));
         assert!(!zonotope_box_may_intersect(&p, &cube));
         let p = Zonotope::point(Vector3::new(0.7070, 0.0, 0.0));

@@ -138,9 +138,7 @@ impl<T: Coef> Poly<T> {
 
     /// Sum of the entry-wise absolute coefficients.
     pub fn abs_sum(&self) -> T {
-        self.coeffs
-            .iter()
-            .fold(T::zero(), |acc, c| acc.add(&c.abs()))
+        self.coeffs.iter().fold(T::zero(), |acc, c| acc.add(&c.abs()))
     }
 
     /// Value of the monomial of term `i` at the given factor values (missing ids: 0).
@@ -192,6 +190,34 @@ impl<T: Coef> Poly<T> {
         }
     }
 
+    /// Do all terms have distinct monomials? (Pairwise for small polynomials, which is
+    /// what the verifier multiplies; larger ones report `false` and get compacted.)
+    fn is_compact_hint(&self) -> bool {
+        let n = self.len();
+        if n > 32 {
+            return false;
+        }
+        (0..n).all(|i| ((i + 1)..n).all(|j| self.exps_of(i) != self.exps_of(j)))
+    }
+
+    /// Remove terms whose coefficient is exactly zero.
+    pub fn drop_zeros(&mut self) {
+        let p = self.ids.len();
+        let n = self.len();
+        let mut w = 0;
+        for t in 0..n {
+            if !self.coeffs[t].is_zero() {
+                if w != t {
+                    self.coeffs[w] = self.coeffs[t];
+                    self.exps.copy_within(t * p..(t + 1) * p, w * p);
+                }
+                w += 1;
+            }
+        }
+        self.coeffs.truncate(w);
+        self.exps.truncate(w * p);
+    }
+
     /// Merge terms with equal exponents, drop zero coefficients and ids no longer used.
     /// Returns the largest number of terms merged into one (for the rounding bound).
     pub fn compact(&mut self) -> usize {
@@ -199,10 +225,25 @@ impl<T: Coef> Poly<T> {
         let n = self.len();
         let mut max_mult = 1;
         if n > 1 && p > 0 {
-            let mut order: Vec<usize> = (0..n).collect();
             let exps = &self.exps;
-            order
-                .sort_unstable_by(|&a, &b| exps[a * p..(a + 1) * p].cmp(&exps[b * p..(b + 1) * p]));
+            // Hot path of the verifier: up to 32 factors with exponents below 16 pack into a
+            // u128 key (lexicographic order preserved), far cheaper to sort than slices.
+            let order: Vec<usize> = if p <= 32 && exps.iter().all(|&e| e < 16) {
+                let mut keyed: Vec<(u128, u32)> = (0..n)
+                    .map(|t| {
+                        let key = exps[t * p..(t + 1) * p]
+                            .iter()
+                            .fold(0u128, |k, &e| (k << 4) | e as u128);
+                        (key, t as u32)
+                    })
+                    .collect();
+                keyed.sort_unstable();
+                keyed.into_iter().map(|(_, t)| t as usize).collect()
+            } else {
+                let mut order: Vec<usize> = (0..n).collect();
+                order.sort_unstable_by(|&a, &b| exps[a * p..(a + 1) * p].cmp(&exps[b * p..(b + 1) * p]));
+                order
+            };
             let mut new_e = Vec::with_capacity(self.exps.len());
             let mut new_c: Vec<T> = Vec::with_capacity(n);
             let mut run = 0;
@@ -237,9 +278,7 @@ impl<T: Coef> Poly<T> {
         self.coeffs.truncate(w);
         self.exps.truncate(w * p);
         // Drop ids with exponent 0 in every term.
-        let used: Vec<bool> = (0..p)
-            .map(|k| (0..w).any(|t| self.exps[t * p + k] != 0))
-            .collect();
+        let used: Vec<bool> = (0..p).map(|k| (0..w).any(|t| self.exps[t * p + k] != 0)).collect();
         if used.iter().any(|u| !u) {
             let keep: Vec<usize> = (0..p).filter(|&k| used[k]).collect();
             let mut e = Vec::with_capacity(w * keep.len());
@@ -266,6 +305,7 @@ impl<T: Coef> Poly<T> {
     ) -> (Poly<V>, usize) {
         let (u, ma, mb) = merge_ids(&a.ids, &b.ids);
         let p = u.len();
+        let disjoint = p == a.ids.len() + b.ids.len();
         let ea = a.remapped_exps(p, &ma);
         let eb = b.remapped_exps(p, &mb);
         let n = a.len() + b.len() + a.len() * b.len();
@@ -288,12 +328,15 @@ impl<T: Coef> Poly<T> {
                 coeffs.push(f(&a.coeffs[i], &b.coeffs[j]));
             }
         }
-        let mut out = Poly {
-            ids: u,
-            exps,
-            coeffs,
+        let mut out = Poly { ids: u, exps, coeffs };
+        // With disjoint factor sets (a new joint times the chain so far) and compact
+        // operands, all products are distinct monomials: nothing to merge.
+        let mult = if disjoint && a.is_compact_hint() && b.is_compact_hint() {
+            out.drop_zeros();
+            1
+        } else {
+            out.compact()
         };
-        let mult = out.compact();
         (out, mult)
     }
 
@@ -310,7 +353,8 @@ impl<T: Coef> Poly<T> {
         let p = self.ids.len();
         let mut order: Vec<usize> = (0..n).collect();
         let norms: Vec<f64> = self.coeffs.iter().map(|c| c.norm()).collect();
-        order.sort_unstable_by(|&a, &b| norms[b].total_cmp(&norms[a]));
+        // Only the partition matters: O(n) selection instead of a sort.
+        order.select_nth_unstable_by(keep, |&a, &b| norms[b].total_cmp(&norms[a]));
         let mut kept = Poly {
             ids: self.ids.clone(),
             exps: Vec::with_capacity(keep * p),
@@ -377,13 +421,9 @@ mod tests {
         // (1 + x)(2 + 3y) = 2 + 3y + 2x + 3xy
         let a = Poly::single(0, Vector2::new(1.0, 0.0));
         let b = Poly::single(1, Vector2::new(3.0, 0.0));
-        let (p, _) = Poly::product(
-            &Vector2::new(1.0, 0.0),
-            &a,
-            &Vector2::new(2.0, 0.0),
-            &b,
-            |u, v| Vector2::new(u.x * v.x, 0.0),
-        );
+        let (p, _) = Poly::product(&Vector2::new(1.0, 0.0), &a, &Vector2::new(2.0, 0.0), &b, |u, v| {
+            Vector2::new(u.x * v.x, 0.0)
+        });
         let x = 0.3;
         let y = -0.7;
         let val: f64 = 2.0

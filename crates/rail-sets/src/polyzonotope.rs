@@ -51,8 +51,15 @@ impl<const D: usize> SparsePolyZonotope<D> {
     /// both; with disjoint ids this is the Minkowski sum.
     pub fn add(&self, o: &Self) -> Self {
         let mut dep = self.dep.clone();
-        dep.extend(&o.dep);
-        let mult = dep.compact();
+        // Merging equal monomials is for tightness only; with one side free of dependent
+        // terms there is nothing to merge.
+        let mult = if o.dep.is_empty() || self.dep.is_empty() {
+            dep.extend(&o.dep);
+            1
+        } else {
+            dep.extend(&o.dep);
+            dep.compact()
+        };
         let mut indep = self.indep.clone();
         indep.extend_from_slice(&o.indep);
         let err = (self.magnitude() + o.magnitude()).map(|x| dot_error(mult + 1, x));
@@ -142,12 +149,10 @@ impl<const D: usize> SparsePolyZonotope<D> {
         if self.indep.len() > max_indep {
             let score = |g: &SVector<f64, D>| g.abs().sum() - g.abs().max();
             self.indep
-                .sort_unstable_by(|a, b| score(b).total_cmp(&score(a)));
+                .select_nth_unstable_by(max_indep, |a, b| score(b).total_cmp(&score(a)));
             let removed = self.indep.split_off(max_indep);
             let n = removed.len();
-            let boxed = removed
-                .iter()
-                .fold(SVector::<f64, D>::zeros(), |a, g| a + g.abs());
+            let boxed = removed.iter().fold(SVector::<f64, D>::zeros(), |a, g| a + g.abs());
             self.rem += boxed.map(|x| up(x + dot_error(n, x)));
         }
     }

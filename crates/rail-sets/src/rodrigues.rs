@@ -31,10 +31,8 @@ pub fn rotation_set(axis: &Vector3<f64>, cs: &SparsePolyZonotope<2>) -> MatPolyZ
     let mag = cs.magnitude();
     // The axis is unit only up to rounding (|u| = 1 +- a few ulps), and K^2 is rounded.
     let axis_err = 32.0 * EPS * (1.0 + mag.x + mag.y);
-    let rem = ka * r.y
-        + k2a * r.x
-        + (ka * mag.y + k2a * (1.0 + mag.x)).map(|v| dot_error(6, v))
-        + Matrix3::repeat(axis_err);
+    let rem =
+        ka * r.y + k2a * r.x + (ka * mag.y + k2a * (1.0 + mag.x)).map(|v| dot_error(6, v)) + Matrix3::repeat(axis_err);
     MatPolyZonotope {
         center,
         dep,

@@ -18,10 +18,7 @@ pub struct Zonotope<const D: usize> {
 
 /// Sound bound of `|m| * v` entry-wise plus its rounding error, for non-negative `v`.
 #[inline]
-pub(crate) fn abs_mat_vec<const D: usize>(
-    m: &SMatrix<f64, D, D>,
-    v: &SVector<f64, D>,
-) -> SVector<f64, D> {
+pub(crate) fn abs_mat_vec<const D: usize>(m: &SMatrix<f64, D, D>, v: &SVector<f64, D>) -> SVector<f64, D> {
     let r = m.abs() * v;
     r.map(|x| up(x * (1.0 + 4.0 * (D as f64 + 2.0) * EPS)))
 }
@@ -63,9 +60,7 @@ impl<const D: usize> Zonotope<D> {
 
     /// Sum of absolute generators (a bound of the radius per axis).
     pub fn radius(&self) -> SVector<f64, D> {
-        self.generators
-            .iter()
-            .fold(self.rem, |acc, g| acc + g.abs())
+        self.generators.iter().fold(self.rem, |acc, g| acc + g.abs())
     }
 
     /// `{x + t}`; rounding of the centre goes to the remainder.
@@ -80,10 +75,7 @@ impl<const D: usize> Zonotope<D> {
     pub fn linear_map(&self, m: &SMatrix<f64, D, D>) -> Self {
         let center = m * self.center;
         let generators: Vec<_> = self.generators.iter().map(|g| m * g).collect();
-        let mag = self
-            .generators
-            .iter()
-            .fold(self.center.abs(), |a, g| a + g.abs());
+        let mag = self.generators.iter().fold(self.center.abs(), |a, g| a + g.abs());
         let err = abs_mat_vec(m, &mag).map(|x| dot_error(D, x));
         let rem = abs_mat_vec(m, &self.rem) + err;
         Zonotope {
@@ -110,10 +102,7 @@ impl<const D: usize> Zonotope<D> {
         let r = self.radius();
         let n = self.generators.len() + 1;
         std::array::from_fn(|k| {
-            Interval::centered(
-                self.center[k],
-                up(r[k] + dot_error(n, r[k] + self.center[k].abs())),
-            )
+            Interval::centered(self.center[k], up(r[k] + dot_error(n, r[k] + self.center[k].abs())))
         })
     }
 
@@ -140,22 +129,16 @@ impl<const D: usize> Zonotope<D> {
         }
         let score = |g: &SVector<f64, D>| g.abs().sum() - g.abs().max();
         self.generators
-            .sort_unstable_by(|a, b| score(b).total_cmp(&score(a)));
+            .select_nth_unstable_by(keep, |a, b| score(b).total_cmp(&score(a)));
         let removed = self.generators.split_off(keep);
-        let boxed = removed
-            .iter()
-            .fold(SVector::<f64, D>::zeros(), |a, g| a + g.abs());
+        let boxed = removed.iter().fold(SVector::<f64, D>::zeros(), |a, g| a + g.abs());
         let n = removed.len();
         self.rem += boxed.map(|x| up(x + dot_error(n, x)));
     }
 }
 
 /// A normal direction and the zonotope's support in it, used by the half-space tests.
-fn separated_along<const D: usize>(
-    n: &SVector<f64, D>,
-    d: &SVector<f64, D>,
-    gens: &[SVector<f64, D>],
-) -> bool {
+fn separated_along<const D: usize>(n: &SVector<f64, D>, d: &SVector<f64, D>, gens: &[SVector<f64, D>]) -> bool {
     let lhs = n.dot(d).abs();
     let mut rhs = 0.0;
     for g in gens {
@@ -173,10 +156,7 @@ impl Zonotope<3> {
     /// the line are added. Returns `true` when the point may be inside (the conservative
     /// answer when unsure).
     pub fn may_contain_point(&self, p: &Vector3<f64>) -> bool {
-        let gens: Vec<Vector3<f64>> = self
-            .all_generators()
-            .filter(|g| g.abs().max() > 0.0)
-            .collect();
+        let gens: Vec<Vector3<f64>> = self.all_generators().filter(|g| g.abs().max() > 0.0).collect();
         let d = p - self.center;
         for n in facet_normal_candidates(&gens) {
             if separated_along(&n, &d, &gens) {
@@ -207,9 +187,7 @@ pub fn facet_normal_candidates(gens: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
     }
     match plane {
         Some(n0) => {
-            let planar = gens
-                .iter()
-                .all(|g| n0.dot(g).abs() <= 1e-12 * n0.norm() * g.norm());
+            let planar = gens.iter().all(|g| n0.dot(g).abs() <= 1e-12 * n0.norm() * g.norm());
             if planar {
                 out.push(n0);
                 for g in gens {
@@ -240,15 +218,9 @@ pub fn facet_normal_candidates(gens: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
 impl Zonotope<2> {
     /// Exact (up to rounding slack) point containment for a zonogon; see the 3-D version.
     pub fn may_contain_point(&self, p: &nalgebra::Vector2<f64>) -> bool {
-        let gens: Vec<_> = self
-            .all_generators()
-            .filter(|g| g.abs().max() > 0.0)
-            .collect();
+        let gens: Vec<_> = self.all_generators().filter(|g| g.abs().max() > 0.0).collect();
         let d = p - self.center;
-        let mut cands: Vec<nalgebra::Vector2<f64>> = gens
-            .iter()
-            .map(|g| nalgebra::Vector2::new(-g.y, g.x))
-            .collect();
+        let mut cands: Vec<nalgebra::Vector2<f64>> = gens.iter().map(|g| nalgebra::Vector2::new(-g.y, g.x)).collect();
         cands.extend([nalgebra::Vector2::x(), nalgebra::Vector2::y()]);
         cands.extend(gens.iter().copied());
         !cands.iter().any(|n| separated_along(n, &d, &gens))
@@ -333,10 +305,7 @@ mod tests {
     fn zonogon_containment() {
         let z = Zonotope::<2>::new(
             nalgebra::Vector2::zeros(),
-            vec![
-                nalgebra::Vector2::new(1.0, 1.0),
-                nalgebra::Vector2::new(1.0, -1.0),
-            ],
+            vec![nalgebra::Vector2::new(1.0, 1.0), nalgebra::Vector2::new(1.0, -1.0)],
         );
         assert!(z.may_contain_point(&nalgebra::Vector2::new(1.9, 0.0)));
         assert!(!z.may_contain_point(&nalgebra::Vector2::new(1.0, 1.1)));
