@@ -34,7 +34,7 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, InputError> {
     serde_path_to_error::deserialize(de).map_err(|e| {
         let p = e.path().to_string();
         let inner = e.into_inner();
-        if p == "." {
+        if p == "." || p == "?" {
             InputError::new(path, format!("invalid JSON: {inner}"))
         } else {
             InputError::new(path, format!("{p}: {inner}"))

@@ -271,3 +271,123 @@ impl<'a> HeadPlanVerifier<'a> {
         v
     }
 }
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fk::link_poses;
+    use crate::panda::{panda, QDD_MAX};
+    use nalgebra::Vector3;
+
+    const Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+
+    fn still_plan(q: [f64; 7], steps: usize) -> HeadPlan {
+        HeadPlan {
+            dt: 0.05,
+            q: vec![q.to_vec(); steps + 1],
+            qd: vec![vec![0.0; 7]; steps + 1],
+            accel_bound: QDD_MAX.to_vec(),
+        }
+    }
+
+    fn scene_with(obstacles: Vec<OrientedBox>) -> Scene {
+        Scene {
+            robot: panda(),
+            base: Pose::identity(),
+            obstacles,
+        }
+    }
+
+    #[test]
+    fn names_the_link_step_and_obstacle_in_conflict() {
+        // Joint 1 turns at constant speed 2 rad/s for 0.4 s; a small box sits where the hand
+        // is at t = 0.225 s (inside step 4), clear of the arm at the start.
+        let steps = 8;
+        let mut plan = still_plan(Q0, steps);
+        plan.accel_bound = vec![1.0; 7];
+        for i in 0..=steps {
+            plan.q[i][0] = Q0[0] + 0.1 * i as f64;
+            plan.qd[i][0] = 2.0;
+        }
+        let mut q_mid = Q0;
+        q_mid[0] += 0.45;
+        let m = panda();
+        let hand = m.link_index("hand").unwrap();
+        let poses = link_poses(&m, &Pose::identity(), &q_mid);
+        let at = poses[hand].apply(&m.links[hand].volumes[0].center);
+        let far = OrientedBox::axis_aligned(Vector3::new(-0.6, 0.0, 0.3), Vector3::repeat(0.05));
+        let scene = scene_with(vec![far, OrientedBox::axis_aligned(at, Vector3::repeat(0.01))]);
+        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default()).verify(&plan);
+        assert!(!v.safe && !v.collision_free && v.limits_ok, "{v:?}");
+        assert!(v.conflicts.iter().all(|c| c.obstacle == 1), "{v:?}");
+        assert!(v.conflicts.iter().any(|c| c.step == 4 && c.link == "hand"), "{v:?}");
+        assert!(!v.conflicts.iter().any(|c| c.step == 0), "{v:?}");
+        // The same plan without the box is certified.
+        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default()).verify(&plan);
+        assert!(v.safe, "{v:?}");
+    }
+
+    #[test]
+    fn flags_speed_position_and_infeasible_knots() {
+        let scene = scene_with(vec![]);
+        let verifier = HeadPlanVerifier::new(&scene, VerifierConfig::default());
+        // Speed over qd_max (2.175 rad/s on joint 0), consistent knots.
+        let mut fast = still_plan(Q0, 2);
+        for i in 0..=2 {
+            fast.q[i][0] = 2.3 * 0.05 * i as f64;
+            fast.qd[i][0] = 2.3;
+        }
+        let v = verifier.verify(&fast);
+        assert!(!v.safe && v.collision_free);
+        assert!(v
+            .violations
+            .iter()
+            .any(|x| x.joint == 0 && x.kind == ViolationKind::Velocity));
+        // Joint 3 at its upper limit moving up.
+        let mut out = still_plan(Q0, 1);
+        out.q[0][3] = -0.08;
+        out.q[1][3] = -0.08 + 0.05 * 0.5;
+        out.qd[0][3] = 0.5;
+        out.qd[1][3] = 0.5;
+        let v = verifier.verify(&out);
+        assert!(
+            v.violations
+                .iter()
+                .any(|x| x.joint == 3 && x.kind == ViolationKind::Position),
+            "{v:?}"
+        );
+        // Knots 0.5 rad apart at rest, 0.05 s apart: unreachable with |qdd| <= 15.
+        let mut jump = still_plan(Q0, 1);
+        jump.q[1][0] += 0.5;
+        let v = verifier.verify(&jump);
+        assert!(
+            v.violations
+                .iter()
+                .any(|x| x.joint == 0 && x.kind == ViolationKind::InfeasibleKnots),
+            "{v:?}"
+        );
+        assert!(!v.safe);
+        // A still arm within limits and no obstacles is safe.
+        assert!(verifier.verify(&still_plan(Q0, 3)).safe);
+    }
+
+    #[test]
+    fn early_stop_gives_the_same_verdict() {
+        let m = panda();
+        let poses = link_poses(&m, &Pose::identity(), &Q0);
+        let hand = m.link_index("hand").unwrap();
+        let scene = scene_with(vec![OrientedBox::axis_aligned(
+            poses[hand].translation,
+            Vector3::repeat(0.02),
+        )]);
+        let plan = still_plan(Q0, 4);
+        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default()).verify(&plan);
+        let cfg = VerifierConfig {
+            stop_at_first: true,
+            ..Default::default()
+        };
+        let early = HeadPlanVerifier::new(&scene, cfg).verify(&plan);
+        assert_eq!(full.safe, early.safe);
+        assert!(!early.safe && early.conflicts.len() == 1 && full.conflicts.len() >= 4);
+    }
+}
