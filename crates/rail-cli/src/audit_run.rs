@@ -48,6 +48,8 @@ pub fn case_to_problem(case: &Case, cfg: &CampaignConfig) -> (Scene, HeadPlan) {
 #[derive(Clone, Debug, Serialize, PartialEq)]
 pub struct PartitionStats {
     pub partitions: usize,
+    /// Adaptive bisections of windows in possible conflict.
+    pub refine: usize,
     /// Plans the verifier certified safe.
     pub certified: usize,
     /// Certified plans that the audit finds colliding or out of limits: must be 0.
@@ -69,13 +71,13 @@ pub struct AuditReport {
     pub per_partition: Vec<PartitionStats>,
 }
 
-/// Run cases `0..n_cases` of the campaign with `seed`, verifying each with every partition
-/// count. Parallel over cases; the report does not depend on the thread count.
+/// Run cases `0..n_cases` of the campaign with `seed`, verifying each with every
+/// `(partitions, refine)` configuration. Parallel over cases; the report does not depend on the thread count.
 pub fn run_campaign(
     seed: u64,
     n_cases: usize,
     cfg: &CampaignConfig,
-    partitions: &[usize],
+    configs: &[(usize, usize)],
     arc: ArcEnclosure,
     progress: Option<&ProgressBar>,
 ) -> AuditReport {
@@ -84,11 +86,12 @@ pub fn run_campaign(
         .map(|i| {
             let case = make_case(seed, i, cfg);
             let (scene, plan) = case_to_problem(&case, cfg);
-            let certs = partitions
+            let certs = configs
                 .iter()
-                .map(|&p| {
+                .map(|&(p, refine)| {
                     let vc = VerifierConfig {
                         partitions: p,
+                        refine,
                         occupancy: OccupancyConfig {
                             arc,
                             ..Default::default()
@@ -110,10 +113,10 @@ pub fn run_campaign(
         })
         .collect();
     let audit_safe = rows.iter().filter(|r| r.0).count();
-    let per_partition = partitions
+    let per_partition = configs
         .iter()
         .enumerate()
-        .map(|(k, &p)| {
+        .map(|(k, &(p, refine))| {
             let certified = rows.iter().filter(|r| r.3[k]).count();
             let unsound_cases: Vec<u64> = rows
                 .iter()
@@ -124,6 +127,7 @@ pub fn run_campaign(
             let certified_safe = rows.iter().filter(|r| r.3[k] && r.0).count();
             PartitionStats {
                 partitions: p,
+                refine,
                 certified,
                 unsound: unsound_cases.len(),
                 tightness_percent: if audit_safe == 0 {

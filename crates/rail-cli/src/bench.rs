@@ -56,6 +56,7 @@ pub fn bench_problem(seed: u64) -> (Scene, HeadPlan) {
 #[derive(Serialize)]
 pub struct BenchRow {
     pub partitions: usize,
+    pub refine: usize,
     pub arc: &'static str,
     pub median_us: f64,
     pub p10_us: f64,
@@ -64,13 +65,14 @@ pub struct BenchRow {
     pub speedup_vs_paper: f64,
 }
 
-pub fn bench_verify(seed: u64, iters: usize, partitions: &[usize], arcs: &[ArcEnclosure]) -> Vec<BenchRow> {
+pub fn bench_verify(seed: u64, iters: usize, configs: &[(usize, usize)], arcs: &[ArcEnclosure]) -> Vec<BenchRow> {
     let (scene, plan) = bench_problem(seed);
     let mut rows = Vec::new();
     for &arc in arcs {
-        for &p in partitions {
+        for &(p, refine) in configs {
             let cfg = VerifierConfig {
                 partitions: p,
+                refine,
                 occupancy: OccupancyConfig {
                     arc,
                     ..Default::default()
@@ -90,6 +92,7 @@ pub fn bench_verify(seed: u64, iters: usize, partitions: &[usize], arcs: &[ArcEn
             let q = |f: f64| t[((t.len() - 1) as f64 * f).round() as usize];
             rows.push(BenchRow {
                 partitions: p,
+                refine,
                 arc: if arc == ArcEnclosure::Taylor {
                     "taylor"
                 } else {

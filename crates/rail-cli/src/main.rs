@@ -30,8 +30,11 @@ enum Arc {
 #[derive(clap::Args, Clone, Copy)]
 struct VerifierArgs {
     /// Time partitions per knot interval (Cor. 4)
-    #[arg(long, default_value_t = 2, value_parser = clap::value_parser!(u32).range(1..=64))]
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
     partitions: u32,
+    /// Bisections of a partition in possible conflict (adaptive, up to partitions * 2^refine)
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=8))]
+    refine: u32,
     /// Enclosure of (cos q, sin q) over an arc
     #[arg(long, value_enum, default_value_t = Arc::Taylor)]
     arc: Arc,
@@ -41,6 +44,7 @@ impl VerifierArgs {
     fn config(&self) -> VerifierConfig {
         VerifierConfig {
             partitions: self.partitions as usize,
+            refine: self.refine as usize,
             occupancy: OccupancyConfig {
                 arc: self.arc.into(),
                 ..OccupancyConfig::default()
@@ -67,9 +71,12 @@ enum BenchWhat {
         iters: usize,
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Partition counts to time, comma separated
+        /// Uniform partition counts to time (no refinement), comma separated
         #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
         partitions: Vec<usize>,
+        /// Also time 1 partition with this many adaptive bisections (the default verifier)
+        #[arg(long, default_value_t = 3)]
+        refine: usize,
     },
 }
 
@@ -82,9 +89,12 @@ enum Cmd {
         cases: usize,
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Partition counts to compare, comma separated
+        /// Uniform partition counts to compare (no refinement), comma separated
         #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
         partitions: Vec<usize>,
+        /// Also run 1 partition with this many adaptive bisections (the default verifier)
+        #[arg(long, default_value_t = 3)]
+        refine: usize,
         #[arg(long, value_enum, default_value_t = Arc::Taylor)]
         arc: Arc,
         /// Write the JSON report here
@@ -116,26 +126,29 @@ fn main() -> ExitCode {
             cases,
             seed,
             partitions,
+            refine,
             arc,
             out,
         } => {
+            let mut configs: Vec<(usize, usize)> = partitions.iter().map(|&p| (p, 0)).collect();
+            configs.push((1, refine));
             let cfg = rail_audit::CampaignConfig::default();
             let pb = indicatif::ProgressBar::new(cases as u64);
             pb.set_style(
                 indicatif::ProgressStyle::with_template("audit {bar:40} {pos}/{len} cases, {elapsed} (eta {eta})")
                     .unwrap(),
             );
-            let report = audit_run::run_campaign(seed, cases, &cfg, &partitions, arc.into(), Some(&pb));
+            let report = audit_run::run_campaign(seed, cases, &cfg, &configs, arc.into(), Some(&pb));
             pb.finish_and_clear();
             println!("audit: {} cases (seed {}), {} safe by the dense-time exact audit, {} colliding, {} out of limits; arc enclosure {}", report.cases, report.seed, report.audit_safe, report.audit_collisions, report.audit_limit_violations, report.arc);
             println!(
-                "{:>10} {:>10} {:>8} {:>12}",
-                "partitions", "certified", "unsound", "tightness %"
+                "{:>10} {:>6} {:>10} {:>8} {:>12}",
+                "partitions", "refine", "certified", "unsound", "tightness %"
             );
             for r in &report.per_partition {
                 println!(
-                    "{:>10} {:>10} {:>8} {:>12.1}",
-                    r.partitions, r.certified, r.unsound, r.tightness_percent
+                    "{:>10} {:>6} {:>10} {:>8} {:>12.1}",
+                    r.partitions, r.refine, r.certified, r.unsound, r.tightness_percent
                 );
             }
             let json = serde_json::to_string_pretty(&report).expect("report serialises");
@@ -157,23 +170,26 @@ fn main() -> ExitCode {
                     iters,
                     seed,
                     partitions,
+                    refine,
                 },
         } => {
+            let mut configs: Vec<(usize, usize)> = partitions.iter().map(|&p| (p, 0)).collect();
+            configs.push((1, refine));
             let rows = bench::bench_verify(
                 seed,
                 iters,
-                &partitions,
+                &configs,
                 &[rail_sets::ArcEnclosure::Taylor, rail_sets::ArcEnclosure::Rectangle],
             );
             println!("verify: Panda, 16 steps at dt = 0.05 s, 10 near-miss boxes, one thread, {iters} runs each");
             println!(
-                "{:>10} {:>10} {:>11} {:>9} {:>9} {:>10} {:>14}",
-                "partitions", "arc", "median us", "p10 us", "p90 us", "certified", "x paper 0.42s"
+                "{:>10} {:>6} {:>10} {:>11} {:>9} {:>9} {:>10} {:>14}",
+                "partitions", "refine", "arc", "median us", "p10 us", "p90 us", "certified", "x paper 0.42s"
             );
             for r in &rows {
                 println!(
-                    "{:>10} {:>10} {:>11.1} {:>9.1} {:>9.1} {:>10} {:>14.0}",
-                    r.partitions, r.arc, r.median_us, r.p10_us, r.p90_us, r.certified, r.speedup_vs_paper
+                    "{:>10} {:>6} {:>10} {:>11.1} {:>9.1} {:>9.1} {:>10} {:>14.0}",
+                    r.partitions, r.refine, r.arc, r.median_us, r.p10_us, r.p90_us, r.certified, r.speedup_vs_paper
                 );
             }
             ExitCode::SUCCESS

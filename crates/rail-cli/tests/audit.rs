@@ -6,7 +6,7 @@ use rail_cli::audit_run::run_campaign;
 use rail_sets::ArcEnclosure;
 
 fn check(seed: u64, cases: usize, cfg: &CampaignConfig, arc: ArcEnclosure) -> rail_cli::audit_run::AuditReport {
-    let r = run_campaign(seed, cases, cfg, &[1, 2, 4], arc, None);
+    let r = run_campaign(seed, cases, cfg, &[(1, 0), (2, 0), (4, 0), (1, 3)], arc, None);
     for p in &r.per_partition {
         assert_eq!(
             p.unsound, 0,

@@ -91,6 +91,9 @@ impl HeadPlan {
 pub struct VerifierConfig {
     /// Equal time partitions per knot interval (Cor. 4's `m` per step).
     pub partitions: usize,
+    /// Bisections allowed for a partition in possible conflict: adaptive refinement up to
+    /// `partitions * 2^refine` windows per step where needed, `partitions` elsewhere.
+    pub refine: usize,
     pub occupancy: OccupancyConfig,
     /// Stop at the first conflict or violation (the filter only needs the verdict).
     pub stop_at_first: bool,
@@ -99,7 +102,8 @@ pub struct VerifierConfig {
 impl Default for VerifierConfig {
     fn default() -> Self {
         VerifierConfig {
-            partitions: 2,
+            partitions: 1,
+            refine: 3,
             occupancy: OccupancyConfig::default(),
             stop_at_first: false,
         }
@@ -173,49 +177,76 @@ impl<'a> HeadPlanVerifier<'a> {
         &self.cfg
     }
 
-    /// Joint bounds for sub-interval `part` of step `step`, and the limit violations there.
+    /// Joint bounds on the window `[ta, tb]` of `step` (times from the step's start) into
+    /// `out`; returns whether some joint may leave its position or velocity limits there,
+    /// recording which in `viol`.
     fn joint_bounds(
         &self,
         plan: &HeadPlan,
         step: usize,
-        part: usize,
+        (ta, tb): (f64, f64),
         out: &mut Vec<Interval>,
-        viol: &mut Vec<LimitViolation>,
+        viol: &mut Vec<(usize, ViolationKind)>,
     ) {
         let lim = &self.scene.robot.limits;
-        let m = self.cfg.partitions as f64;
         out.clear();
         for j in 0..plan.accel_bound.len() {
-            let k = KnotInterval {
-                q0: plan.q[step][j],
-                v0: plan.qd[step][j],
-                q1: plan.q[step + 1][j],
-                v1: plan.qd[step + 1][j],
-                duration: plan.dt,
-                accel: plan.accel_bound[j],
-            };
-            let (ta, tb) = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
-            if part == 0 && !k.feasible() {
-                viol.push(LimitViolation {
-                    step,
-                    joint: j,
-                    kind: ViolationKind::InfeasibleKnots,
-                });
-            }
+            let k = knot_interval(plan, step, j);
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
-            let mut push = |kind| {
-                if !viol.iter().any(|v| v.step == step && v.joint == j && v.kind == kind) {
-                    viol.push(LimitViolation { step, joint: j, kind });
-                }
-            };
             if qb.lo < lim.q_min[j] || qb.hi > lim.q_max[j] {
-                push(ViolationKind::Position);
+                viol.push((j, ViolationKind::Position));
             }
             if vb.mag() > lim.qd_max[j] {
-                push(ViolationKind::Velocity);
+                viol.push((j, ViolationKind::Velocity));
             }
             out.push(qb);
+        }
+    }
+
+    /// Check the window `[ta, tb]` of `step`: limits, then every link volume against every
+    /// obstacle. A window with a possible conflict is bisected while `depth < refine`
+    /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
+    /// stands for it). Findings go to `conf` (link, obstacle) and `viol` (joint, kind).
+    #[allow(clippy::too_many_arguments)]
+    fn check_window(
+        &self,
+        plan: &HeadPlan,
+        step: usize,
+        window: (f64, f64),
+        depth: usize,
+        joints: &mut Vec<Interval>,
+        conf: &mut Vec<(usize, usize)>,
+        viol: &mut Vec<(usize, ViolationKind)>,
+    ) {
+        let (n_conf, n_viol) = (conf.len(), viol.len());
+        self.joint_bounds(plan, step, window, joints, viol);
+        // Above the leaves any finding triggers a bisection, so the first one is enough.
+        let leaf = depth >= self.cfg.refine;
+        let stop_now = !leaf || self.cfg.stop_at_first;
+        if !(stop_now && viol.len() > n_viol) && !self.scene.obstacles.is_empty() {
+            'links: for vo in forward_occupancy(&self.scene.robot, &self.scene.base, joints, &self.cfg.occupancy) {
+                for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
+                    if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) || conf[n_conf..].contains(&(vo.link, oi)) {
+                        continue;
+                    }
+                    if zonotope_box_may_intersect(&vo.zonotope, obs) {
+                        conf.push((vo.link, oi));
+                        if stop_now {
+                            break 'links;
+                        }
+                    }
+                }
+            }
+        }
+        if !leaf && (conf.len() > n_conf || viol.len() > n_viol) {
+            conf.truncate(n_conf);
+            viol.truncate(n_viol);
+            let mid = 0.5 * (window.0 + window.1);
+            self.check_window(plan, step, (window.0, mid), depth + 1, joints, conf, viol);
+            if !(self.cfg.stop_at_first && (conf.len() > n_conf || viol.len() > n_viol)) {
+                self.check_window(plan, step, (mid, window.1), depth + 1, joints, conf, viol);
+            }
         }
     }
 
@@ -224,51 +255,64 @@ impl<'a> HeadPlanVerifier<'a> {
         let robot = &self.scene.robot;
         let mut v = Verdict::default();
         let mut joints = Vec::with_capacity(robot.n_joints);
-        'steps: for step in 0..plan.n_steps() {
+        let (mut conf, mut viol) = (Vec::new(), Vec::new());
+        let m = self.cfg.partitions as f64;
+        for step in 0..plan.n_steps() {
+            conf.clear();
+            viol.clear();
+            for j in 0..robot.n_joints {
+                if !knot_interval(plan, step, j).feasible() {
+                    viol.push((j, ViolationKind::InfeasibleKnots));
+                }
+            }
             for part in 0..self.cfg.partitions {
-                self.joint_bounds(plan, step, part, &mut joints, &mut v.violations);
-                if self.cfg.stop_at_first && !v.violations.is_empty() {
-                    break 'steps;
+                if self.cfg.stop_at_first && !(conf.is_empty() && viol.is_empty()) {
+                    break;
                 }
-                if self.scene.obstacles.is_empty() {
-                    continue;
+                let window = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
+                self.check_window(plan, step, window, 0, &mut joints, &mut conf, &mut viol);
+            }
+            for &(link, obstacle) in &conf {
+                let c = Conflict {
+                    step,
+                    link: robot.links[link].name.clone(),
+                    obstacle,
+                };
+                if !v.conflicts.contains(&c) {
+                    v.conflicts.push(c);
                 }
-                for vo in forward_occupancy(robot, &self.scene.base, &joints, &self.cfg.occupancy) {
-                    for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
-                        if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) {
-                            continue;
-                        }
-                        let name = &robot.links[vo.link].name;
-                        if v.conflicts
-                            .iter()
-                            .any(|c| c.step == step && c.obstacle == oi && &c.link == name)
-                        {
-                            continue;
-                        }
-                        if zonotope_box_may_intersect(&vo.zonotope, obs) {
-                            v.conflicts.push(Conflict {
-                                step,
-                                link: name.clone(),
-                                obstacle: oi,
-                            });
-                            if self.cfg.stop_at_first {
-                                break 'steps;
-                            }
-                        }
-                    }
+            }
+            for &(joint, kind) in &viol {
+                let x = LimitViolation { step, joint, kind };
+                if !v.violations.contains(&x) {
+                    v.violations.push(x);
                 }
+            }
+            if self.cfg.stop_at_first && !(conf.is_empty() && viol.is_empty()) {
+                break;
             }
         }
         v.collision_free = v.conflicts.is_empty();
         v.limits_ok = v.violations.is_empty();
         v.safe = v.collision_free && v.limits_ok;
         if self.cfg.stop_at_first && !v.safe {
-            // Only the verdict is meaningful after an early stop; say so by flagging both
-            // parts that were not checked to the end as not proven.
+            // After an early stop only the verdict is complete: a part not checked to the end
+            // is not claimed.
             v.collision_free &= v.violations.is_empty();
             v.limits_ok &= v.conflicts.is_empty();
         }
         v
+    }
+}
+
+fn knot_interval(plan: &HeadPlan, step: usize, j: usize) -> KnotInterval {
+    KnotInterval {
+        q0: plan.q[step][j],
+        v0: plan.qd[step][j],
+        q1: plan.q[step + 1][j],
+        v1: plan.qd[step + 1][j],
+        duration: plan.dt,
+        accel: plan.accel_bound[j],
     }
 }
 
