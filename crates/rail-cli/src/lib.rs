@@ -3,4 +3,5 @@
 pub mod audit_run;
 pub mod bench;
 pub mod input;
+pub mod maze;
 pub mod verify_cmd;

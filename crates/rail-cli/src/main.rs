@@ -1,6 +1,6 @@
 //! `rail`: make learned robot policies safe to execute. See the README.
 
-use rail_cli::{audit_run, bench, verify_cmd};
+use rail_cli::{audit_run, bench, maze, verify_cmd};
 
 use clap::{Parser, Subcommand, ValueEnum};
 use rail_robot::{OccupancyConfig, VerifierConfig};
@@ -80,8 +80,66 @@ enum BenchWhat {
     },
 }
 
+#[derive(Clone, Copy, ValueEnum)]
+enum PolicyArg {
+    /// The D4RL waypoint demonstrator with action noise
+    Expert,
+    /// The backup planner alone (model-based baseline)
+    Backup,
+    /// Diffusion Policy (not available yet)
+    Diffusion,
+    /// Classifier-guided diffusion (not available yet)
+    Guided,
+    /// ACT (not available yet)
+    Act,
+}
+
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum FilterArg {
+    None,
+    Rail,
+}
+
+#[derive(Subcommand)]
+enum MazeCmd {
+    /// Evaluate a policy with or without the RAIL filter (paper Table I metrics)
+    Eval {
+        /// u | medium | large | a layout file (# wall, O free, G goal)
+        #[arg(long, default_value = "medium")]
+        maze: String,
+        #[arg(long, value_enum, default_value_t = PolicyArg::Expert)]
+        policy: PolicyArg,
+        #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
+        filter: FilterArg,
+        #[arg(long, default_value_t = 100)]
+        episodes: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Gaussian action noise of the expert (D4RL: 0.5)
+        #[arg(long, default_value_t = 0.5)]
+        noise: f64,
+        /// Step limit per episode (default: the maze's, U 300, medium 600, large 800)
+        #[arg(long)]
+        max_steps: Option<usize>,
+        /// Runtime wall margin (m) of the safety specification
+        #[arg(long)]
+        wall_margin: Option<f64>,
+        /// Runtime speed limit (m/s) of the safety specification
+        #[arg(long)]
+        speed_limit: Option<f64>,
+        /// Write the JSON report (with per-episode records) here
+        #[arg(long)]
+        out: Option<PathBuf>,
+    },
+}
+
 #[derive(Subcommand)]
 enum Cmd {
+    /// PointMaze experiments
+    Maze {
+        #[command(subcommand)]
+        cmd: MazeCmd,
+    },
     /// Audit the verifier: random acceleration-bounded trajectories and boxes, judged by
     /// dense-time exact geometry; reports unsound certificates (must be 0) and tightness
     Audit {
@@ -191,6 +249,115 @@ fn main() -> ExitCode {
                     "{:>10} {:>6} {:>10} {:>11.1} {:>9.1} {:>9.1} {:>10} {:>14.0}",
                     r.partitions, r.refine, r.arc, r.median_us, r.p10_us, r.p90_us, r.certified, r.speedup_vs_paper
                 );
+            }
+            ExitCode::SUCCESS
+        }
+        Cmd::Maze {
+            cmd:
+                MazeCmd::Eval {
+                    maze: name,
+                    policy,
+                    filter,
+                    episodes,
+                    seed,
+                    noise,
+                    max_steps,
+                    wall_margin,
+                    speed_limit,
+                    out,
+                },
+        } => {
+            let layout = match rail_env::MazeLayout::by_name(&name) {
+                Some(l) => l,
+                None => match std::fs::read_to_string(&name) {
+                    Ok(text) => match rail_env::MazeLayout::parse(&text) {
+                        Ok(l) => l,
+                        Err(e) => {
+                            eprintln!("error: --maze {name}: {e}");
+                            return ExitCode::from(2);
+                        }
+                    },
+                    Err(e) => {
+                        eprintln!("error: --maze {name}: not u, medium or large, and not a readable layout file ({e})");
+                        return ExitCode::from(2);
+                    }
+                },
+            };
+            if layout.goal_cell().is_none() {
+                eprintln!("error: --maze {name}: the layout has no goal cell 'G'");
+                return ExitCode::from(2);
+            }
+            let policy = match policy {
+                PolicyArg::Expert => maze::MazePolicy::Expert,
+                PolicyArg::Backup => maze::MazePolicy::Backup,
+                PolicyArg::Diffusion | PolicyArg::Guided | PolicyArg::Act => {
+                    eprintln!("error: --policy: learned policies are not available yet (rail-policy is not built); use expert or backup");
+                    return ExitCode::from(2);
+                }
+            };
+            if !(noise.is_finite() && noise >= 0.0) {
+                eprintln!("error: --noise must be a finite number >= 0");
+                return ExitCode::from(2);
+            }
+            let mut spec = rail_env::default_safety_spec();
+            if let Some(m) = wall_margin {
+                if !(m.is_finite() && m >= 0.0) {
+                    eprintln!("error: --wall-margin must be a finite number >= 0");
+                    return ExitCode::from(2);
+                }
+                spec.wall_margin = m;
+            }
+            if let Some(v) = speed_limit {
+                if !(v.is_finite() && v > 0.0) {
+                    eprintln!("error: --speed-limit must be a finite number > 0");
+                    return ExitCode::from(2);
+                }
+                spec.speed_limit = Some(v);
+            }
+            let pb = indicatif::ProgressBar::new(episodes as u64);
+            pb.set_style(
+                indicatif::ProgressStyle::with_template(
+                    "maze eval {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})",
+                )
+                .unwrap(),
+            );
+            let r = maze::evaluate(
+                &name,
+                &layout,
+                &spec,
+                policy,
+                filter == FilterArg::Rail,
+                noise,
+                episodes,
+                seed,
+                max_steps,
+                Some(&pb),
+            );
+            pb.finish_and_clear();
+            println!(
+                "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {:?} m/s",
+                r.maze, episodes, seed, spec.wall_margin, spec.speed_limit
+            );
+            println!(
+                "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
+                "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions"
+            );
+            let method = format!("{:?}{}", r.policy, if r.filter { "+RAIL" } else { "" }).to_lowercase();
+            println!(
+                "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14}",
+                method, r.success_rate, r.collision_rate, r.safe_success_rate, r.mean_horizon, r.interventions
+            );
+            if let Some(t) = r.filter_step_us_median {
+                println!(
+                    "filter step (head verification + backup plan), median: {t:.0} us over {} re-plans",
+                    r.replans
+                );
+            }
+            if let Some(out) = out {
+                if let Err(e) = std::fs::write(&out, serde_json::to_string_pretty(&r).expect("report serialises")) {
+                    eprintln!("error: cannot write {}: {e}", out.display());
+                    return ExitCode::from(2);
+                }
             }
             ExitCode::SUCCESS
         }

@@ -1,0 +1,263 @@
+//! PointMaze with the RAIL filter (`rail maze eval`): the task's [`SafetyModel`] built from
+//! `rail-plan`, the policies, and the evaluation loop of Alg. 1. The ground truth that counts
+//! collisions is `rail-env`'s monitor, which shares no code with the filter.
+
+use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMaze, SafetySpec, Summary, WaypointExpert};
+use rail_filter::{RailFilter, SafetyModel};
+use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use rayon::prelude::*;
+use serde::Serialize;
+use std::time::Instant;
+
+/// Steps predicted per plan and executed per re-plan (the paper's maze: 32 and 16).
+pub const PREDICTION_HORIZON: usize = 32;
+pub const ACTION_HORIZON: usize = 16;
+
+/// The maze's safety model: exact rollouts, continuous-time swept-ball checks, and the
+/// point-mass backup planner.
+pub struct MazeSafety {
+    pub planner: PointMassPlanner,
+}
+
+impl MazeSafety {
+    pub fn new(layout: &MazeLayout, spec: &SafetySpec) -> Self {
+        let walls = layout
+            .wall_boxes(spec.wall_margin)
+            .into_iter()
+            .map(|w| Wall { min: w.min, max: w.max })
+            .collect();
+        let constraints = Constraints {
+            walls,
+            speed_limit: spec.speed_limit,
+        };
+        MazeSafety {
+            planner: PointMassPlanner::new(PointMass::default(), PlannerConfig::default(), constraints),
+        }
+    }
+}
+
+impl SafetyModel for MazeSafety {
+    type State = [f64; 4];
+    type Action = [f64; 2];
+
+    fn predict(&self, s: &[f64; 4], actions: &[[f64; 2]]) -> Vec<[f64; 4]> {
+        self.planner.pm.rollout(*s, actions)
+    }
+
+    fn verify_head(&self, s: &[f64; 4], head: &[[f64; 2]]) -> bool {
+        let states = self.predict(s, head);
+        self.planner.constraints.states_safe(&self.planner.pm, *s, &states)
+    }
+
+    fn backup(&mut self, s: &[f64; 4], reference: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
+        let obj = if reference.is_empty() {
+            Objective::Target([s[0], s[1]])
+        } else {
+            Objective::Track(self.predict(s, reference).iter().map(|x| [x[0], x[1]]).collect())
+        };
+        self.planner.plan(*s, &obj).map(|p| p.actions)
+    }
+
+    fn rest_action(&self, _s: &[f64; 4]) -> [f64; 2] {
+        [0.0, 0.0]
+    }
+
+    fn is_stopped(&self, s: &[f64; 4]) -> bool {
+        s[2].hypot(s[3]) < 1e-9
+    }
+}
+
+/// Which policy proposes plans.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum MazePolicy {
+    /// The D4RL waypoint demonstrator with its action noise, its plan being its own
+    /// open-loop rollout over the prediction horizon.
+    Expert,
+    /// The backup planner alone (the paper's model-based baseline): it tracks the
+    /// noise-free demonstrator's plan (the map's shortest path) within its safe family.
+    Backup,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeRecord {
+    pub episode: usize,
+    pub success: bool,
+    pub steps: usize,
+    pub unsafe_steps: usize,
+    pub interventions: usize,
+    pub replans: usize,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    pub maze: String,
+    pub policy: MazePolicy,
+    pub filter: bool,
+    pub seed: u64,
+    pub noise_sigma: f64,
+    pub spec: SafetySpec,
+    pub success_rate: f64,
+    pub collision_rate: f64,
+    pub safe_success_rate: f64,
+    pub mean_horizon: f64,
+    pub interventions: usize,
+    pub replans: usize,
+    /// Median time of one filter step (head verification + backup plan), microseconds.
+    pub filter_step_us_median: Option<f64>,
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// The open-loop plan of the demonstrator over the prediction horizon from `s`.
+fn expert_plan(expert: &WaypointExpert, pm: &PointMass, s: [f64; 4], rng: &mut ChaCha8Rng) -> Vec<[f64; 2]> {
+    let mut e = expert.clone();
+    let mut x = s;
+    (0..PREDICTION_HORIZON)
+        .map(|_| {
+            let u = e.act(x, rng);
+            x = pm.step(x, u);
+            u
+        })
+        .collect()
+}
+
+/// One episode of Alg. 1; returns its metrics, the filter's telemetry counts and step times.
+fn episode(
+    layout: &MazeLayout,
+    spec: &SafetySpec,
+    policy: MazePolicy,
+    filter: bool,
+    noise: f64,
+    seed: u64,
+    index: usize,
+    max_steps: Option<usize>,
+) -> (EpisodeRecord, Vec<f64>) {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
+    let mut env = PointMaze::new(layout.clone(), max_steps, 0.2);
+    env.reset(&mut rng);
+    let monitor = Monitor::new(layout, env.params(), spec);
+    let goal = layout.goal_cell().expect("layout has a goal");
+    let mut expert = WaypointExpert::new(layout, goal, noise);
+    let mut guide = WaypointExpert::new(layout, goal, 0.0);
+    let pm = PointMass::default();
+    let mut rail = filter.then(|| RailFilter::new(MazeSafety::new(layout, spec), ACTION_HORIZON));
+    if let Some(f) = rail.as_mut() {
+        f.init(&env.state());
+    }
+    let mut baseline = (policy == MazePolicy::Backup).then(|| MazeSafety::new(layout, spec));
+    let mut metrics = EpisodeMetrics::default();
+    let mut times = Vec::new();
+    let mut replans = 0;
+    'episode: loop {
+        let s = env.state();
+        let plan = match policy {
+            MazePolicy::Expert => expert_plan(&expert, &pm, s, &mut rng),
+            MazePolicy::Backup => {
+                let reference = expert_plan(&guide, &pm, s, &mut rng);
+                let model = baseline.as_mut().unwrap();
+                // The baseline executes its own certified plan; with none, it brakes on the
+                // last one it had (kept as the tail of the previous plan) or holds.
+                model
+                    .backup(&s, &reference)
+                    .unwrap_or_else(|| vec![[0.0, 0.0]; ACTION_HORIZON])
+            }
+        };
+        replans += 1;
+        let actions = match rail.as_mut() {
+            Some(f) => {
+                let t0 = Instant::now();
+                let a = f.filter(&s, &plan);
+                times.push(t0.elapsed().as_secs_f64() * 1e6);
+                a
+            }
+            None => plan[..ACTION_HORIZON.min(plan.len())].to_vec(),
+        };
+        for u in actions {
+            // Keep the demonstrators' waypoint progress in step with the executed motion.
+            let x = env.state();
+            let mut scratch = ChaCha8Rng::seed_from_u64(0);
+            expert.act(x, &mut scratch);
+            guide.act(x, &mut scratch);
+            let out = env.step(u);
+            metrics.record(monitor.violates(env.state()).is_some());
+            if out.done {
+                metrics.success = out.success;
+                break 'episode;
+            }
+        }
+    }
+    let interventions = rail.as_ref().map_or(0, |f| f.interventions());
+    (
+        EpisodeRecord {
+            episode: index,
+            success: metrics.success,
+            steps: metrics.steps,
+            unsafe_steps: metrics.unsafe_steps,
+            interventions,
+            replans,
+        },
+        times,
+    )
+}
+
+/// Evaluate `episodes` episodes (in parallel; the result does not depend on the thread count).
+#[allow(clippy::too_many_arguments)]
+pub fn evaluate(
+    maze: &str,
+    layout: &MazeLayout,
+    spec: &SafetySpec,
+    policy: MazePolicy,
+    filter: bool,
+    noise: f64,
+    episodes: usize,
+    seed: u64,
+    max_steps: Option<usize>,
+    progress: Option<&indicatif::ProgressBar>,
+) -> EvalReport {
+    let rows: Vec<(EpisodeRecord, Vec<f64>)> = (0..episodes)
+        .into_par_iter()
+        .map(|i| {
+            let r = episode(layout, spec, policy, filter, noise, seed, i, max_steps);
+            if let Some(pb) = progress {
+                pb.inc(1);
+            }
+            r
+        })
+        .collect();
+    let metrics: Vec<EpisodeMetrics> = rows
+        .iter()
+        .map(|(r, _)| EpisodeMetrics {
+            success: r.success,
+            steps: r.steps,
+            unsafe_steps: r.unsafe_steps,
+            first_unsafe: None,
+        })
+        .collect();
+    let Summary {
+        success_rate,
+        collision_rate,
+        safe_success_rate,
+        mean_horizon,
+        ..
+    } = summarize(&metrics);
+    let mut times: Vec<f64> = rows.iter().flat_map(|(_, t)| t.iter().copied()).collect();
+    times.sort_by(f64::total_cmp);
+    EvalReport {
+        maze: maze.to_string(),
+        policy,
+        filter,
+        seed,
+        noise_sigma: noise,
+        spec: *spec,
+        success_rate,
+        collision_rate,
+        safe_success_rate,
+        mean_horizon,
+        interventions: rows.iter().map(|(r, _)| r.interventions).sum(),
+        replans: rows.iter().map(|(r, _)| r.replans).sum(),
+        filter_step_us_median: (!times.is_empty()).then(|| times[times.len() / 2]),
+        episodes: rows.into_iter().map(|(r, _)| r).collect(),
+    }
+}

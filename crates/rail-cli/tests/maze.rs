@@ -1,0 +1,110 @@
+//! PointMaze with the RAIL filter: the filtered expert never breaks the runtime safety
+//! specification (judged by rail-env's independent monitor) while the unfiltered one does;
+//! results do not depend on the thread count; bad arguments exit with code 2.
+
+use rail_cli::maze::{evaluate, MazePolicy};
+use rail_env::{default_safety_spec, MazeLayout};
+use std::process::Command;
+
+#[test]
+fn filtered_expert_never_violates_the_spec() {
+    let spec = default_safety_spec();
+    for (name, layout) in [
+        ("u", MazeLayout::u_maze()),
+        ("medium", MazeLayout::medium()),
+        ("large", MazeLayout::large()),
+    ] {
+        let raw = evaluate(name, &layout, &spec, MazePolicy::Expert, false, 0.5, 24, 5, None, None);
+        let safe = evaluate(name, &layout, &spec, MazePolicy::Expert, true, 0.5, 24, 5, None, None);
+        assert!(
+            raw.collision_rate > 0.0,
+            "{name}: the unfiltered expert should break the spec sometimes"
+        );
+        assert_eq!(
+            safe.collision_rate,
+            0.0,
+            "{name}: filtered expert broke the spec: {:?}",
+            safe.episodes.iter().filter(|e| e.unsafe_steps > 0).collect::<Vec<_>>()
+        );
+        assert!(safe.interventions > 0);
+        assert!(
+            safe.success_rate > 50.0,
+            "{name}: filtered success {}",
+            safe.success_rate
+        );
+    }
+}
+
+#[test]
+fn backup_planner_alone_is_safe() {
+    let spec = default_safety_spec();
+    let r = evaluate(
+        "medium",
+        &MazeLayout::medium(),
+        &spec,
+        MazePolicy::Backup,
+        false,
+        0.0,
+        8,
+        3,
+        Some(300),
+        None,
+    );
+    assert_eq!(r.collision_rate, 0.0, "{:?}", r.episodes);
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let spec = default_safety_spec();
+    let run = |threads| {
+        rayon::ThreadPoolBuilder::new()
+            .num_threads(threads)
+            .build()
+            .unwrap()
+            .install(|| {
+                evaluate(
+                    "u",
+                    &MazeLayout::u_maze(),
+                    &spec,
+                    MazePolicy::Expert,
+                    true,
+                    0.5,
+                    6,
+                    9,
+                    None,
+                    None,
+                )
+            })
+    };
+    let (a, b) = (run(1), run(2));
+    assert_eq!(
+        serde_json::to_string(&a.episodes).unwrap(),
+        serde_json::to_string(&b.episodes).unwrap()
+    );
+}
+
+#[test]
+fn bad_maze_arguments_exit_2() {
+    let dir = std::env::temp_dir().join(format!("rail-maze-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let bad = dir.join("bad.txt");
+    std::fs::write(&bad, "#####\n#OXO#\n#####\n").unwrap();
+    let nogoal = dir.join("nogoal.txt");
+    std::fs::write(&nogoal, "#####\n#OOO#\n#####\n").unwrap();
+    let cases: Vec<(Vec<String>, &str)> = vec![
+        (vec!["--maze".into(), bad.to_string_lossy().into()], "--maze"),
+        (vec!["--maze".into(), nogoal.to_string_lossy().into()], "goal"),
+        (vec!["--maze".into(), "no/such/file".into()], "--maze"),
+        (vec!["--policy".into(), "diffusion".into()], "--policy"),
+        (vec!["--noise=-1".into()], "--noise"),
+        (vec!["--speed-limit".into(), "0".into()], "--speed-limit"),
+    ];
+    for (extra, needle) in cases {
+        let mut args = vec!["maze".to_string(), "eval".into(), "--episodes".into(), "1".into()];
+        args.extend(extra);
+        let out = Command::new(env!("CARGO_BIN_EXE_rail")).args(&args).output().unwrap();
+        let err = String::from_utf8_lossy(&out.stderr);
+        assert_eq!(out.status.code(), Some(2), "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    }
+}

@@ -1,0 +1,84 @@
+//! D4RL-style demonstration datasets: one long trajectory through successive goals.
+
+use crate::{dynamics, env::random_start, MazeLayout, PointMassParams, WaypointExpert};
+use rand::Rng;
+use serde::{Deserialize, Serialize};
+
+/// D4RL switches to a new goal within this distance (m) of the current goal cell's centre.
+pub const GOAL_SWITCH_RADIUS: f64 = 0.5;
+
+/// One goal-reaching segment of a demonstration.
+#[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
+pub struct Episode {
+    /// `states[i]` is the state before `actions[i]`; the extra last state is where the
+    /// segment ended (and the next one starts), so `states.len() == actions.len() + 1`.
+    pub states: Vec<[f64; 4]>,
+    /// Actions taken, in `[-1, 1]^2`.
+    pub actions: Vec<[f64; 2]>,
+    /// The goal (a cell centre).
+    pub goal: [f64; 2],
+    /// The segment ended within [`GOAL_SWITCH_RADIUS`] of its goal, rather than at the
+    /// episode limit or the end of the step budget.
+    pub reached_goal: bool,
+}
+
+/// Runs the expert with action noise `noise_sigma` for `steps` actions in one unbroken
+/// trajectory, as D4RL's `generate_maze2d_datasets.py` does, and cuts it into segments.
+/// The ball starts at [`random_start`]; whenever it comes within [`GOAL_SWITCH_RADIUS`] of
+/// the goal centre, or a segment reaches [`MazeLayout::default_max_steps`], a new goal is
+/// drawn uniformly from the free cells other than the current goal and the expert replans.
+/// The last segment may be cut short by the budget. Every draw comes from `rng`.
+pub fn generate_demonstrations<R: Rng + ?Sized>(
+    layout: &MazeLayout,
+    steps: usize,
+    noise_sigma: f64,
+    rng: &mut R,
+) -> Vec<Episode> {
+    let params = PointMassParams::default();
+    let free = layout.free_cells();
+    let limit = layout.default_max_steps();
+    let mut state = random_start(layout, rng);
+    let start = MazeLayout::cell_of([state[0], state[1]]);
+    let mut goal_cell = draw_goal(&free, (start.0 as usize, start.1 as usize), rng);
+    let mut expert = WaypointExpert::new(layout, goal_cell, noise_sigma);
+    let mut episodes = Vec::new();
+    let mut ep = Episode::new(state, expert.goal());
+    for _ in 0..steps {
+        let u = expert.act(state, rng);
+        state = dynamics::step(&params, state, u);
+        ep.actions.push(u);
+        ep.states.push(state);
+        let reached = (state[0] - ep.goal[0]).hypot(state[1] - ep.goal[1]) <= GOAL_SWITCH_RADIUS;
+        if reached || ep.actions.len() >= limit {
+            ep.reached_goal = reached;
+            goal_cell = draw_goal(&free, goal_cell, rng);
+            expert.set_goal(goal_cell);
+            episodes.push(std::mem::replace(&mut ep, Episode::new(state, expert.goal())));
+        }
+    }
+    if !ep.actions.is_empty() {
+        episodes.push(ep);
+    }
+    episodes
+}
+
+impl Episode {
+    fn new(state: [f64; 4], goal: [f64; 2]) -> Self {
+        Self {
+            states: vec![state],
+            actions: Vec::new(),
+            goal,
+            reached_goal: false,
+        }
+    }
+}
+
+/// A uniform free cell other than `current` (or `current` itself if it is the only one).
+fn draw_goal<R: Rng + ?Sized>(free: &[(usize, usize)], current: (usize, usize), rng: &mut R) -> (usize, usize) {
+    let others: Vec<_> = free.iter().copied().filter(|&c| c != current).collect();
+    if others.is_empty() {
+        current
+    } else {
+        others[rng.gen_range(0..others.len())]
+    }
+}

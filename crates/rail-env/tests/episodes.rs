@@ -1,0 +1,163 @@
+use rail_env::*;
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+
+/// Runs `episodes` expert episodes from random resets and judges them with `spec`.
+fn expert_episodes(
+    layout: MazeLayout,
+    sigma: f64,
+    spec: SafetySpec,
+    episodes: usize,
+    seed: u64,
+) -> Vec<EpisodeMetrics> {
+    let mut env = PointMaze::new(layout.clone(), None, 0.2);
+    let monitor = Monitor::new(&layout, env.params(), &spec);
+    let mut expert = WaypointExpert::new(&layout, layout.goal_cell().unwrap(), sigma);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    (0..episodes)
+        .map(|_| {
+            env.reset(&mut rng);
+            expert.reset();
+            rollout(&mut env, &monitor, |obs| {
+                expert.act([obs[0], obs[1], obs[2], obs[3]], &mut rng)
+            })
+        })
+        .collect()
+}
+
+#[test]
+fn clean_expert_solves_every_maze() {
+    let relaxed = SafetySpec {
+        wall_margin: 0.0,
+        speed_limit: None,
+    };
+    for layout in [MazeLayout::u_maze(), MazeLayout::medium(), MazeLayout::large()] {
+        let limit = layout.default_max_steps();
+        let s = summarize(&expert_episodes(layout, 0.0, relaxed, 40, 3));
+        assert!(s.success_rate >= 95.0, "{s:?}");
+        assert!(s.mean_horizon < limit as f64, "{s:?}");
+        assert_eq!(s.episodes, 40);
+    }
+}
+
+#[test]
+fn noisy_expert_breaks_the_default_spec_now_and_then() {
+    let s = summarize(&expert_episodes(
+        MazeLayout::medium(),
+        0.5,
+        default_safety_spec(),
+        60,
+        11,
+    ));
+    assert!(s.success_rate >= 90.0, "{s:?}");
+    assert!(s.collision_rate > 0.5 && s.collision_rate < 15.0, "{s:?}");
+    assert!(s.safe_success_rate < s.success_rate, "{s:?}");
+}
+
+#[test]
+fn environment_reset_and_termination() {
+    let layout = MazeLayout::u_maze();
+    let mut env = PointMaze::new(layout.clone(), Some(5), 0.2);
+    assert_eq!(env.goal(), [1.0, 1.0]);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let free = layout.free_cells();
+    for _ in 0..50 {
+        let obs = env.reset(&mut rng);
+        let (i, j) = MazeLayout::cell_of([obs[0], obs[1]]);
+        let c = MazeLayout::cell_center(i as usize, j as usize);
+        assert!(free.contains(&(i as usize, j as usize)));
+        assert!((obs[0] - c[0]).abs() <= 0.1 && (obs[1] - c[1]).abs() <= 0.1);
+        assert!(obs[2].abs() < 0.6 && obs[3].abs() < 0.6);
+        assert_eq!(&obs[4..], &[1.0, 1.0]);
+    }
+    env.set_state([3.0, 3.0, 0.0, 0.0]);
+    let outs: Vec<_> = (0..5).map(|_| env.step([0.0, 0.0])).collect();
+    assert!(outs[..4].iter().all(|o| !o.done && !o.success));
+    assert!(outs[4].done && !outs[4].success && env.steps() == 5);
+
+    env.reset(&mut rng);
+    env.set_goal([3.0, 3.0]);
+    env.set_state([3.15, 3.0, 0.0, 0.0]);
+    let out = env.step([0.0, 0.0]);
+    assert!(out.success && out.done && out.obs[4..] == [3.0, 3.0]);
+    assert_eq!(PointMaze::new(MazeLayout::large(), None, 0.2).max_steps(), 800);
+}
+
+#[test]
+fn summary_of_hand_made_episodes() {
+    let eps = [
+        EpisodeMetrics {
+            success: true,
+            steps: 100,
+            unsafe_steps: 0,
+            first_unsafe: None,
+        },
+        EpisodeMetrics {
+            success: true,
+            steps: 200,
+            unsafe_steps: 10,
+            first_unsafe: Some(50),
+        },
+        EpisodeMetrics {
+            success: false,
+            steps: 300,
+            unsafe_steps: 20,
+            first_unsafe: Some(0),
+        },
+        EpisodeMetrics {
+            success: false,
+            steps: 400,
+            unsafe_steps: 0,
+            first_unsafe: None,
+        },
+    ];
+    let s = summarize(&eps);
+    assert_eq!(s.episodes, 4);
+    assert_eq!(s.success_rate, 50.0);
+    assert_eq!(s.collision_rate, 3.0); // 30 of 1000 transitions
+    assert_eq!(s.safe_success_rate, 25.0);
+    assert_eq!(s.mean_horizon, 150.0);
+    let none = summarize(&[]);
+    assert_eq!((none.success_rate, none.collision_rate, none.episodes), (0.0, 0.0, 0));
+    assert!(none.mean_horizon.is_nan());
+
+    let mut m = EpisodeMetrics::default();
+    for flag in [false, false, true, false, true] {
+        m.record(flag);
+    }
+    assert_eq!(
+        m,
+        EpisodeMetrics {
+            success: false,
+            steps: 5,
+            unsafe_steps: 2,
+            first_unsafe: Some(2)
+        }
+    );
+}
+
+#[test]
+fn demonstrations_are_reproducible_goal_reaching_segments() {
+    let layout = MazeLayout::medium();
+    let gen = |seed| generate_demonstrations(&layout, 4000, 0.5, &mut ChaCha8Rng::seed_from_u64(seed));
+    let eps = gen(21);
+    assert_eq!(eps, gen(21));
+    assert_ne!(eps, gen(22));
+    assert_eq!(eps.iter().map(|e| e.actions.len()).sum::<usize>(), 4000);
+    assert!(eps.len() >= 10, "{} segments", eps.len());
+    let free = layout.free_cells();
+    for (k, ep) in eps.iter().enumerate() {
+        assert_eq!(ep.states.len(), ep.actions.len() + 1);
+        assert!(ep.actions.iter().flatten().all(|u| u.abs() <= 1.0));
+        let (i, j) = MazeLayout::cell_of(ep.goal);
+        assert!(free.contains(&(i as usize, j as usize)) && ep.goal == MazeLayout::cell_center(i as usize, j as usize));
+        let last = ep.states.last().unwrap();
+        let dist = (last[0] - ep.goal[0]).hypot(last[1] - ep.goal[1]);
+        if k + 1 < eps.len() {
+            assert!(ep.reached_goal, "segment {k} timed out");
+            assert!(dist <= 0.5);
+            assert_eq!(eps[k + 1].states[0], *last, "one unbroken trajectory");
+            assert_ne!(eps[k + 1].goal, ep.goal);
+        }
+    }
+}
