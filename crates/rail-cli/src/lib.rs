@@ -2,6 +2,8 @@
 
 pub mod audit_run;
 pub mod bench;
+pub mod data;
 pub mod input;
 pub mod maze;
+pub mod plot;
 pub mod verify_cmd;

@@ -102,6 +102,29 @@ enum FilterArg {
 
 #[derive(Subcommand)]
 enum MazeCmd {
+    /// Figures (SVG): one episode with its plans, head plans and backup plans (paper Fig. 4
+    /// left), and where the filter intervened over many episodes (Fig. 4 right)
+    Plot {
+        #[arg(long, default_value = "medium")]
+        maze: String,
+        #[arg(long, value_enum, default_value_t = PolicyArg::Expert)]
+        policy: PolicyArg,
+        #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
+        filter: FilterArg,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Which episode to draw
+        #[arg(long, default_value_t = 0)]
+        episode: usize,
+        /// Episodes for the intervention heatmap (0: no heatmap)
+        #[arg(long, default_value_t = 100)]
+        heatmap_episodes: usize,
+        #[arg(long, default_value_t = 0.5)]
+        noise: f64,
+        /// Output directory (created if missing)
+        #[arg(long, default_value = "figures")]
+        out_dir: PathBuf,
+    },
     /// Evaluate a policy with or without the RAIL filter (paper Table I metrics)
     Eval {
         /// u | medium | large | a layout file (# wall, O free, G goal)
@@ -134,7 +157,33 @@ enum MazeCmd {
 }
 
 #[derive(Subcommand)]
+enum DataCmd {
+    /// PointMaze demonstrations of the D4RL waypoint expert, as a LeRobotDataset v3.0
+    Maze {
+        /// u | medium | large | a layout file
+        #[arg(long, default_value = "medium")]
+        maze: String,
+        /// Simulation steps of the long run (100 Hz)
+        #[arg(long, default_value_t = 100_000)]
+        steps: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Gaussian action noise of the expert (D4RL: 0.5)
+        #[arg(long, default_value_t = 0.5)]
+        noise: f64,
+        /// Output directory (must not exist, or be empty)
+        #[arg(long)]
+        out: PathBuf,
+    },
+}
+
+#[derive(Subcommand)]
 enum Cmd {
+    /// Make datasets
+    Data {
+        #[command(subcommand)]
+        cmd: DataCmd,
+    },
     /// PointMaze experiments
     Maze {
         #[command(subcommand)]
@@ -175,6 +224,22 @@ enum Cmd {
         #[command(flatten)]
         verifier: VerifierArgs,
     },
+}
+
+/// A built-in maze by name or a layout file; it must have a goal cell.
+fn load_layout(name: &str) -> Result<rail_env::MazeLayout, String> {
+    let layout = match rail_env::MazeLayout::by_name(name) {
+        Some(l) => l,
+        None => {
+            let text = std::fs::read_to_string(name)
+                .map_err(|e| format!("--maze {name}: not u, medium or large, and not a readable layout file ({e})"))?;
+            rail_env::MazeLayout::parse(&text).map_err(|e| format!("--maze {name}: {e}"))?
+        }
+    };
+    if layout.goal_cell().is_none() {
+        return Err(format!("--maze {name}: the layout has no goal cell 'G'"));
+    }
+    Ok(layout)
 }
 
 fn main() -> ExitCode {
@@ -252,6 +317,129 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Cmd::Data {
+            cmd:
+                DataCmd::Maze {
+                    maze: name,
+                    steps,
+                    seed,
+                    noise,
+                    out,
+                },
+        } => {
+            let layout = match load_layout(&name) {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            if !(noise.is_finite() && noise >= 0.0) {
+                eprintln!("error: --noise must be a finite number >= 0");
+                return ExitCode::from(2);
+            }
+            if steps == 0 {
+                eprintln!("error: --steps must be > 0");
+                return ExitCode::from(2);
+            }
+            if out.exists() && std::fs::read_dir(&out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+                eprintln!(
+                    "error: --out {}: exists and is not empty (nothing was overwritten)",
+                    out.display()
+                );
+                return ExitCode::from(2);
+            }
+            match rail_cli::data::write_maze_dataset(&layout, &name, steps, noise, seed, &out) {
+                Ok((episodes, frames)) => {
+                    println!(
+                        "wrote {episodes} episodes, {frames} frames to {} (LeRobotDataset v3.0)",
+                        out.display()
+                    );
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
+        Cmd::Maze {
+            cmd:
+                MazeCmd::Plot {
+                    maze: name,
+                    policy,
+                    filter,
+                    seed,
+                    episode,
+                    heatmap_episodes,
+                    noise,
+                    out_dir,
+                },
+        } => {
+            let layout = match load_layout(&name) {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
+            };
+            let policy = match policy {
+                PolicyArg::Expert => maze::MazePolicy::Expert,
+                PolicyArg::Backup => maze::MazePolicy::Backup,
+                _ => {
+                    eprintln!("error: --policy: learned policies are not available yet (rail-policy has no models); use expert or backup");
+                    return ExitCode::from(2);
+                }
+            };
+            if !(noise.is_finite() && noise >= 0.0) {
+                eprintln!("error: --noise must be a finite number >= 0");
+                return ExitCode::from(2);
+            }
+            if let Err(e) = std::fs::create_dir_all(&out_dir) {
+                eprintln!("error: --out-dir {}: {e}", out_dir.display());
+                return ExitCode::from(2);
+            }
+            let spec = rail_env::default_safety_spec();
+            let rail_on = filter == FilterArg::Rail;
+            let (rec, trace) = maze::trace_episode(&layout, &spec, policy, rail_on, noise, seed, episode, None);
+            let method = format!("{:?}{}", policy, if rail_on { "+RAIL" } else { "" }).to_lowercase();
+            let title = format!(
+                "{name} maze, {method}, seed {seed}, episode {episode}: {} steps, {} unsafe, {} interventions",
+                rec.steps, rec.unsafe_steps, rec.interventions
+            );
+            let ep_path = out_dir.join(format!("episode-{episode}.svg"));
+            if let Err(e) = rail_cli::plot::plot_episode(&layout, spec.wall_margin, &trace, &title, &ep_path) {
+                eprintln!("error: {}: {e}", ep_path.display());
+                return ExitCode::from(1);
+            }
+            println!("wrote {}", ep_path.display());
+            if heatmap_episodes > 0 && rail_on {
+                let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
+                let r = maze::evaluate(
+                    &name,
+                    &layout,
+                    &spec,
+                    policy,
+                    true,
+                    noise,
+                    heatmap_episodes,
+                    seed,
+                    None,
+                    Some(&pb),
+                );
+                pb.finish_and_clear();
+                let hm_path = out_dir.join("interventions.svg");
+                let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
+                if let Err(e) =
+                    rail_cli::plot::plot_intervention_heatmap(&layout, &r.intervened_at, 4, &title, &hm_path)
+                {
+                    eprintln!("error: {}: {e}", hm_path.display());
+                    return ExitCode::from(1);
+                }
+                println!("wrote {}", hm_path.display());
+            }
+            ExitCode::SUCCESS
+        }
         Cmd::Maze {
             cmd:
                 MazeCmd::Eval {
@@ -267,26 +455,13 @@ fn main() -> ExitCode {
                     out,
                 },
         } => {
-            let layout = match rail_env::MazeLayout::by_name(&name) {
-                Some(l) => l,
-                None => match std::fs::read_to_string(&name) {
-                    Ok(text) => match rail_env::MazeLayout::parse(&text) {
-                        Ok(l) => l,
-                        Err(e) => {
-                            eprintln!("error: --maze {name}: {e}");
-                            return ExitCode::from(2);
-                        }
-                    },
-                    Err(e) => {
-                        eprintln!("error: --maze {name}: not u, medium or large, and not a readable layout file ({e})");
-                        return ExitCode::from(2);
-                    }
-                },
+            let layout = match load_layout(&name) {
+                Ok(l) => l,
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    return ExitCode::from(2);
+                }
             };
-            if layout.goal_cell().is_none() {
-                eprintln!("error: --maze {name}: the layout has no goal cell 'G'");
-                return ExitCode::from(2);
-            }
             let policy = match policy {
                 PolicyArg::Expert => maze::MazePolicy::Expert,
                 PolicyArg::Backup => maze::MazePolicy::Backup,

@@ -104,6 +104,8 @@ pub struct EvalReport {
     pub safe_success_rate: f64,
     pub mean_horizon: f64,
     pub interventions: usize,
+    /// Positions where the filter intervened (for the heatmap).
+    pub intervened_at: Vec<[f64; 2]>,
     pub replans: usize,
     /// Median time of one filter step (head verification + backup plan), microseconds.
     pub filter_step_us_median: Option<f64>,
@@ -123,7 +125,42 @@ fn expert_plan(expert: &WaypointExpert, pm: &PointMass, s: [f64; 4], rng: &mut C
         .collect()
 }
 
-/// One episode of Alg. 1; returns its metrics, the filter's telemetry counts and step times.
+/// What one re-plan looked like, for the figures.
+#[derive(Clone, Debug, Serialize)]
+pub struct ReplanTrace {
+    /// State at the re-plan.
+    pub state: [f64; 4],
+    /// Predicted positions of the policy's whole proposed plan.
+    pub proposed: Vec<[f64; 2]>,
+    /// The head plan's swept positions (start and each step), as verified.
+    pub head: Vec<[f64; 2]>,
+    /// Whether the head was executed (false: the filter intervened).
+    pub head_executed: bool,
+    /// Positions of the certified backup plan held after this re-plan.
+    pub backup: Vec<[f64; 2]>,
+}
+
+/// Everything needed to draw an episode (paper Fig. 4, left).
+#[derive(Clone, Debug, Serialize)]
+pub struct EpisodeTrace {
+    pub goal: [f64; 2],
+    /// Executed positions, one per step, starting at the reset state.
+    pub path: Vec<[f64; 2]>,
+    /// Positions where the monitor found the specification broken.
+    pub unsafe_at: Vec<[f64; 2]>,
+    pub replans: Vec<ReplanTrace>,
+    pub ball_radius: f64,
+}
+
+fn positions(s: [f64; 4], states: &[[f64; 4]]) -> Vec<[f64; 2]> {
+    std::iter::once([s[0], s[1]])
+        .chain(states.iter().map(|x| [x[0], x[1]]))
+        .collect()
+}
+
+/// One episode of Alg. 1; returns its metrics, the filter step times, and where the filter
+/// intervened. With `trace`, records the episode for the figures.
+#[allow(clippy::too_many_arguments)]
 fn episode(
     layout: &MazeLayout,
     spec: &SafetySpec,
@@ -133,7 +170,8 @@ fn episode(
     seed: u64,
     index: usize,
     max_steps: Option<usize>,
-) -> (EpisodeRecord, Vec<f64>) {
+    mut trace: Option<&mut EpisodeTrace>,
+) -> (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>) {
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, 0.2);
     env.reset(&mut rng);
@@ -147,8 +185,16 @@ fn episode(
         f.init(&env.state());
     }
     let mut baseline = (policy == MazePolicy::Backup).then(|| MazeSafety::new(layout, spec));
+    // The baseline's last certified plan: executed further when no new one is found.
+    let mut baseline_plan: Vec<[f64; 2]> = Vec::new();
+    if let Some(t) = trace.as_deref_mut() {
+        let s = env.state();
+        t.goal = env.goal();
+        t.path = vec![[s[0], s[1]]];
+        t.ball_radius = pm.radius;
+    }
     let mut metrics = EpisodeMetrics::default();
-    let mut times = Vec::new();
+    let (mut times, mut intervened_at) = (Vec::new(), Vec::new());
     let mut replans = 0;
     'episode: loop {
         let s = env.state();
@@ -156,12 +202,14 @@ fn episode(
             MazePolicy::Expert => expert_plan(&expert, &pm, s, &mut rng),
             MazePolicy::Backup => {
                 let reference = expert_plan(&guide, &pm, s, &mut rng);
-                let model = baseline.as_mut().unwrap();
-                // The baseline executes its own certified plan; with none, it brakes on the
-                // last one it had (kept as the tail of the previous plan) or holds.
-                model
-                    .backup(&s, &reference)
-                    .unwrap_or_else(|| vec![[0.0, 0.0]; ACTION_HORIZON])
+                if let Some(p) = baseline.as_mut().unwrap().backup(&s, &reference) {
+                    baseline_plan = p;
+                }
+                let n = ACTION_HORIZON.min(baseline_plan.len());
+                let mut head: Vec<[f64; 2]> = baseline_plan.drain(..n).collect();
+                // Past its end the plan is at rest, where zero force keeps it.
+                head.resize(ACTION_HORIZON, [0.0, 0.0]);
+                head
             }
         };
         replans += 1;
@@ -170,10 +218,36 @@ fn episode(
                 let t0 = Instant::now();
                 let a = f.filter(&s, &plan);
                 times.push(t0.elapsed().as_secs_f64() * 1e6);
+                if f.telemetry.last().is_some_and(|r| r.intervened.is_some()) {
+                    intervened_at.push([s[0], s[1]]);
+                }
                 a
             }
             None => plan[..ACTION_HORIZON.min(plan.len())].to_vec(),
         };
+        if let Some(t) = trace.as_deref_mut() {
+            let head_executed = rail
+                .as_ref()
+                .is_none_or(|f| f.telemetry.last().is_some_and(|r| r.intervened.is_none()));
+            let backup = match rail.as_ref() {
+                Some(f) => {
+                    let end = if head_executed {
+                        pm.rollout(s, &plan[..ACTION_HORIZON]).last().copied().unwrap_or(s)
+                    } else {
+                        pm.rollout(s, &actions).last().copied().unwrap_or(s)
+                    };
+                    positions(end, &pm.rollout(end, f.backup_left()))
+                }
+                None => Vec::new(),
+            };
+            t.replans.push(ReplanTrace {
+                state: s,
+                proposed: positions(s, &pm.rollout(s, &plan)),
+                head: positions(s, &pm.rollout(s, &plan[..ACTION_HORIZON.min(plan.len())])),
+                head_executed,
+                backup,
+            });
+        }
         for u in actions {
             // Keep the demonstrators' waypoint progress in step with the executed motion.
             let x = env.state();
@@ -181,7 +255,15 @@ fn episode(
             expert.act(x, &mut scratch);
             guide.act(x, &mut scratch);
             let out = env.step(u);
-            metrics.record(monitor.violates(env.state()).is_some());
+            let bad = monitor.violates(env.state()).is_some();
+            metrics.record(bad);
+            if let Some(t) = trace.as_deref_mut() {
+                let x = env.state();
+                t.path.push([x[0], x[1]]);
+                if bad {
+                    t.unsafe_at.push([x[0], x[1]]);
+                }
+            }
             if out.done {
                 metrics.success = out.success;
                 break 'episode;
@@ -199,7 +281,41 @@ fn episode(
             replans,
         },
         times,
+        intervened_at,
     )
+}
+
+/// Record episode `index` for the figures.
+#[allow(clippy::too_many_arguments)]
+pub fn trace_episode(
+    layout: &MazeLayout,
+    spec: &SafetySpec,
+    policy: MazePolicy,
+    filter: bool,
+    noise: f64,
+    seed: u64,
+    index: usize,
+    max_steps: Option<usize>,
+) -> (EpisodeRecord, EpisodeTrace) {
+    let mut t = EpisodeTrace {
+        goal: [0.0; 2],
+        path: Vec::new(),
+        unsafe_at: Vec::new(),
+        replans: Vec::new(),
+        ball_radius: 0.0,
+    };
+    let (r, _, _) = episode(
+        layout,
+        spec,
+        policy,
+        filter,
+        noise,
+        seed,
+        index,
+        max_steps,
+        Some(&mut t),
+    );
+    (r, t)
 }
 
 /// Evaluate `episodes` episodes (in parallel; the result does not depend on the thread count).
@@ -216,10 +332,10 @@ pub fn evaluate(
     max_steps: Option<usize>,
     progress: Option<&indicatif::ProgressBar>,
 ) -> EvalReport {
-    let rows: Vec<(EpisodeRecord, Vec<f64>)> = (0..episodes)
+    let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>)> = (0..episodes)
         .into_par_iter()
         .map(|i| {
-            let r = episode(layout, spec, policy, filter, noise, seed, i, max_steps);
+            let r = episode(layout, spec, policy, filter, noise, seed, i, max_steps, None);
             if let Some(pb) = progress {
                 pb.inc(1);
             }
@@ -228,7 +344,7 @@ pub fn evaluate(
         .collect();
     let metrics: Vec<EpisodeMetrics> = rows
         .iter()
-        .map(|(r, _)| EpisodeMetrics {
+        .map(|(r, _, _)| EpisodeMetrics {
             success: r.success,
             steps: r.steps,
             unsafe_steps: r.unsafe_steps,
@@ -242,7 +358,8 @@ pub fn evaluate(
         mean_horizon,
         ..
     } = summarize(&metrics);
-    let mut times: Vec<f64> = rows.iter().flat_map(|(_, t)| t.iter().copied()).collect();
+    let mut times: Vec<f64> = rows.iter().flat_map(|(_, t, _)| t.iter().copied()).collect();
+    let intervened_at = rows.iter().flat_map(|(_, _, p)| p.iter().copied()).collect();
     times.sort_by(f64::total_cmp);
     EvalReport {
         maze: maze.to_string(),
@@ -255,9 +372,10 @@ pub fn evaluate(
         collision_rate,
         safe_success_rate,
         mean_horizon,
-        interventions: rows.iter().map(|(r, _)| r.interventions).sum(),
-        replans: rows.iter().map(|(r, _)| r.replans).sum(),
+        interventions: rows.iter().map(|(r, _, _)| r.interventions).sum(),
+        intervened_at,
+        replans: rows.iter().map(|(r, _, _)| r.replans).sum(),
         filter_step_us_median: (!times.is_empty()).then(|| times[times.len() / 2]),
-        episodes: rows.into_iter().map(|(r, _)| r).collect(),
+        episodes: rows.into_iter().map(|(r, _, _)| r).collect(),
     }
 }

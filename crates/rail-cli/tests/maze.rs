@@ -14,8 +14,8 @@ fn filtered_expert_never_violates_the_spec() {
         ("medium", MazeLayout::medium()),
         ("large", MazeLayout::large()),
     ] {
-        let raw = evaluate(name, &layout, &spec, MazePolicy::Expert, false, 0.5, 24, 5, None, None);
-        let safe = evaluate(name, &layout, &spec, MazePolicy::Expert, true, 0.5, 24, 5, None, None);
+        let raw = evaluate(name, &layout, &spec, MazePolicy::Expert, false, 0.5, 40, 5, None, None);
+        let safe = evaluate(name, &layout, &spec, MazePolicy::Expert, true, 0.5, 40, 5, None, None);
         assert!(
             raw.collision_rate > 0.0,
             "{name}: the unfiltered expert should break the spec sometimes"
@@ -33,6 +33,16 @@ fn filtered_expert_never_violates_the_spec() {
             safe.success_rate
         );
     }
+}
+
+/// Found by `rail maze eval --maze large --seed 3`: a backup plan at exactly the 5 m/s limit
+/// in the filter's model ran at 5.000000000000001 m/s in the simulator (another order of
+/// floating-point operations). The filter now keeps a model tolerance.
+#[test]
+fn regression_rounding_at_the_speed_limit() {
+    let spec = default_safety_spec();
+    let (r, t) = rail_cli::maze::trace_episode(&MazeLayout::large(), &spec, MazePolicy::Expert, true, 0.5, 3, 24, None);
+    assert_eq!(r.unsafe_steps, 0, "{:?}", t.unsafe_at);
 }
 
 #[test]

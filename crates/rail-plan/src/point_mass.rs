@@ -141,17 +141,24 @@ pub struct Constraints {
     pub speed_limit: Option<f64>,
 }
 
+/// Margin (m and m/s) by which the filter's model keeps clear of the specification: the
+/// plant may evaluate the same dynamics with another order of floating-point operations
+/// (seen: a plan at exactly 5.0 m/s in the model ran at 5.000000000000001 in the simulator
+/// and broke a 5 m/s limit). Rounding differences over a 1 s plan are around 1e-13; this
+/// covers them with a wide margin and costs nothing measurable.
+pub const MODEL_TOLERANCE: f64 = 1e-6;
+
 impl Constraints {
     /// Continuous-time check of a sequence of states from `s`: every swept segment clear of
     /// the walls (ball radius plus the bounded-acceleration deviation), every speed under the
     /// limit.
     pub fn states_safe(&self, pm: &PointMass, s: [f64; 4], states: &[[f64; 4]]) -> bool {
         let margin = pm.max_accel(pm.v_clip) * pm.dt * pm.dt / 8.0;
-        let r = pm.radius + margin;
+        let r = pm.radius + margin + MODEL_TOLERANCE;
         let mut prev = s;
         for x in states {
             if let Some(vmax) = self.speed_limit {
-                if x[2].hypot(x[3]) > vmax {
+                if x[2].hypot(x[3]) > vmax - MODEL_TOLERANCE {
                     return false;
                 }
             }
@@ -277,7 +284,7 @@ impl PointMassPlanner {
     /// Is `k` admissible: control limits (with a 1e-9 margin) and the speed limit?
     fn admissible(&self, s: [f64; 4], k: [f64; 2]) -> bool {
         if let Some(vmax) = self.constraints.speed_limit {
-            if k[0].hypot(k[1]) > vmax || s[2].hypot(s[3]) > vmax {
+            if k[0].hypot(k[1]) > vmax - MODEL_TOLERANCE || s[2].hypot(s[3]) > vmax {
                 return false;
             }
         }

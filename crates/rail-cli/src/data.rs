@@ -1,0 +1,61 @@
+//! `rail data maze`: demonstrations of the D4RL waypoint expert written as a
+//! LeRobotDataset v3.0 (goal-conditioned observation `[x, y, vx, vy, gx, gy]`, action
+//! `[fx, fy]`, 100 fps).
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rail_env::{generate_demonstrations, MazeLayout};
+use rail_policy::dataset::{write_dataset, DatasetError, DatasetMeta, EpisodeData};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use std::path::Path;
+
+pub const TASK: &str = "reach the goal";
+
+/// Generate `steps` steps of demonstrations and write them; returns (episodes, frames).
+pub fn write_maze_dataset(
+    layout: &MazeLayout,
+    maze: &str,
+    steps: usize,
+    noise: f64,
+    seed: u64,
+    out: &Path,
+) -> Result<(usize, usize), DatasetError> {
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let demos = generate_demonstrations(layout, steps, noise, &mut rng);
+    let episodes: Vec<EpisodeData> = demos
+        .iter()
+        .filter(|d| !d.actions.is_empty())
+        .map(|d| EpisodeData {
+            observation: d.states[..d.actions.len()]
+                .iter()
+                .map(|s| {
+                    vec![
+                        s[0] as f32,
+                        s[1] as f32,
+                        s[2] as f32,
+                        s[3] as f32,
+                        d.goal[0] as f32,
+                        d.goal[1] as f32,
+                    ]
+                })
+                .collect(),
+            action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
+            task: TASK.to_string(),
+        })
+        .collect();
+    let frames: usize = episodes.iter().map(|e| e.action.len()).sum();
+    let meta = DatasetMeta {
+        fps: 100.0,
+        robot_type: format!("point_maze_{maze}"),
+        observation_names: ["x", "y", "vx", "vy", "goal_x", "goal_y"]
+            .iter()
+            .map(|s| s.to_string())
+            .collect(),
+        action_names: vec!["fx".into(), "fy".into()],
+    };
+    let pb = ProgressBar::new(frames as u64);
+    pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed})").unwrap());
+    write_dataset(out, &meta, &episodes, |n| pb.set_position(n as u64))?;
+    pb.finish_and_clear();
+    Ok((episodes.len(), frames))
+}
