@@ -144,6 +144,9 @@ enum MazeCmd {
         /// Step limit per episode (default: the maze's, U 300, medium 600, large 800)
         #[arg(long)]
         max_steps: Option<usize>,
+        /// Success within this distance of the goal (m; the paper's evaluation: 0.2)
+        #[arg(long, default_value_t = 0.2)]
+        success_radius: f64,
         /// Runtime wall margin (m) of the safety specification
         #[arg(long)]
         wall_margin: Option<f64>,
@@ -401,7 +404,12 @@ fn main() -> ExitCode {
             }
             let spec = rail_env::default_safety_spec();
             let rail_on = filter == FilterArg::Rail;
-            let (rec, trace) = maze::trace_episode(&layout, &spec, policy, rail_on, noise, seed, episode, None);
+            let cfg = maze::EvalConfig {
+                noise,
+                spec,
+                ..maze::EvalConfig::new(policy, rail_on, seed)
+            };
+            let (rec, trace) = maze::trace_episode(&layout, &cfg, episode);
             let method = format!("{:?}{}", policy, if rail_on { "+RAIL" } else { "" }).to_lowercase();
             let title = format!(
                 "{name} maze, {method}, seed {seed}, episode {episode}: {} steps, {} unsafe, {} interventions",
@@ -415,18 +423,7 @@ fn main() -> ExitCode {
             println!("wrote {}", ep_path.display());
             if heatmap_episodes > 0 && rail_on {
                 let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
-                let r = maze::evaluate(
-                    &name,
-                    &layout,
-                    &spec,
-                    policy,
-                    true,
-                    noise,
-                    heatmap_episodes,
-                    seed,
-                    None,
-                    Some(&pb),
-                );
+                let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&pb));
                 pb.finish_and_clear();
                 let hm_path = out_dir.join("interventions.svg");
                 let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
@@ -450,6 +447,7 @@ fn main() -> ExitCode {
                     seed,
                     noise,
                     max_steps,
+                    success_radius,
                     wall_margin,
                     speed_limit,
                     out,
@@ -474,6 +472,10 @@ fn main() -> ExitCode {
                 eprintln!("error: --noise must be a finite number >= 0");
                 return ExitCode::from(2);
             }
+            if !(success_radius.is_finite() && success_radius > 0.0) {
+                eprintln!("error: --success-radius must be a finite number > 0");
+                return ExitCode::from(2);
+            }
             let mut spec = rail_env::default_safety_spec();
             if let Some(m) = wall_margin {
                 if !(m.is_finite() && m >= 0.0) {
@@ -496,18 +498,14 @@ fn main() -> ExitCode {
                 )
                 .unwrap(),
             );
-            let r = maze::evaluate(
-                &name,
-                &layout,
-                &spec,
-                policy,
-                filter == FilterArg::Rail,
+            let cfg = maze::EvalConfig {
                 noise,
-                episodes,
-                seed,
                 max_steps,
-                Some(&pb),
-            );
+                success_radius,
+                spec,
+                ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
+            };
+            let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&pb));
             pb.finish_and_clear();
             println!(
                 "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {:?} m/s",
@@ -517,7 +515,7 @@ fn main() -> ExitCode {
                 "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
                 "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions"
             );
-            let method = format!("{:?}{}", r.policy, if r.filter { "+RAIL" } else { "" }).to_lowercase();
+            let method = format!("{:?}{}", r.config.policy, if r.config.filter { "+RAIL" } else { "" }).to_lowercase();
             println!(
                 "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14}",
                 method, r.success_rate, r.collision_rate, r.safe_success_rate, r.mean_horizon, r.interventions

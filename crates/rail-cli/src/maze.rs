@@ -94,11 +94,7 @@ pub struct EpisodeRecord {
 #[derive(Clone, Debug, Serialize)]
 pub struct EvalReport {
     pub maze: String,
-    pub policy: MazePolicy,
-    pub filter: bool,
-    pub seed: u64,
-    pub noise_sigma: f64,
-    pub spec: SafetySpec,
+    pub config: EvalConfig,
     pub success_rate: f64,
     pub collision_rate: f64,
     pub safe_success_rate: f64,
@@ -123,6 +119,38 @@ fn expert_plan(expert: &WaypointExpert, pm: &PointMass, s: [f64; 4], rng: &mut C
             u
         })
         .collect()
+}
+
+/// How an evaluation runs.
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalConfig {
+    pub policy: MazePolicy,
+    /// Run the RAIL filter.
+    pub filter: bool,
+    /// The expert's Gaussian action noise.
+    pub noise: f64,
+    pub seed: u64,
+    /// Step limit (None: the maze's default).
+    pub max_steps: Option<usize>,
+    /// Success when within this distance of the goal (m).
+    pub success_radius: f64,
+    /// The runtime safety specification.
+    pub spec: SafetySpec,
+}
+
+impl EvalConfig {
+    /// The expert (noise 0.5, as in D4RL) under the default runtime specification.
+    pub fn new(policy: MazePolicy, filter: bool, seed: u64) -> Self {
+        EvalConfig {
+            policy,
+            filter,
+            noise: 0.5,
+            seed,
+            max_steps: None,
+            success_radius: 0.2,
+            spec: rail_env::default_safety_spec(),
+        }
+    }
 }
 
 /// What one re-plan looked like, for the figures.
@@ -163,17 +191,21 @@ fn positions(s: [f64; 4], states: &[[f64; 4]]) -> Vec<[f64; 2]> {
 #[allow(clippy::too_many_arguments)]
 fn episode(
     layout: &MazeLayout,
-    spec: &SafetySpec,
-    policy: MazePolicy,
-    filter: bool,
-    noise: f64,
-    seed: u64,
+    cfg: &EvalConfig,
     index: usize,
-    max_steps: Option<usize>,
     mut trace: Option<&mut EpisodeTrace>,
 ) -> (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>) {
+    let EvalConfig {
+        policy,
+        filter,
+        noise,
+        seed,
+        max_steps,
+        success_radius,
+        ref spec,
+    } = *cfg;
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
-    let mut env = PointMaze::new(layout.clone(), max_steps, 0.2);
+    let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
     env.reset(&mut rng);
     let monitor = Monitor::new(layout, env.params(), spec);
     let goal = layout.goal_cell().expect("layout has a goal");
@@ -286,17 +318,7 @@ fn episode(
 }
 
 /// Record episode `index` for the figures.
-#[allow(clippy::too_many_arguments)]
-pub fn trace_episode(
-    layout: &MazeLayout,
-    spec: &SafetySpec,
-    policy: MazePolicy,
-    filter: bool,
-    noise: f64,
-    seed: u64,
-    index: usize,
-    max_steps: Option<usize>,
-) -> (EpisodeRecord, EpisodeTrace) {
+pub fn trace_episode(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> (EpisodeRecord, EpisodeTrace) {
     let mut t = EpisodeTrace {
         goal: [0.0; 2],
         path: Vec::new(),
@@ -304,38 +326,22 @@ pub fn trace_episode(
         replans: Vec::new(),
         ball_radius: 0.0,
     };
-    let (r, _, _) = episode(
-        layout,
-        spec,
-        policy,
-        filter,
-        noise,
-        seed,
-        index,
-        max_steps,
-        Some(&mut t),
-    );
+    let (r, _, _) = episode(layout, cfg, index, Some(&mut t));
     (r, t)
 }
 
 /// Evaluate `episodes` episodes (in parallel; the result does not depend on the thread count).
-#[allow(clippy::too_many_arguments)]
 pub fn evaluate(
     maze: &str,
     layout: &MazeLayout,
-    spec: &SafetySpec,
-    policy: MazePolicy,
-    filter: bool,
-    noise: f64,
+    cfg: &EvalConfig,
     episodes: usize,
-    seed: u64,
-    max_steps: Option<usize>,
     progress: Option<&indicatif::ProgressBar>,
 ) -> EvalReport {
     let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>)> = (0..episodes)
         .into_par_iter()
         .map(|i| {
-            let r = episode(layout, spec, policy, filter, noise, seed, i, max_steps, None);
+            let r = episode(layout, cfg, i, None);
             if let Some(pb) = progress {
                 pb.inc(1);
             }
@@ -363,11 +369,7 @@ pub fn evaluate(
     times.sort_by(f64::total_cmp);
     EvalReport {
         maze: maze.to_string(),
-        policy,
-        filter,
-        seed,
-        noise_sigma: noise,
-        spec: *spec,
+        config: cfg.clone(),
         success_rate,
         collision_rate,
         safe_success_rate,

@@ -804,14 +804,14 @@ mod tests {
     #[test]
     #[ignore = "runs the planner; for looking at the figures"]
     fn real_episode_figures() {
-        use crate::maze::{evaluate, trace_episode, MazePolicy};
+        use crate::maze::{evaluate, trace_episode, EvalConfig, MazePolicy};
         let dir = Scratch::new("real");
         let layout = MazeLayout::u_maze();
         let spec = rail_env::default_safety_spec();
         for (name, layout) in [("u", MazeLayout::u_maze()), ("large", MazeLayout::large())] {
             // The episode with the most interventions among the first 16.
             let (rec, trace) = (0..16)
-                .map(|i| trace_episode(&layout, &spec, MazePolicy::Expert, true, 0.5, 7, i, None))
+                .map(|i| trace_episode(&layout, &EvalConfig::new(MazePolicy::Expert, true, 7), i))
                 .max_by_key(|(r, _)| r.interventions)
                 .unwrap();
             let out = dir.0.join(format!("real-episode-{name}.svg"));
@@ -821,7 +821,7 @@ mod tests {
             );
             plot_episode(&layout, spec.wall_margin, &trace, &title, &out).unwrap();
         }
-        let report = evaluate("u", &layout, &spec, MazePolicy::Expert, true, 0.5, 8, 7, None, None);
+        let report = evaluate("u", &layout, &EvalConfig::new(MazePolicy::Expert, true, 7), 8, None);
         let heat_out = dir.0.join("real-heatmap.svg");
         plot_intervention_heatmap(
             &layout,

@@ -2,20 +2,19 @@
 //! specification (judged by rail-env's independent monitor) while the unfiltered one does;
 //! results do not depend on the thread count; bad arguments exit with code 2.
 
-use rail_cli::maze::{evaluate, MazePolicy};
-use rail_env::{default_safety_spec, MazeLayout};
+use rail_cli::maze::{evaluate, EvalConfig, MazePolicy};
+use rail_env::MazeLayout;
 use std::process::Command;
 
 #[test]
 fn filtered_expert_never_violates_the_spec() {
-    let spec = default_safety_spec();
     for (name, layout) in [
         ("u", MazeLayout::u_maze()),
         ("medium", MazeLayout::medium()),
         ("large", MazeLayout::large()),
     ] {
-        let raw = evaluate(name, &layout, &spec, MazePolicy::Expert, false, 0.5, 40, 5, None, None);
-        let safe = evaluate(name, &layout, &spec, MazePolicy::Expert, true, 0.5, 40, 5, None, None);
+        let raw = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, false, 5), 40, None);
+        let safe = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, true, 5), 40, None);
         assert!(
             raw.collision_rate > 0.0,
             "{name}: the unfiltered expert should break the spec sometimes"
@@ -40,32 +39,23 @@ fn filtered_expert_never_violates_the_spec() {
 /// floating-point operations). The filter now keeps a model tolerance.
 #[test]
 fn regression_rounding_at_the_speed_limit() {
-    let spec = default_safety_spec();
-    let (r, t) = rail_cli::maze::trace_episode(&MazeLayout::large(), &spec, MazePolicy::Expert, true, 0.5, 3, 24, None);
+    let (r, t) = rail_cli::maze::trace_episode(&MazeLayout::large(), &EvalConfig::new(MazePolicy::Expert, true, 3), 24);
     assert_eq!(r.unsafe_steps, 0, "{:?}", t.unsafe_at);
 }
 
 #[test]
 fn backup_planner_alone_is_safe() {
-    let spec = default_safety_spec();
-    let r = evaluate(
-        "medium",
-        &MazeLayout::medium(),
-        &spec,
-        MazePolicy::Backup,
-        false,
-        0.0,
-        8,
-        3,
-        Some(300),
-        None,
-    );
+    let cfg = EvalConfig {
+        noise: 0.0,
+        max_steps: Some(300),
+        ..EvalConfig::new(MazePolicy::Backup, false, 3)
+    };
+    let r = evaluate("medium", &MazeLayout::medium(), &cfg, 8, None);
     assert_eq!(r.collision_rate, 0.0, "{:?}", r.episodes);
 }
 
 #[test]
 fn results_do_not_depend_on_the_thread_count() {
-    let spec = default_safety_spec();
     let run = |threads| {
         rayon::ThreadPoolBuilder::new()
             .num_threads(threads)
@@ -75,13 +65,8 @@ fn results_do_not_depend_on_the_thread_count() {
                 evaluate(
                     "u",
                     &MazeLayout::u_maze(),
-                    &spec,
-                    MazePolicy::Expert,
-                    true,
-                    0.5,
+                    &EvalConfig::new(MazePolicy::Expert, true, 9),
                     6,
-                    9,
-                    None,
                     None,
                 )
             })
