@@ -191,6 +191,8 @@ pub struct PlannerConfig {
     pub k_max: f64,
     /// Grid points per axis of the candidate search.
     pub grid: usize,
+    /// Compass-search iterations that refine the best grid member.
+    pub refine_iters: usize,
 }
 
 impl Default for PlannerConfig {
@@ -200,6 +202,7 @@ impl Default for PlannerConfig {
             n_brake: 50,
             k_max: 5.0,
             grid: 25,
+            refine_iters: 12,
         }
     }
 }
@@ -413,7 +416,39 @@ impl PointMassPlanner {
             }
         }
         cands[1..].sort_by(|a, b| a.1.total_cmp(&b.1));
-        cands.into_iter().find_map(|(k, _)| self.member_safe(s, k, &walls))
+        let first = cands.into_iter().find_map(|(k, _)| self.member_safe(s, k, &walls))?;
+        Some(self.refine(s, obj, first, &walls))
+    }
+
+    /// Local refinement below the grid's resolution: a compass search from the best grid
+    /// member, halving the step when no neighbour improves; every accepted point passes
+    /// the exact check, so the result stays certified.
+    fn refine(&self, s: [f64; 4], obj: &Objective, mut best: BackupPlan, walls: &[Wall]) -> BackupPlan {
+        let g = self.cfg.grid.max(2);
+        let mut step = 2.0 * self.cfg.k_max / (g - 1) as f64 * 0.5;
+        let mut cost = self.cost(s, best.k, obj);
+        for _ in 0..self.cfg.refine_iters {
+            let mut moved = false;
+            for d in [[1.0, 0.0], [-1.0, 0.0], [0.0, 1.0], [0.0, -1.0]] {
+                let k = [best.k[0] + step * d[0], best.k[1] + step * d[1]];
+                if k[0].abs() > self.cfg.k_max || k[1].abs() > self.cfg.k_max {
+                    continue;
+                }
+                let c = self.cost(s, k, obj);
+                if c < cost {
+                    if let Some(p) = self.member_safe(s, k, walls) {
+                        best = p;
+                        cost = c;
+                        moved = true;
+                        break;
+                    }
+                }
+            }
+            if !moved {
+                step *= 0.5;
+            }
+        }
+        best
     }
 }
 
@@ -493,6 +528,62 @@ mod tests {
                 prop_assert!(h[0].inflate(1e-9).contains(x[0]) && h[1].inflate(1e-9).contains(x[1]));
             }
         }
+    }
+
+    /// Cross-check of the solve: on a grid four times finer, no certified member has a
+    /// lower cost than the planner's answer (beyond the coarse grid's resolution).
+    #[test]
+    fn no_finer_grid_member_beats_the_solution() {
+        use rand::{Rng, SeedableRng};
+        let c = Constraints {
+            walls: box_walls(),
+            speed_limit: Some(3.0),
+        };
+        let p = PointMassPlanner::new(PointMass::default(), PlannerConfig::default(), c.clone());
+        let fine = PointMassPlanner::new(
+            PointMass::default(),
+            PlannerConfig {
+                grid: 97,
+                refine_iters: 0,
+                ..PlannerConfig::default()
+            },
+            c,
+        );
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(4);
+        let (mut solved, mut close) = (0, 0);
+        for _ in 0..40 {
+            let s = [
+                rng.gen_range(0.3..2.7),
+                rng.gen_range(0.3..2.7),
+                rng.gen_range(-1.5..1.5),
+                rng.gen_range(-1.5..1.5),
+            ];
+            let obj = Objective::Target([rng.gen_range(-1.0..4.0), rng.gen_range(-1.0..4.0)]);
+            let (Some(a), Some(b)) = (p.plan(s, &obj), fine.plan(s, &obj)) else {
+                assert!(p.plan(s, &obj).is_none() || fine.plan(s, &obj).is_some());
+                continue;
+            };
+            solved += 1;
+            let (ca, cb) = (p.cost(s, a.k, &obj), fine.cost(s, b.k, &obj));
+            // The objective is |x0 + dt(a v0 + b k) - t|^2 with slope 2 dt b |residual| and
+            // curvature (dt b)^2 in k: moving k by one coarse cell diagonal h costs at most
+            // slope * h + curvature * h^2 relative to the fine optimum.
+            let db = p.pm.dt * p.fam.b[p.cfg.n_plan];
+            let h = 2.0 * p.cfg.k_max / (p.cfg.grid - 1) as f64 * 2f64.sqrt();
+            let bound = 2.0 * db * cb.sqrt() * h + db * db * h * h;
+            assert!(
+                ca <= cb + bound,
+                "coarse {ca} at {:?} vs fine {cb} at {:?} (bound {bound})",
+                a.k,
+                b.k
+            );
+            if ca <= cb * 1.01 + 1e-9 {
+                close += 1;
+            }
+        }
+        assert!(solved > 30, "{solved}");
+        // Usually the refined coarse answer is as good as the fine grid's.
+        assert!(close * 4 >= solved * 3, "{close} of {solved} within 1%");
     }
 
     #[test]
