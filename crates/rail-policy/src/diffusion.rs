@@ -1,0 +1,1071 @@
+//! Diffusion Policy, low-dim variant (Chi et al. 2023; spec `policies.md`): a conditional 1-D
+//! U-Net predicts the noise of a normalised action chunk given the last `n_obs_steps`
+//! observations; DDPM training, EMA weights for evaluation, DDIM sampling.
+//!
+//! Everything runs on burn's pure-Rust Flex CPU backend ([`Device::flex`]).
+
+use std::path::Path;
+
+use burn::module::{ModuleMapper, ModuleVisitor, Param};
+use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
+use burn::prelude::*;
+use burn::store::{ModuleSnapshot, SafetensorsStore};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::{Deserialize, Serialize};
+use thiserror::Error;
+
+use crate::dataset::Dataset;
+use crate::schedule::{Ddim, NoiseSchedule};
+use crate::unet::{ConditionalUnet1d, UnetConfig};
+
+/// File names of a saved policy directory.
+pub const CONFIG_FILE: &str = "config.json";
+/// Weights file of a saved policy directory (EMA weights, SafeTensors).
+pub const WEIGHTS_FILE: &str = "model.safetensors";
+
+/// Errors of building, running, saving and loading a [`DiffusionPolicy`].
+#[derive(Debug, Error)]
+pub enum PolicyError {
+    /// A configuration value the architecture cannot use.
+    #[error("invalid diffusion policy config: {0}")]
+    Config(String),
+    /// Input data of the wrong size or content.
+    #[error("invalid input: {0}")]
+    Input(String),
+    /// A checkpoint that does not match its config (missing, extra or mis-shaped tensors).
+    #[error("checkpoint mismatch: {0}")]
+    Checkpoint(String),
+    /// Reading or writing a file.
+    #[error("i/o error: {0}")]
+    Io(#[from] std::io::Error),
+    /// A malformed `config.json`.
+    #[error("config.json: {0}")]
+    Json(#[from] serde_json::Error),
+}
+
+/// Architecture and sampling configuration of a [`DiffusionPolicy`].
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct DiffusionConfig {
+    /// Length of the predicted action chunk.
+    pub horizon: usize,
+    /// Observations the policy is conditioned on.
+    pub n_obs_steps: usize,
+    /// Actions the caller executes before re-planning (receding horizon).
+    pub n_action_steps: usize,
+    /// Size of one observation vector.
+    pub obs_dim: usize,
+    /// Size of one action vector.
+    pub action_dim: usize,
+    /// DDPM training steps `T` (the spec: 100).
+    pub num_train_timesteps: usize,
+    /// DDIM steps at inference (the RAIL paper samples with 100).
+    pub num_inference_steps: usize,
+    /// U-Net channels per level.
+    pub down_dims: Vec<usize>,
+    /// U-Net kernel size.
+    pub kernel_size: usize,
+    /// GroupNorm groups.
+    pub n_groups: usize,
+    /// Diffusion-step embedding size.
+    pub diffusion_step_embed_dim: usize,
+}
+
+impl DiffusionConfig {
+    /// Published low-dim defaults (horizon 16, 2 observations, 8 executed actions, T = 100,
+    /// kernel 5) with a CPU-sized U-Net (down_dims [64, 128], step embedding 64) and the paper's
+    /// 100 DDIM steps.
+    pub fn new(obs_dim: usize, action_dim: usize) -> Self {
+        Self {
+            horizon: 16,
+            n_obs_steps: 2,
+            n_action_steps: 8,
+            obs_dim,
+            action_dim,
+            num_train_timesteps: crate::schedule::NUM_TRAIN_TIMESTEPS,
+            num_inference_steps: 100,
+            down_dims: vec![64, 128],
+            kernel_size: 5,
+            n_groups: 8,
+            diffusion_step_embed_dim: 64,
+        }
+    }
+
+    /// The U-Net this config describes.
+    pub fn unet(&self) -> UnetConfig {
+        UnetConfig {
+            input_dim: self.action_dim,
+            global_cond_dim: self.n_obs_steps * self.obs_dim,
+            down_dims: self.down_dims.clone(),
+            kernel_size: self.kernel_size,
+            n_groups: self.n_groups,
+            diffusion_step_embed_dim: self.diffusion_step_embed_dim,
+        }
+    }
+
+    /// Checks every constraint; called by all constructors.
+    pub fn validate(&self) -> Result<(), PolicyError> {
+        let err = |m: String| Err(PolicyError::Config(m));
+        if self.obs_dim == 0 || self.action_dim == 0 || self.n_obs_steps == 0 {
+            return err("obs_dim, action_dim and n_obs_steps must be positive".into());
+        }
+        if self.n_action_steps == 0 || self.n_action_steps > self.horizon {
+            return err(format!("n_action_steps {} must be in 1..=horizon", self.n_action_steps));
+        }
+        if self.num_train_timesteps == 0 || !(1..=self.num_train_timesteps).contains(&self.num_inference_steps) {
+            return err(format!(
+                "num_inference_steps {} must be in 1..=num_train_timesteps {}",
+                self.num_inference_steps, self.num_train_timesteps
+            ));
+        }
+        self.unet().validate(self.horizon).map_err(PolicyError::Config)
+    }
+}
+
+/// Optimisation settings (spec: AdamW lr 1e-4, betas (0.95, 0.999), wd 1e-6, cosine schedule
+/// with 500 warm-up steps, EMA power 0.75 capped at 0.9999).
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct TrainConfig {
+    /// Peak learning rate.
+    pub lr: f64,
+    /// AdamW beta_1.
+    pub beta_1: f32,
+    /// AdamW beta_2.
+    pub beta_2: f32,
+    /// AdamW epsilon.
+    pub epsilon: f32,
+    /// AdamW decoupled weight decay.
+    pub weight_decay: f32,
+    /// Linear warm-up steps from 0 to `lr`.
+    pub warmup_steps: usize,
+    /// Steps of the cosine decay to 0 after warm-up; `None` keeps `lr` constant.
+    pub total_steps: Option<usize>,
+    /// Windows per training step (used by [`train`]).
+    pub batch_size: usize,
+    /// EMA decay `1 - (1 + s)^-power`.
+    pub ema_power: f64,
+    /// Upper bound of the EMA decay.
+    pub ema_max_decay: f64,
+}
+
+impl Default for TrainConfig {
+    fn default() -> Self {
+        Self {
+            lr: 1e-4,
+            beta_1: 0.95,
+            beta_2: 0.999,
+            epsilon: 1e-8,
+            weight_decay: 1e-6,
+            warmup_steps: 500,
+            total_steps: None,
+            batch_size: 64,
+            ema_power: 0.75,
+            ema_max_decay: 0.9999,
+        }
+    }
+}
+
+impl TrainConfig {
+    /// Learning rate of optimiser step `step` (0-based): linear warm-up, then cosine decay
+    /// (diffusers' `get_cosine_schedule_with_warmup`) when `total_steps` is set.
+    pub fn lr_at(&self, step: usize) -> f64 {
+        if step < self.warmup_steps {
+            return self.lr * (step + 1) as f64 / self.warmup_steps as f64;
+        }
+        match self.total_steps {
+            Some(total) if total > self.warmup_steps => {
+                let p = ((step - self.warmup_steps) as f64 / (total - self.warmup_steps) as f64).min(1.0);
+                self.lr * 0.5 * (1.0 + (std::f64::consts::PI * p).cos())
+            }
+            _ => self.lr,
+        }
+    }
+
+    /// EMA decay after `step` (0-based) updates: `min(1 - (1 + step)^-power, max_decay)`.
+    pub fn ema_decay(&self, step: usize) -> f64 {
+        (1.0 - (1.0 + step as f64).powf(-self.ema_power)).clamp(0.0, self.ema_max_decay)
+    }
+}
+
+/// Per-dimension min-max normalisation to `[-1, 1]`: `y = scale * x + offset` with
+/// `scale = 2 / (max - min)`; a dimension whose range is below [`Self::RANGE_EPS`] is only
+/// shifted (`scale = 1`, centred on its min), as in Diffusion Policy's `LinearNormalizer`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct MinMaxNormalizer {
+    /// Per-dimension minimum.
+    pub min: Vec<f32>,
+    /// Per-dimension maximum.
+    pub max: Vec<f32>,
+}
+
+impl MinMaxNormalizer {
+    /// Range below which a dimension is left unscaled.
+    pub const RANGE_EPS: f32 = 1e-4;
+
+    /// Statistics over the given rows (each `dim` long).
+    pub fn fit<'a>(dim: usize, rows: impl IntoIterator<Item = &'a [f32]>) -> Result<Self, PolicyError> {
+        let mut min = vec![f32::INFINITY; dim];
+        let mut max = vec![f32::NEG_INFINITY; dim];
+        let mut n = 0;
+        for row in rows {
+            if row.len() != dim {
+                return Err(PolicyError::Input(format!(
+                    "row of length {} where {dim} expected",
+                    row.len()
+                )));
+            }
+            for (i, &v) in row.iter().enumerate() {
+                min[i] = min[i].min(v);
+                max[i] = max[i].max(v);
+            }
+            n += 1;
+        }
+        if n == 0 {
+            return Err(PolicyError::Input("no rows to fit a normaliser".into()));
+        }
+        Ok(Self { min, max })
+    }
+
+    /// Dimension count.
+    pub fn dim(&self) -> usize {
+        self.min.len()
+    }
+
+    fn scale_offset(&self, i: usize) -> (f32, f32) {
+        let range = self.max[i] - self.min[i];
+        if range < Self::RANGE_EPS {
+            (1.0, -self.min[i])
+        } else {
+            let scale = 2.0 / range;
+            (scale, -1.0 - scale * self.min[i])
+        }
+    }
+
+    /// Normalises a flat buffer of consecutive rows in place.
+    pub fn normalize(&self, data: &mut [f32]) {
+        for (j, v) in data.iter_mut().enumerate() {
+            let (s, o) = self.scale_offset(j % self.dim());
+            *v = *v * s + o;
+        }
+    }
+
+    /// Inverse of [`normalize`](Self::normalize), in place.
+    pub fn unnormalize(&self, data: &mut [f32]) {
+        for (j, v) in data.iter_mut().enumerate() {
+            let (s, o) = self.scale_offset(j % self.dim());
+            *v = (*v - o) / s;
+        }
+    }
+}
+
+/// Standard normal samples from a seeded ChaCha8 stream (Box-Muller).
+fn gaussian(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+    let mut out = Vec::with_capacity(n + 1);
+    while out.len() < n {
+        let u1: f64 = 1.0 - rng.gen::<f64>(); // (0, 1]
+        let u2: f64 = rng.gen();
+        let r = (-2.0 * u1.ln()).sqrt();
+        let a = std::f64::consts::TAU * u2;
+        out.push((r * a.cos()) as f32);
+        out.push((r * a.sin()) as f32);
+    }
+    out.truncate(n);
+    out
+}
+
+fn tensor3(data: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
+    Tensor::from_data(TensorData::new(data, shape), device)
+}
+
+fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
+    t.into_data().try_to_vec::<f32>().expect("float tensor")
+}
+
+/// What `config.json` of a saved policy holds.
+#[derive(Serialize, Deserialize)]
+struct SavedConfig {
+    #[serde(rename = "type")]
+    kind: String,
+    config: DiffusionConfig,
+    obs_normalizer: MinMaxNormalizer,
+    action_normalizer: MinMaxNormalizer,
+}
+
+/// A trained (or freshly initialised) Diffusion Policy ready for inference.
+#[derive(Debug, Clone)]
+pub struct DiffusionPolicy {
+    config: DiffusionConfig,
+    obs_norm: MinMaxNormalizer,
+    action_norm: MinMaxNormalizer,
+    unet: ConditionalUnet1d,
+    ddim: Ddim,
+    device: Device,
+}
+
+impl DiffusionPolicy {
+    /// A policy with random weights (burn's initialisers seeded with `seed`).
+    pub fn new(
+        config: DiffusionConfig,
+        obs_norm: MinMaxNormalizer,
+        action_norm: MinMaxNormalizer,
+        seed: u64,
+    ) -> Result<Self, PolicyError> {
+        let device = Device::flex();
+        device.seed(seed);
+        check_norms(&config, &obs_norm, &action_norm)?;
+        let unet = config.unet().init(&device);
+        Self::from_parts(config, obs_norm, action_norm, unet, device)
+    }
+
+    fn from_parts(
+        config: DiffusionConfig,
+        obs_norm: MinMaxNormalizer,
+        action_norm: MinMaxNormalizer,
+        unet: ConditionalUnet1d,
+        device: Device,
+    ) -> Result<Self, PolicyError> {
+        config.validate()?;
+        let ddim = Ddim::new(
+            NoiseSchedule::squaredcos_cap_v2(config.num_train_timesteps),
+            config.num_inference_steps,
+        );
+        Ok(Self {
+            config,
+            obs_norm,
+            action_norm,
+            unet,
+            ddim,
+            device,
+        })
+    }
+
+    /// The configuration.
+    pub fn config(&self) -> &DiffusionConfig {
+        &self.config
+    }
+
+    /// Observation normaliser.
+    pub fn obs_normalizer(&self) -> &MinMaxNormalizer {
+        &self.obs_norm
+    }
+
+    /// Action normaliser.
+    pub fn action_normalizer(&self) -> &MinMaxNormalizer {
+        &self.action_norm
+    }
+
+    /// The noise-prediction network.
+    pub fn unet(&self) -> &ConditionalUnet1d {
+        &self.unet
+    }
+
+    /// Changes the number of DDIM steps used by [`predict_chunk`](Self::predict_chunk).
+    pub fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
+        let mut config = self.config.clone();
+        config.num_inference_steps = steps;
+        config.validate()?;
+        self.ddim = Ddim::new(self.ddim.schedule().clone(), steps);
+        self.config = config;
+        Ok(())
+    }
+
+    /// Samples one action chunk of `horizon` actions (raw units) for an observation history
+    /// (oldest first). The last `n_obs_steps` observations are used; a shorter history is padded
+    /// by repeating its first observation (as LeRobot's queue does after `reset`). `chunk[0]` is
+    /// the action at the time of the last observation; the caller executes the first
+    /// `n_action_steps` and re-plans. Deterministic for a fixed `seed`.
+    pub fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
+        Ok(self.predict_chunks(&[obs_history.to_vec()], seed)?.remove(0))
+    }
+
+    /// Batched [`predict_chunk`](Self::predict_chunk): one chunk per history, one noise stream.
+    pub fn predict_chunks(&self, histories: &[Vec<Vec<f32>>], seed: u64) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        let c = &self.config;
+        let b = histories.len();
+        let mut cond = Vec::with_capacity(b * c.n_obs_steps * c.obs_dim);
+        for h in histories {
+            cond.extend(self.obs_window(h)?);
+        }
+        let cond = Tensor::from_data(TensorData::new(cond, [b, c.n_obs_steps * c.obs_dim]), &self.device);
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let shape = [b, c.horizon, c.action_dim];
+        let mut x = gaussian(&mut rng, b * c.horizon * c.action_dim);
+        for &t in self.ddim.timesteps() {
+            let eps = self.unet.forward(
+                tensor3(x.clone(), shape, &self.device),
+                &vec![t as f32; b],
+                cond.clone(),
+            );
+            x = self.ddim.step(t, &x, &to_vec(eps));
+        }
+        self.action_norm.unnormalize(&mut x);
+        Ok(x.chunks(c.horizon * c.action_dim)
+            .map(|chunk| chunk.chunks(c.action_dim).map(<[f32]>::to_vec).collect())
+            .collect())
+    }
+
+    /// The normalised, flattened conditioning window of one history.
+    fn obs_window(&self, history: &[Vec<f32>]) -> Result<Vec<f32>, PolicyError> {
+        let c = &self.config;
+        let first = history
+            .first()
+            .ok_or_else(|| PolicyError::Input("empty observation history".into()))?;
+        let mut out = Vec::with_capacity(c.n_obs_steps * c.obs_dim);
+        for k in 0..c.n_obs_steps {
+            let idx = (history.len() + k).checked_sub(c.n_obs_steps);
+            let obs = idx.map_or(first, |i| &history[i]);
+            if obs.len() != c.obs_dim {
+                return Err(PolicyError::Input(format!(
+                    "observation of length {} where {} expected",
+                    obs.len(),
+                    c.obs_dim
+                )));
+            }
+            out.extend_from_slice(obs);
+        }
+        self.obs_norm.normalize(&mut out);
+        Ok(out)
+    }
+
+    /// Writes `config.json` (config and normaliser statistics) and `model.safetensors` into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        std::fs::create_dir_all(dir)?;
+        let saved = SavedConfig {
+            kind: "diffusion".into(),
+            config: self.config.clone(),
+            obs_normalizer: self.obs_norm.clone(),
+            action_normalizer: self.action_norm.clone(),
+        };
+        std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(&saved)?)?;
+        let mut store = SafetensorsStore::from_file(dir.join(WEIGHTS_FILE)).overwrite(true);
+        self.unet
+            .save_into(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(format!("writing {WEIGHTS_FILE}: {e}")))
+    }
+
+    /// Reads a directory written by [`save`](Self::save). Every tensor must be present with the
+    /// shape the config implies; extra tensors are an error too.
+    pub fn load(dir: &Path) -> Result<Self, PolicyError> {
+        let saved: SavedConfig = serde_json::from_str(&std::fs::read_to_string(dir.join(CONFIG_FILE))?)?;
+        if saved.kind != "diffusion" {
+            return Err(PolicyError::Config(format!(
+                "policy type {:?}, expected \"diffusion\"",
+                saved.kind
+            )));
+        }
+        saved.config.validate()?;
+        check_norms(&saved.config, &saved.obs_normalizer, &saved.action_normalizer)?;
+        let weights = dir.join(WEIGHTS_FILE);
+        if !weights.is_file() {
+            return Err(PolicyError::Checkpoint(format!("{} not found", weights.display())));
+        }
+        let device = Device::flex();
+        let mut unet = saved.config.unet().init(&device);
+        let mut store = SafetensorsStore::from_file(weights).validate(true).allow_partial(false);
+        let result = unet
+            .load_from(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
+        let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
+        problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
+        problems.extend(result.unused.iter().map(|p| format!("unexpected tensor {p}")));
+        if !problems.is_empty() {
+            return Err(PolicyError::Checkpoint(problems.join("; ")));
+        }
+        Self::from_parts(
+            saved.config,
+            saved.obs_normalizer,
+            saved.action_normalizer,
+            unet,
+            device,
+        )
+    }
+}
+
+fn check_norms(c: &DiffusionConfig, obs: &MinMaxNormalizer, act: &MinMaxNormalizer) -> Result<(), PolicyError> {
+    let ok = |n: &MinMaxNormalizer, d| n.min.len() == d && n.max.len() == d;
+    if !ok(obs, c.obs_dim) || !ok(act, c.action_dim) {
+        return Err(PolicyError::Config(format!(
+            "normaliser sizes (obs {}, action {}) differ from obs_dim {} / action_dim {}",
+            obs.dim(),
+            act.dim(),
+            c.obs_dim,
+            c.action_dim
+        )));
+    }
+    Ok(())
+}
+
+/// Collects a module's float parameters, flattened, in visiting order.
+struct CollectParams(Vec<Tensor<1>>);
+
+impl ModuleVisitor for CollectParams {
+    fn visit_float<const D: usize>(&mut self, param: &Param<Tensor<D>>) {
+        let t = param.val().without_autodiff();
+        let n = t.shape().num_elements();
+        self.0.push(t.reshape([n]));
+    }
+}
+
+/// `ema = decay * ema + (1 - decay) * current`, parameter by parameter.
+struct EmaUpdate {
+    current: std::vec::IntoIter<Tensor<1>>,
+    decay: f64,
+}
+
+impl ModuleMapper for EmaUpdate {
+    fn map_float<const D: usize>(&mut self, param: Param<Tensor<D>>) -> Param<Tensor<D>> {
+        let cur = self.current.next().expect("EMA and model share one structure");
+        let decay = self.decay;
+        param.map(|ema| {
+            let shape = ema.shape();
+            ema.mul_scalar(decay) + cur.reshape(shape).mul_scalar(1.0 - decay)
+        })
+    }
+}
+
+/// DDPM training state: the autodiff model, its AdamW state and the EMA copy.
+pub struct DiffusionTrainer {
+    config: DiffusionConfig,
+    train: TrainConfig,
+    obs_norm: MinMaxNormalizer,
+    action_norm: MinMaxNormalizer,
+    model: Option<ConditionalUnet1d>,
+    ema: ConditionalUnet1d,
+    optim: ModuleOptimizer,
+    schedule: NoiseSchedule,
+    rng: ChaCha8Rng,
+    step: usize,
+    device: Device,
+}
+
+impl DiffusionTrainer {
+    /// A trainer with freshly initialised weights; `seed` fixes initialisation and the
+    /// timestep/noise draws.
+    pub fn new(
+        config: DiffusionConfig,
+        train: TrainConfig,
+        obs_norm: MinMaxNormalizer,
+        action_norm: MinMaxNormalizer,
+        seed: u64,
+    ) -> Result<Self, PolicyError> {
+        config.validate()?;
+        check_norms(&config, &obs_norm, &action_norm)?;
+        let device = Device::flex().autodiff();
+        device.seed(seed);
+        let model = config.unet().init(&device);
+        let ema = model.valid();
+        let optim = AdamWConfig::new()
+            .with_beta_1(train.beta_1)
+            .with_beta_2(train.beta_2)
+            .with_epsilon(train.epsilon)
+            .with_weight_decay(train.weight_decay)
+            .init();
+        Ok(Self {
+            schedule: NoiseSchedule::squaredcos_cap_v2(config.num_train_timesteps),
+            config,
+            train,
+            obs_norm,
+            action_norm,
+            model: Some(model),
+            ema,
+            optim,
+            rng: ChaCha8Rng::seed_from_u64(seed ^ 0x9E37_79B9_7F4A_7C15),
+            step: 0,
+            device,
+        })
+    }
+
+    /// Optimiser steps taken so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// One DDPM step on a batch in raw units: `obs` holds `batch * n_obs_steps * obs_dim` values
+    /// (windows oldest first), `actions` `batch * horizon * action_dim`. Draws `t` uniformly and
+    /// `eps ~ N(0, I)`, minimises `MSE(eps_theta(x_t, t, obs), eps)`, then updates the EMA.
+    /// Returns the loss.
+    pub fn step(&mut self, obs: &[f32], actions: &[f32]) -> Result<f32, PolicyError> {
+        let c = &self.config;
+        let (ow, aw) = (c.n_obs_steps * c.obs_dim, c.horizon * c.action_dim);
+        if actions.is_empty() || actions.len() % aw != 0 || obs.len() * aw != actions.len() * ow {
+            return Err(PolicyError::Input(format!(
+                "batch sizes disagree: {} observation values (windows of {ow}), {} action values (chunks of {aw})",
+                obs.len(),
+                actions.len()
+            )));
+        }
+        let b = actions.len() / aw;
+        let mut cond = obs.to_vec();
+        self.obs_norm.normalize(&mut cond);
+        let mut x0 = actions.to_vec();
+        self.action_norm.normalize(&mut x0);
+
+        let eps = gaussian(&mut self.rng, x0.len());
+        let t: Vec<usize> = (0..b)
+            .map(|_| self.rng.gen_range(0..self.schedule.num_train_timesteps()))
+            .collect();
+        let mut xt = Vec::with_capacity(x0.len());
+        for (i, &ti) in t.iter().enumerate() {
+            let r = i * aw..(i + 1) * aw;
+            xt.extend(self.schedule.add_noise(&x0[r.clone()], &eps[r], ti));
+        }
+        let shape = [b, c.horizon, c.action_dim];
+        let xt = tensor3(xt, shape, &self.device);
+        let target = tensor3(eps, shape, &self.device);
+        let cond = Tensor::from_data(TensorData::new(cond, [b, ow]), &self.device);
+        let ts: Vec<f32> = t.iter().map(|&v| v as f32).collect();
+
+        let model = self.model.take().expect("model is always put back");
+        let pred = model.forward(xt, &ts, cond);
+        let loss = (pred - target).powf_scalar(2.0).mean();
+        let loss_value = to_vec(loss.clone())[0];
+        let grads = GradientsParams::from_grads(loss.backward(), &model);
+        let model = self.optim.step(self.train.lr_at(self.step), model, grads);
+
+        let mut collect = CollectParams(Vec::new());
+        model.visit(&mut collect);
+        let ema = self.ema.clone();
+        self.ema = ema.map(&mut EmaUpdate {
+            current: collect.0.into_iter(),
+            decay: self.train.ema_decay(self.step),
+        });
+        self.model = Some(model);
+        self.step += 1;
+        Ok(loss_value)
+    }
+
+    /// The policy with the EMA weights (what the spec evaluates).
+    pub fn policy(&self) -> DiffusionPolicy {
+        DiffusionPolicy::from_parts(
+            self.config.clone(),
+            self.obs_norm.clone(),
+            self.action_norm.clone(),
+            self.ema.clone(),
+            Device::flex(),
+        )
+        .expect("config validated in new")
+    }
+
+    /// The policy with the raw (non-EMA) weights.
+    pub fn raw_policy(&self) -> DiffusionPolicy {
+        let unet = self.model.as_ref().expect("model present").valid();
+        DiffusionPolicy::from_parts(
+            self.config.clone(),
+            self.obs_norm.clone(),
+            self.action_norm.clone(),
+            unet,
+            Device::flex(),
+        )
+        .expect("config validated in new")
+    }
+}
+
+/// Training windows of a dataset: `n_obs_steps` observations ending at frame `i` and `horizon`
+/// actions starting at frame `i`, edges padded by repeating the episode's first/last frame (as
+/// LeRobot pads). Note: LeRobot's own diffusion windows start the actions `n_obs_steps - 1` frames
+/// earlier (at the first observation); here `chunk[0]` is the action at the current frame.
+pub struct WindowSampler<'a> {
+    dataset: &'a Dataset,
+    frames: Vec<(usize, usize)>,
+    n_obs_steps: usize,
+    horizon: usize,
+}
+
+impl<'a> WindowSampler<'a> {
+    /// All frames of all non-empty episodes are window ends.
+    pub fn new(dataset: &'a Dataset, n_obs_steps: usize, horizon: usize) -> Result<Self, PolicyError> {
+        let mut frames = Vec::new();
+        for (e, ep) in dataset.episodes.iter().enumerate() {
+            if ep.observation.len() != ep.action.len() {
+                return Err(PolicyError::Input(format!(
+                    "episode {e}: observation and action counts differ"
+                )));
+            }
+            frames.extend((0..ep.action.len()).map(|i| (e, i)));
+        }
+        if frames.is_empty() {
+            return Err(PolicyError::Input("dataset has no frames".into()));
+        }
+        Ok(Self {
+            dataset,
+            frames,
+            n_obs_steps,
+            horizon,
+        })
+    }
+
+    /// Number of windows.
+    pub fn len(&self) -> usize {
+        self.frames.len()
+    }
+
+    /// Whether there are no windows (never true for a constructed sampler).
+    pub fn is_empty(&self) -> bool {
+        self.frames.is_empty()
+    }
+
+    /// Appends window `k` (flattened observations, flattened actions) to the buffers.
+    pub fn window_into(&self, k: usize, obs: &mut Vec<f32>, actions: &mut Vec<f32>) {
+        let (e, i) = self.frames[k];
+        let ep = &self.dataset.episodes[e];
+        let last = ep.action.len() - 1;
+        for j in 0..self.n_obs_steps {
+            let idx = (i + j + 1).saturating_sub(self.n_obs_steps);
+            obs.extend_from_slice(&ep.observation[idx]);
+        }
+        for j in 0..self.horizon {
+            actions.extend_from_slice(&ep.action[(i + j).min(last)]);
+        }
+    }
+}
+
+/// Fits the normalisers on `dataset`, trains for `steps` steps of `train.batch_size` random
+/// windows and returns the EMA policy. `progress(step, loss)` is called after every step.
+pub fn train(
+    dataset: &Dataset,
+    config: DiffusionConfig,
+    train: TrainConfig,
+    steps: usize,
+    seed: u64,
+    mut progress: impl FnMut(usize, f32),
+) -> Result<DiffusionPolicy, PolicyError> {
+    config.validate()?;
+    let frames = || dataset.episodes.iter();
+    let obs_norm = MinMaxNormalizer::fit(
+        config.obs_dim,
+        frames().flat_map(|e| e.observation.iter().map(Vec::as_slice)),
+    )?;
+    let action_norm = MinMaxNormalizer::fit(
+        config.action_dim,
+        frames().flat_map(|e| e.action.iter().map(Vec::as_slice)),
+    )?;
+    let sampler = WindowSampler::new(dataset, config.n_obs_steps, config.horizon)?;
+    let batch = train.batch_size.max(1);
+    let mut trainer = DiffusionTrainer::new(config, train, obs_norm, action_norm, seed)?;
+    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1));
+    let (mut obs, mut actions) = (Vec::new(), Vec::new());
+    for s in 0..steps {
+        obs.clear();
+        actions.clear();
+        for _ in 0..batch {
+            sampler.window_into(rng.gen_range(0..sampler.len()), &mut obs, &mut actions);
+        }
+        let loss = trainer.step(&obs, &actions)?;
+        progress(s, loss);
+    }
+    Ok(trainer.policy())
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::dataset::{DatasetMeta, EpisodeData};
+    use std::time::Instant;
+
+    fn tiny_config() -> DiffusionConfig {
+        DiffusionConfig {
+            horizon: 8,
+            n_obs_steps: 1,
+            n_action_steps: 4,
+            obs_dim: 2,
+            action_dim: 2,
+            num_train_timesteps: 100,
+            num_inference_steps: 10,
+            down_dims: vec![16, 32],
+            kernel_size: 3,
+            n_groups: 8,
+            diffusion_step_embed_dim: 16,
+        }
+    }
+
+    fn norm(dim: usize, lo: f32, hi: f32) -> MinMaxNormalizer {
+        MinMaxNormalizer {
+            min: vec![lo; dim],
+            max: vec![hi; dim],
+        }
+    }
+
+    fn temp_dir(name: &str) -> std::path::PathBuf {
+        let d = std::env::temp_dir().join(format!("rail-policy-{name}-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&d);
+        d
+    }
+
+    /// Four observations, each with its own action chunk (raw units, range [-2, 2]).
+    fn toy() -> (Vec<Vec<f32>>, Vec<Vec<Vec<f32>>>) {
+        let obs: Vec<Vec<f32>> = vec![vec![0.0, 0.0], vec![1.0, 0.0], vec![0.0, 1.0], vec![1.0, 1.0]];
+        let chunks = (0..4)
+            .map(|k| {
+                (0..8)
+                    .map(|i| {
+                        let p = i as f32 / 7.0;
+                        vec![
+                            2.0 * ((k as f32 + 1.0) * p * 1.5).sin(),
+                            if k % 2 == 0 { 1.5 - 3.0 * p } else { -1.0 + p },
+                        ]
+                    })
+                    .collect()
+            })
+            .collect();
+        (obs, chunks)
+    }
+
+    #[test]
+    fn normalizer_maps_to_unit_range_and_back() {
+        let rows: Vec<Vec<f32>> = vec![vec![0.0, 5.0, 3.0], vec![10.0, 5.00001, -1.0]];
+        let n = MinMaxNormalizer::fit(3, rows.iter().map(Vec::as_slice)).unwrap();
+        let mut flat: Vec<f32> = rows.concat();
+        n.normalize(&mut flat);
+        assert_eq!(&flat[..3], &[-1.0, 0.0, 1.0]);
+        assert!((flat[3] - 1.0).abs() < 1e-6 && (flat[5] + 1.0).abs() < 1e-6);
+        assert!((flat[4] - 1e-5).abs() < 1e-6, "constant dim is only shifted");
+        n.unnormalize(&mut flat);
+        for (a, b) in flat.iter().zip(rows.concat()) {
+            assert!((a - b).abs() < 1e-5);
+        }
+        assert!(MinMaxNormalizer::fit(3, [&[1.0f32][..]]).is_err());
+    }
+
+    #[test]
+    fn lr_and_ema_schedules() {
+        let t = TrainConfig {
+            total_steps: Some(1500),
+            ..TrainConfig::default()
+        };
+        assert!((t.lr_at(0) - 1e-4 / 500.0).abs() < 1e-12);
+        assert!((t.lr_at(499) - 1e-4).abs() < 1e-12);
+        assert!((t.lr_at(1000) - 0.5e-4).abs() < 1e-9);
+        assert!(t.lr_at(1500) < 1e-12);
+        assert_eq!(t.ema_decay(0), 0.0);
+        assert!((t.ema_decay(15) - (1.0 - 16f64.powf(-0.75))).abs() < 1e-12);
+        assert_eq!(t.ema_decay(100_000_000), 0.9999);
+    }
+
+    #[test]
+    fn ddim_sampling_is_deterministic_for_a_seed() {
+        let cfg = tiny_config();
+        let p = DiffusionPolicy::new(cfg, norm(2, -1.0, 1.0), norm(2, -2.0, 2.0), 3).unwrap();
+        let hist = vec![vec![0.2, -0.3], vec![0.5, 0.1]];
+        let a = p.predict_chunk(&hist, 42).unwrap();
+        let b = p.predict_chunk(&hist, 42).unwrap();
+        let c = p.predict_chunk(&hist, 43).unwrap();
+        assert_eq!(a.len(), 8);
+        assert!(a
+            .iter()
+            .all(|r| r.len() == 2 && r.iter().all(|v| v.is_finite() && v.abs() <= 2.0 + 1e-4)));
+        assert_eq!(a, b);
+        assert_ne!(a, c);
+        assert!(p.predict_chunk(&[vec![1.0]], 0).is_err());
+        assert!(p.predict_chunk(&[], 0).is_err());
+    }
+
+    #[test]
+    fn config_validation() {
+        let mut c = tiny_config();
+        c.horizon = 7;
+        assert!(matches!(c.validate(), Err(PolicyError::Config(_))));
+        let mut c = tiny_config();
+        c.num_inference_steps = 101;
+        assert!(c.validate().is_err());
+        assert!(DiffusionPolicy::new(tiny_config(), norm(3, 0.0, 1.0), norm(2, 0.0, 1.0), 0).is_err());
+        assert!(DiffusionConfig::new(10, 7).validate().is_ok());
+    }
+
+    /// Trains the tiny model on the four toy pairs; returns the final mean loss and the worst
+    /// absolute error of an EMA DDIM sample per chunk.
+    fn overfit(steps: usize, batch: usize, lr: f64, seed: u64) -> (f32, Vec<f32>) {
+        let (obs, chunks) = toy();
+        let train = TrainConfig {
+            lr,
+            warmup_steps: 100,
+            total_steps: Some(steps),
+            ..TrainConfig::default()
+        };
+        let mut trainer =
+            DiffusionTrainer::new(tiny_config(), train, norm(2, 0.0, 1.0), norm(2, -2.0, 2.0), seed).unwrap();
+        let o: Vec<f32> = (0..batch).flat_map(|i| obs[i % 4].clone()).collect();
+        let a: Vec<f32> = (0..batch).flat_map(|i| chunks[i % 4].concat()).collect();
+        let mut last = Vec::new();
+        for s in 0..steps {
+            let loss = trainer.step(&o, &a).unwrap();
+            assert!(loss.is_finite());
+            if s + 100 >= steps {
+                last.push(loss);
+            }
+        }
+        let mean_loss = last.iter().sum::<f32>() / last.len() as f32;
+        let histories: Vec<Vec<Vec<f32>>> = obs.iter().map(|o| vec![o.clone()]).collect();
+        let preds = trainer.policy().predict_chunks(&histories, 5).unwrap();
+        let errs = preds
+            .iter()
+            .zip(&chunks)
+            .map(|(p, w)| {
+                p.concat()
+                    .iter()
+                    .zip(w.concat())
+                    .map(|(p, w)| (p - w).abs())
+                    .fold(0.0f32, f32::max)
+            })
+            .collect();
+        (mean_loss, errs)
+    }
+
+    #[test]
+    fn tiny_model_overfits_four_chunks() {
+        // ~35 s in the test profile; measured max errors 0.11, 0.01, 0.10, 0.06.
+        let (loss, errs) = overfit(2500, 32, 3e-3, 1);
+        eprintln!("overfit: final loss {loss}, max abs errors {errs:?}");
+        assert!(loss < 0.02, "loss {loss}");
+        for (k, e) in errs.iter().enumerate() {
+            assert!(*e < 0.25, "chunk {k}: max abs error {e} (actions in [-2, 2])");
+        }
+    }
+
+    #[test]
+    fn checkpoint_round_trip_and_mismatch() {
+        let (obs, chunks) = toy();
+        let mut trainer = DiffusionTrainer::new(
+            tiny_config(),
+            TrainConfig::default(),
+            norm(2, 0.0, 1.0),
+            norm(2, -2.0, 2.0),
+            2,
+        )
+        .unwrap();
+        let o: Vec<f32> = obs.concat();
+        let a: Vec<f32> = chunks.iter().map(|c| c.concat()).collect::<Vec<_>>().concat();
+        for _ in 0..3 {
+            trainer.step(&o, &a).unwrap();
+        }
+        let policy = trainer.policy();
+        let dir = temp_dir("ckpt");
+        policy.save(&dir).unwrap();
+        let loaded = DiffusionPolicy::load(&dir).unwrap();
+        assert_eq!(loaded.config(), policy.config());
+        assert_eq!(loaded.action_normalizer(), policy.action_normalizer());
+        let h = vec![obs[1].clone()];
+        assert_eq!(
+            loaded.predict_chunk(&h, 9).unwrap(),
+            policy.predict_chunk(&h, 9).unwrap()
+        );
+
+        // A config whose U-Net differs from the weights is refused with a checkpoint error.
+        let text = std::fs::read_to_string(dir.join(CONFIG_FILE)).unwrap();
+        let mut json: serde_json::Value = serde_json::from_str(&text).unwrap();
+        json["config"]["down_dims"] = serde_json::json!([16, 48]);
+        std::fs::write(dir.join(CONFIG_FILE), json.to_string()).unwrap();
+        let err = DiffusionPolicy::load(&dir).unwrap_err();
+        assert!(matches!(err, PolicyError::Checkpoint(_)), "{err}");
+        eprintln!("mismatch error: {err}");
+        json["config"]["down_dims"] = serde_json::json!([16, 32, 64]);
+        std::fs::write(dir.join(CONFIG_FILE), json.to_string()).unwrap();
+        assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::Checkpoint(_))));
+        std::fs::remove_file(dir.join(WEIGHTS_FILE)).unwrap();
+        assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::Checkpoint(_))));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn toy_dataset() -> Dataset {
+        let ep = |off: f32| EpisodeData {
+            observation: (0..5).map(|i| vec![i as f32 + off, 0.0]).collect(),
+            action: (0..5).map(|i| vec![10.0 * i as f32 + off, 1.0]).collect(),
+            task: "toy".into(),
+        };
+        Dataset {
+            meta: DatasetMeta {
+                fps: 10.0,
+                robot_type: "toy".into(),
+                observation_names: vec!["a".into(), "b".into()],
+                action_names: vec!["a".into(), "b".into()],
+            },
+            info: serde_json::Value::Null,
+            episodes: vec![ep(0.0), ep(100.0)],
+        }
+    }
+
+    #[test]
+    fn windows_pad_with_edge_frames() {
+        let ds = toy_dataset();
+        let s = WindowSampler::new(&ds, 2, 4).unwrap();
+        assert_eq!(s.len(), 10);
+        let (mut o, mut a) = (Vec::new(), Vec::new());
+        s.window_into(0, &mut o, &mut a); // episode 0, frame 0
+        assert_eq!(o, vec![0.0, 0.0, 0.0, 0.0]);
+        assert_eq!(
+            a.iter().step_by(2).copied().collect::<Vec<_>>(),
+            vec![0.0, 10.0, 20.0, 30.0]
+        );
+        let (mut o, mut a) = (Vec::new(), Vec::new());
+        s.window_into(8, &mut o, &mut a); // episode 1, frame 3
+        assert_eq!(o, vec![102.0, 0.0, 103.0, 0.0]);
+        assert_eq!(
+            a.iter().step_by(2).copied().collect::<Vec<_>>(),
+            vec![130.0, 140.0, 140.0, 140.0]
+        );
+    }
+
+    #[test]
+    fn train_entry_point_runs() {
+        let ds = toy_dataset();
+        let mut cfg = tiny_config();
+        cfg.n_obs_steps = 2;
+        let mut seen = Vec::new();
+        let tc = TrainConfig {
+            batch_size: 4,
+            ..TrainConfig::default()
+        };
+        let p = train(&ds, cfg, tc, 3, 0, |s, l| seen.push((s, l))).unwrap();
+        assert_eq!(seen.iter().map(|x| x.0).collect::<Vec<_>>(), vec![0, 1, 2]);
+        assert!(seen.iter().all(|x| x.1.is_finite()));
+        assert_eq!(p.obs_normalizer().max, vec![104.0, 0.0]);
+        assert_eq!(p.action_normalizer().min, vec![0.0, 1.0]);
+        assert_eq!(p.predict_chunk(&[vec![1.0, 0.0]], 0).unwrap().len(), 8);
+    }
+
+    /// Timings for the report: `cargo test -p rail-policy -- --ignored timing --nocapture`.
+    #[test]
+    #[ignore]
+    fn timing_default_size() {
+        let cfg = DiffusionConfig::new(10, 7);
+        let mut trainer = DiffusionTrainer::new(
+            cfg.clone(),
+            TrainConfig::default(),
+            norm(10, -1.0, 1.0),
+            norm(7, -1.0, 1.0),
+            0,
+        )
+        .unwrap();
+        let mut rng = ChaCha8Rng::seed_from_u64(0);
+        let o = gaussian(&mut rng, 64 * cfg.n_obs_steps * cfg.obs_dim);
+        let a: Vec<f32> = gaussian(&mut rng, 64 * cfg.horizon * cfg.action_dim)
+            .iter()
+            .map(|v| v.clamp(-1.0, 1.0))
+            .collect();
+        trainer.step(&o, &a).unwrap();
+        let n = 5;
+        let t0 = Instant::now();
+        for _ in 0..n {
+            trainer.step(&o, &a).unwrap();
+        }
+        eprintln!(
+            "train step, batch 64, default size: {:.1} ms",
+            t0.elapsed().as_secs_f64() * 1e3 / n as f64
+        );
+        let mut p = trainer.policy();
+        let params: usize = burn::module::Module::num_params(p.unet());
+        eprintln!("parameters: {params}");
+        let h = vec![vec![0.0; 10]; 2];
+        for steps in [10, 100] {
+            p.set_num_inference_steps(steps).unwrap();
+            p.predict_chunk(&h, 0).unwrap();
+            let t0 = Instant::now();
+            for s in 0..3 {
+                p.predict_chunk(&h, s).unwrap();
+            }
+            eprintln!(
+                "DDIM sample, {steps} steps: {:.1} ms",
+                t0.elapsed().as_secs_f64() * 1e3 / 3.0
+            );
+        }
+    }
+}
