@@ -6,4 +6,5 @@ pub mod data;
 pub mod input;
 pub mod maze;
 pub mod plot;
+pub mod train;
 pub mod verify_cmd;

@@ -156,6 +156,12 @@ enum MazeCmd {
         /// Write the JSON report (with per-episode records) here
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Checkpoint directory of a learned policy (`rail train --out`)
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// DDIM steps for the learned policy (default: the checkpoint's)
+        #[arg(long)]
+        inference_steps: Option<usize>,
     },
 }
 
@@ -182,6 +188,37 @@ enum DataCmd {
 
 #[derive(Subcommand)]
 enum Cmd {
+    /// Train a policy on a LeRobotDataset (as written by `rail data`)
+    Train {
+        #[arg(long, value_enum, default_value_t = PolicyArg::Diffusion)]
+        policy: PolicyArg,
+        /// Dataset directory (LeRobotDataset v3.0)
+        #[arg(long)]
+        dataset: PathBuf,
+        /// Checkpoint directory to write (config.json, model.safetensors, loss.json, loss.svg)
+        #[arg(long)]
+        out: PathBuf,
+        #[arg(long, default_value_t = 2000)]
+        steps: usize,
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, default_value_t = 64)]
+        batch: usize,
+        /// Predicted actions per chunk (the paper's maze: 32)
+        #[arg(long, default_value_t = 32)]
+        horizon: usize,
+        /// Observations conditioned on
+        #[arg(long, default_value_t = 2)]
+        n_obs_steps: usize,
+        /// DDIM steps stored in the checkpoint for inference (the paper: 100)
+        #[arg(long, default_value_t = 10)]
+        inference_steps: usize,
+        #[arg(long, default_value_t = 1e-4)]
+        lr: f64,
+        /// U-Net channels per level, comma separated
+        #[arg(long, value_delimiter = ',', default_value = "64,128")]
+        down_dims: Vec<usize>,
+    },
     /// Make datasets
     Data {
         #[command(subcommand)]
@@ -243,6 +280,39 @@ fn load_layout(name: &str) -> Result<rail_env::MazeLayout, String> {
         return Err(format!("--maze {name}: the layout has no goal cell 'G'"));
     }
     Ok(layout)
+}
+
+/// Load a maze Diffusion Policy checkpoint and check it fits the maze's observation and the
+/// filter's action horizon.
+fn load_maze_policy(
+    checkpoint: Option<&PathBuf>,
+    inference_steps: Option<usize>,
+) -> Result<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>, String> {
+    let dir = checkpoint.ok_or("--checkpoint DIR is required for --policy diffusion")?;
+    let mut p = rail_policy::diffusion::DiffusionPolicy::load(dir)
+        .map_err(|e| format!("--checkpoint {}: {e}", dir.display()))?;
+    let c = p.config();
+    if c.obs_dim != 6 || c.action_dim != 2 {
+        return Err(format!(
+            "--checkpoint {}: observation/action sizes {}/{} do not fit PointMaze (6/2)",
+            dir.display(),
+            c.obs_dim,
+            c.action_dim
+        ));
+    }
+    if c.horizon < maze::ACTION_HORIZON {
+        return Err(format!(
+            "--checkpoint {}: horizon {} is shorter than the filter's action horizon {}",
+            dir.display(),
+            c.horizon,
+            maze::ACTION_HORIZON
+        ));
+    }
+    if let Some(n) = inference_steps {
+        p.set_num_inference_steps(n)
+            .map_err(|e| format!("--inference-steps: {e}"))?;
+    }
+    Ok(std::sync::Arc::new(p))
 }
 
 fn main() -> ExitCode {
@@ -320,6 +390,56 @@ fn main() -> ExitCode {
             }
             ExitCode::SUCCESS
         }
+        Cmd::Train {
+            policy,
+            dataset,
+            out,
+            steps,
+            seed,
+            batch,
+            horizon,
+            n_obs_steps,
+            inference_steps,
+            lr,
+            down_dims,
+        } => {
+            if !matches!(policy, PolicyArg::Diffusion) {
+                eprintln!("error: --policy: only diffusion can be trained so far (guided and act are not built yet)");
+                return ExitCode::from(2);
+            }
+            if steps == 0 || batch == 0 || !(lr.is_finite() && lr > 0.0) {
+                eprintln!("error: --steps and --batch must be > 0 and --lr a finite number > 0");
+                return ExitCode::from(2);
+            }
+            if out.exists() && std::fs::read_dir(&out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+                eprintln!(
+                    "error: --out {}: exists and is not empty (nothing was overwritten)",
+                    out.display()
+                );
+                return ExitCode::from(2);
+            }
+            match rail_cli::train::train_diffusion(&rail_cli::train::TrainArgs {
+                dataset,
+                out,
+                steps,
+                seed,
+                batch,
+                horizon,
+                n_obs_steps,
+                inference_steps,
+                lr,
+                down_dims,
+            }) {
+                Ok(msg) => {
+                    println!("{msg}");
+                    ExitCode::SUCCESS
+                }
+                Err(e) => {
+                    eprintln!("error: {e}");
+                    ExitCode::from(2)
+                }
+            }
+        }
         Cmd::Data {
             cmd:
                 DataCmd::Maze {
@@ -390,7 +510,9 @@ fn main() -> ExitCode {
                 PolicyArg::Expert => maze::MazePolicy::Expert,
                 PolicyArg::Backup => maze::MazePolicy::Backup,
                 _ => {
-                    eprintln!("error: --policy: learned policies are not available yet (rail-policy has no models); use expert or backup");
+                    eprintln!(
+                        "error: --policy: maze plot draws expert or backup episodes (learned policies: see maze eval)"
+                    );
                     return ExitCode::from(2);
                 }
             };
@@ -451,6 +573,8 @@ fn main() -> ExitCode {
                     wall_margin,
                     speed_limit,
                     out,
+                    checkpoint,
+                    inference_steps,
                 },
         } => {
             let layout = match load_layout(&name) {
@@ -463,10 +587,21 @@ fn main() -> ExitCode {
             let policy = match policy {
                 PolicyArg::Expert => maze::MazePolicy::Expert,
                 PolicyArg::Backup => maze::MazePolicy::Backup,
-                PolicyArg::Diffusion | PolicyArg::Guided | PolicyArg::Act => {
-                    eprintln!("error: --policy: learned policies are not available yet (rail-policy is not built); use expert or backup");
+                PolicyArg::Diffusion => maze::MazePolicy::Diffusion,
+                PolicyArg::Guided | PolicyArg::Act => {
+                    eprintln!("error: --policy: guided and act are not built yet; use expert, backup or diffusion");
                     return ExitCode::from(2);
                 }
+            };
+            let model = match policy {
+                maze::MazePolicy::Diffusion => match load_maze_policy(checkpoint.as_ref(), inference_steps) {
+                    Ok(m) => Some(m),
+                    Err(e) => {
+                        eprintln!("error: {e}");
+                        return ExitCode::from(2);
+                    }
+                },
+                _ => None,
             };
             if !(noise.is_finite() && noise >= 0.0) {
                 eprintln!("error: --noise must be a finite number >= 0");
@@ -503,6 +638,7 @@ fn main() -> ExitCode {
                 max_steps,
                 success_radius,
                 spec,
+                model,
                 ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
             };
             let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&pb));

@@ -79,6 +79,9 @@ pub enum MazePolicy {
     /// The backup planner alone (the paper's model-based baseline): it tracks the
     /// noise-free demonstrator's plan (the map's shortest path) within its safe family.
     Backup,
+    /// A trained Diffusion Policy ([`EvalConfig::model`]): its plan is one predicted chunk
+    /// from the last `n_obs_steps` goal-conditioned observations.
+    Diffusion,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -136,6 +139,9 @@ pub struct EvalConfig {
     pub success_radius: f64,
     /// The runtime safety specification.
     pub spec: SafetySpec,
+    /// The learned policy for [`MazePolicy::Diffusion`].
+    #[serde(skip)]
+    pub model: Option<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>>,
 }
 
 impl EvalConfig {
@@ -149,6 +155,7 @@ impl EvalConfig {
             max_steps: None,
             success_radius: 0.2,
             spec: rail_env::default_safety_spec(),
+            model: None,
         }
     }
 }
@@ -203,10 +210,24 @@ fn episode(
         max_steps,
         success_radius,
         ref spec,
+        ref model,
     } = *cfg;
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
     env.reset(&mut rng);
+    // Goal-conditioned observations of the last steps (the learned policy's input queue).
+    let obs_of = |x: [f64; 4], g: [f64; 2]| {
+        vec![
+            x[0] as f32,
+            x[1] as f32,
+            x[2] as f32,
+            x[3] as f32,
+            g[0] as f32,
+            g[1] as f32,
+        ]
+    };
+    let n_obs = model.as_ref().map_or(1, |m| m.config().n_obs_steps);
+    let mut history: Vec<Vec<f32>> = vec![obs_of(env.state(), env.goal())];
     let monitor = Monitor::new(layout, env.params(), spec);
     let goal = layout.goal_cell().expect("layout has a goal");
     let mut expert = WaypointExpert::new(layout, goal, noise);
@@ -232,6 +253,17 @@ fn episode(
         let s = env.state();
         let plan = match policy {
             MazePolicy::Expert => expert_plan(&expert, &pm, s, &mut rng),
+            MazePolicy::Diffusion => {
+                let model = model.as_ref().expect("MazePolicy::Diffusion needs EvalConfig::model");
+                let noise_seed = seed
+                    .wrapping_mul(0x9E37_79B9)
+                    .wrapping_add((index as u64) << 20)
+                    .wrapping_add(replans as u64);
+                let chunk = model
+                    .predict_chunk(&history, noise_seed)
+                    .expect("observation shape checked when loading");
+                chunk.iter().map(|a| [a[0] as f64, a[1] as f64]).collect()
+            }
             MazePolicy::Backup => {
                 let reference = expert_plan(&guide, &pm, s, &mut rng);
                 if let Some(p) = baseline.as_mut().unwrap().backup(&s, &reference) {
@@ -287,6 +319,10 @@ fn episode(
             expert.act(x, &mut scratch);
             guide.act(x, &mut scratch);
             let out = env.step(u);
+            history.push(obs_of(env.state(), env.goal()));
+            if history.len() > n_obs {
+                history.remove(0);
+            }
             let bad = monitor.violates(env.state()).is_some();
             metrics.record(bad);
             if let Some(t) = trace.as_deref_mut() {

@@ -1,0 +1,88 @@
+//! `rail train --policy diffusion`: Diffusion Policy on a LeRobotDataset, with a progress bar
+//! showing the loss, a loss curve, and a checkpoint that `rail maze eval --checkpoint` loads.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rail_policy::dataset::read_dataset;
+use rail_policy::diffusion::{train, DiffusionConfig, TrainConfig};
+use std::path::PathBuf;
+use std::time::Instant;
+
+pub struct TrainArgs {
+    pub dataset: PathBuf,
+    pub out: PathBuf,
+    pub steps: usize,
+    pub seed: u64,
+    pub batch: usize,
+    pub horizon: usize,
+    pub n_obs_steps: usize,
+    pub inference_steps: usize,
+    pub lr: f64,
+    pub down_dims: Vec<usize>,
+}
+
+/// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
+/// one-line summary.
+pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
+    let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    if ds.episodes.is_empty() {
+        return Err(format!("--dataset {}: no episodes", a.dataset.display()));
+    }
+    let obs_dim = ds.meta.observation_names.len();
+    let action_dim = ds.meta.action_names.len();
+    let cfg = DiffusionConfig {
+        horizon: a.horizon,
+        n_obs_steps: a.n_obs_steps,
+        n_action_steps: a.horizon.min(16),
+        num_inference_steps: a.inference_steps,
+        down_dims: a.down_dims.clone(),
+        ..DiffusionConfig::new(obs_dim, action_dim)
+    };
+    cfg.validate().map_err(|e| format!("model configuration: {e}"))?;
+    let tc = TrainConfig {
+        lr: a.lr,
+        batch_size: a.batch,
+        total_steps: Some(a.steps),
+        warmup_steps: (a.steps / 10).min(500),
+        ..TrainConfig::default()
+    };
+    let pb = ProgressBar::new(a.steps as u64);
+    pb.set_style(
+        ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})").unwrap(),
+    );
+    let mut losses = Vec::with_capacity(a.steps);
+    let t0 = Instant::now();
+    let policy = train(&ds, cfg, tc, a.steps, a.seed, |_, loss| {
+        losses.push(loss);
+        let n = losses.len();
+        let recent = &losses[n.saturating_sub(50)..];
+        pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
+        pb.inc(1);
+    })
+    .map_err(|e| format!("training: {e}"))?;
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    policy
+        .save(&a.out)
+        .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let loss_json =
+        serde_json::json!({"steps": a.steps, "batch": a.batch, "seed": a.seed, "seconds": secs, "loss": losses});
+    std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
+        .map_err(|e| format!("--out: {e}"))?;
+    crate::plot::plot_loss_curve(
+        &losses,
+        50,
+        &format!("Diffusion Policy on {}", a.dataset.display()),
+        &a.out.join("loss.svg"),
+    )
+    .map_err(|e| format!("loss curve: {e}"))?;
+    let tail = &losses[losses.len().saturating_sub(50)..];
+    Ok(format!(
+        "trained {} steps (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
+        a.steps,
+        a.batch,
+        secs,
+        1e3 * secs / a.steps as f64,
+        tail.iter().sum::<f32>() / tail.len() as f32,
+        a.out.display()
+    ))
+}

@@ -1,0 +1,91 @@
+//! `rail data` -> `rail train` -> `rail maze eval --policy diffusion --checkpoint` end to end on
+//! a tiny model, and the checkpoint's files.
+
+use std::process::Command;
+
+fn rail(args: &[&str]) -> (i32, String, String) {
+    let out = Command::new(env!("CARGO_BIN_EXE_rail"))
+        .args(args)
+        .output()
+        .expect("run rail");
+    (
+        out.status.code().unwrap_or(-1),
+        String::from_utf8_lossy(&out.stdout).into(),
+        String::from_utf8_lossy(&out.stderr).into(),
+    )
+}
+
+#[test]
+fn data_train_eval_pipeline() {
+    let dir = std::env::temp_dir().join(format!("rail-train-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ds, ck) = (dir.join("ds"), dir.join("ck"));
+    let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());
+    let (code, _, err) = rail(&[
+        "data", "maze", "--maze", "u", "--steps", "3000", "--seed", "2", "--out", ds,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = rail(&[
+        "train",
+        "--dataset",
+        ds,
+        "--out",
+        ck,
+        "--steps",
+        "4",
+        "--batch",
+        "4",
+        "--horizon",
+        "16",
+        "--down-dims",
+        "16,32",
+        "--inference-steps",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("trained 4 steps"), "{out}");
+    for f in ["config.json", "model.safetensors", "loss.json", "loss.svg"] {
+        assert!(std::path::Path::new(ck).join(f).exists(), "{f} missing");
+    }
+    // Refuses to overwrite.
+    let (code, _, err) = rail(&["train", "--dataset", ds, "--out", ck, "--steps", "1"]);
+    assert_eq!(code, 2);
+    assert!(err.contains("not empty"), "{err}");
+    // The (untrained) policy runs under the filter and stays safe.
+    let report = dir.join("r.json");
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--maze",
+        "u",
+        "--policy",
+        "diffusion",
+        "--checkpoint",
+        ck,
+        "--filter",
+        "rail",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "100",
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(v["collision_rate"], 0.0);
+    // Bad checkpoints are clear errors.
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--policy",
+        "diffusion",
+        "--checkpoint",
+        ds,
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("--checkpoint"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
