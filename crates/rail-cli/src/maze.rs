@@ -3,7 +3,7 @@
 //! collisions is `rail-env`'s monitor, which shares no code with the filter.
 
 use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMaze, SafetySpec, Summary, WaypointExpert};
-use rail_filter::{RailFilter, SafetyModel};
+use rail_filter::{Policy, RailFilter, SafetyModel};
 use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -193,6 +193,98 @@ fn positions(s: [f64; 4], states: &[[f64; 4]]) -> Vec<[f64; 2]> {
         .collect()
 }
 
+/// The noisy demonstrator: its plan is its own open-loop rollout.
+struct ExpertPolicy {
+    expert: WaypointExpert,
+    pm: PointMass,
+    rng: ChaCha8Rng,
+}
+
+impl Policy<[f64; 4]> for ExpertPolicy {
+    type Action = [f64; 2];
+    fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
+        expert_plan(&self.expert, &self.pm, *s, &mut self.rng)
+    }
+    fn observe(&mut self, s: &[f64; 4]) {
+        // Keep the waypoint progress in step with the executed motion.
+        self.expert.act(*s, &mut ChaCha8Rng::seed_from_u64(0));
+    }
+}
+
+/// The backup planner alone: it tracks the noise-free demonstrator's plan within its safe
+/// family and keeps executing its last certified plan when no new one is found.
+struct BackupPolicy {
+    model: MazeSafety,
+    guide: WaypointExpert,
+    pm: PointMass,
+    rng: ChaCha8Rng,
+    plan: Vec<[f64; 2]>,
+}
+
+impl Policy<[f64; 4]> for BackupPolicy {
+    type Action = [f64; 2];
+    fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
+        let reference = expert_plan(&self.guide, &self.pm, *s, &mut self.rng);
+        if let Some(p) = self.model.backup(s, &reference) {
+            self.plan = p;
+        }
+        let n = ACTION_HORIZON.min(self.plan.len());
+        let mut head: Vec<[f64; 2]> = self.plan.drain(..n).collect();
+        // Past its end the plan is at rest, where zero force keeps it.
+        head.resize(ACTION_HORIZON, [0.0, 0.0]);
+        head
+    }
+    fn observe(&mut self, s: &[f64; 4]) {
+        self.guide.act(*s, &mut ChaCha8Rng::seed_from_u64(0));
+    }
+}
+
+/// A trained Diffusion Policy on the goal-conditioned observation queue.
+struct DiffusionMazePolicy {
+    model: std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>,
+    goal: [f64; 2],
+    history: Vec<Vec<f32>>,
+    noise_seed: u64,
+}
+
+impl DiffusionMazePolicy {
+    fn obs(&self, x: &[f64; 4]) -> Vec<f32> {
+        vec![
+            x[0] as f32,
+            x[1] as f32,
+            x[2] as f32,
+            x[3] as f32,
+            self.goal[0] as f32,
+            self.goal[1] as f32,
+        ]
+    }
+}
+
+impl Policy<[f64; 4]> for DiffusionMazePolicy {
+    type Action = [f64; 2];
+    fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
+        self.noise_seed = self.noise_seed.wrapping_add(1);
+        // The queue holds the states actions were applied from; the current one is next.
+        let mut h = self.history.clone();
+        h.push(self.obs(s));
+        let n = self.model.config().n_obs_steps;
+        let h = &h[h.len().saturating_sub(n)..];
+        let chunk = self
+            .model
+            .predict_chunk(h, self.noise_seed)
+            .expect("observation shape checked when loading");
+        chunk.iter().map(|a| [a[0] as f64, a[1] as f64]).collect()
+    }
+    fn observe(&mut self, s: &[f64; 4]) {
+        let o = self.obs(s);
+        self.history.push(o);
+        let n = self.model.config().n_obs_steps;
+        if self.history.len() > n {
+            self.history.remove(0);
+        }
+    }
+}
+
 /// One episode of Alg. 1; returns its metrics, the filter step times, and where the filter
 /// intervened. With `trace`, records the episode for the figures.
 #[allow(clippy::too_many_arguments)]
@@ -215,31 +307,37 @@ fn episode(
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
     env.reset(&mut rng);
-    // Goal-conditioned observations of the last steps (the learned policy's input queue).
-    let obs_of = |x: [f64; 4], g: [f64; 2]| {
-        vec![
-            x[0] as f32,
-            x[1] as f32,
-            x[2] as f32,
-            x[3] as f32,
-            g[0] as f32,
-            g[1] as f32,
-        ]
-    };
-    let n_obs = model.as_ref().map_or(1, |m| m.config().n_obs_steps);
-    let mut history: Vec<Vec<f32>> = vec![obs_of(env.state(), env.goal())];
     let monitor = Monitor::new(layout, env.params(), spec);
     let goal = layout.goal_cell().expect("layout has a goal");
-    let mut expert = WaypointExpert::new(layout, goal, noise);
-    let mut guide = WaypointExpert::new(layout, goal, 0.0);
     let pm = PointMass::default();
     let mut rail = filter.then(|| RailFilter::new(MazeSafety::new(layout, spec), ACTION_HORIZON));
     if let Some(f) = rail.as_mut() {
         f.init(&env.state());
     }
-    let mut baseline = (policy == MazePolicy::Backup).then(|| MazeSafety::new(layout, spec));
-    // The baseline's last certified plan: executed further when no new one is found.
-    let mut baseline_plan: Vec<[f64; 2]> = Vec::new();
+    // The policy takes over the episode's random stream after the reset.
+    let mut policy: Box<dyn Policy<[f64; 4], Action = [f64; 2]>> = match policy {
+        MazePolicy::Expert => Box::new(ExpertPolicy {
+            expert: WaypointExpert::new(layout, goal, noise),
+            pm,
+            rng,
+        }),
+        MazePolicy::Backup => Box::new(BackupPolicy {
+            model: MazeSafety::new(layout, spec),
+            guide: WaypointExpert::new(layout, goal, 0.0),
+            pm,
+            rng,
+            plan: Vec::new(),
+        }),
+        MazePolicy::Diffusion => {
+            let model = model.clone().expect("MazePolicy::Diffusion needs EvalConfig::model");
+            Box::new(DiffusionMazePolicy {
+                model,
+                goal: env.goal(),
+                history: Vec::new(),
+                noise_seed: seed.wrapping_mul(0x9E37_79B9).wrapping_add((index as u64) << 20),
+            })
+        }
+    };
     if let Some(t) = trace.as_deref_mut() {
         let s = env.state();
         t.goal = env.goal();
@@ -251,31 +349,7 @@ fn episode(
     let mut replans = 0;
     'episode: loop {
         let s = env.state();
-        let plan = match policy {
-            MazePolicy::Expert => expert_plan(&expert, &pm, s, &mut rng),
-            MazePolicy::Diffusion => {
-                let model = model.as_ref().expect("MazePolicy::Diffusion needs EvalConfig::model");
-                let noise_seed = seed
-                    .wrapping_mul(0x9E37_79B9)
-                    .wrapping_add((index as u64) << 20)
-                    .wrapping_add(replans as u64);
-                let chunk = model
-                    .predict_chunk(&history, noise_seed)
-                    .expect("observation shape checked when loading");
-                chunk.iter().map(|a| [a[0] as f64, a[1] as f64]).collect()
-            }
-            MazePolicy::Backup => {
-                let reference = expert_plan(&guide, &pm, s, &mut rng);
-                if let Some(p) = baseline.as_mut().unwrap().backup(&s, &reference) {
-                    baseline_plan = p;
-                }
-                let n = ACTION_HORIZON.min(baseline_plan.len());
-                let mut head: Vec<[f64; 2]> = baseline_plan.drain(..n).collect();
-                // Past its end the plan is at rest, where zero force keeps it.
-                head.resize(ACTION_HORIZON, [0.0, 0.0]);
-                head
-            }
-        };
+        let plan = policy.propose(&s);
         replans += 1;
         let actions = match rail.as_mut() {
             Some(f) => {
@@ -313,16 +387,8 @@ fn episode(
             });
         }
         for u in actions {
-            // Keep the demonstrators' waypoint progress in step with the executed motion.
-            let x = env.state();
-            let mut scratch = ChaCha8Rng::seed_from_u64(0);
-            expert.act(x, &mut scratch);
-            guide.act(x, &mut scratch);
+            policy.observe(&env.state());
             let out = env.step(u);
-            history.push(obs_of(env.state(), env.goal()));
-            if history.len() > n_obs {
-                history.remove(0);
-            }
             let bad = monitor.violates(env.state()).is_some();
             metrics.record(bad);
             if let Some(t) = trace.as_deref_mut() {

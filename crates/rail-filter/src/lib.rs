@@ -32,6 +32,17 @@ pub trait SafetyModel {
     fn is_stopped(&self, s: &Self::State) -> bool;
 }
 
+/// What proposes plans (an imitation-learning policy, a demonstrator, a planner): a chunk
+/// of future actions from the current state (full observability, paper Sec. III).
+pub trait Policy<S> {
+    type Action;
+    /// The proposed plan from `state` (at least the filter's action horizon long).
+    fn propose(&mut self, state: &S) -> Vec<Self::Action>;
+    /// Called with the state each executed action is applied from, just before it is
+    /// applied (observation queues, waypoint progress).
+    fn observe(&mut self, _state: &S) {}
+}
+
 /// Why the filter did not pass the policy's head plan through.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
