@@ -316,8 +316,37 @@ fn load_maze_policy(
 }
 
 fn main() -> ExitCode {
-    let cli = Cli::parse();
-    match cli.cmd {
+    match run(Cli::parse().cmd) {
+        Ok(code) => code,
+        Err(e) => {
+            eprintln!("error: {e}");
+            ExitCode::from(2)
+        }
+    }
+}
+
+fn check_noise(noise: f64) -> Result<(), String> {
+    if noise.is_finite() && noise >= 0.0 {
+        Ok(())
+    } else {
+        Err("--noise must be a finite number >= 0".into())
+    }
+}
+
+/// Nothing is overwritten: an output directory must be new or empty.
+fn check_empty_out(out: &std::path::Path) -> Result<(), String> {
+    if out.exists() && std::fs::read_dir(out).map(|mut d| d.next().is_some()).unwrap_or(true) {
+        return Err(format!(
+            "--out {}: exists and is not empty (nothing was overwritten)",
+            out.display()
+        ));
+    }
+    Ok(())
+}
+
+/// Run one command; an `Err` is bad input (exit code 2).
+fn run(cmd: Cmd) -> Result<ExitCode, String> {
+    match cmd {
         Cmd::Audit {
             cases,
             seed,
@@ -350,15 +379,14 @@ fn main() -> ExitCode {
             let json = serde_json::to_string_pretty(&report).expect("report serialises");
             if let Some(out) = out {
                 if let Err(e) = std::fs::write(&out, json) {
-                    eprintln!("error: cannot write {}: {e}", out.display());
-                    return ExitCode::from(2);
+                    return Err(format!("cannot write {}: {e}", out.display()));
                 }
             }
             if report.per_partition.iter().any(|r| r.unsound > 0) {
                 eprintln!("UNSOUND certificates found: see unsound_cases in the report");
-                return ExitCode::from(1);
+                return Ok(ExitCode::from(1));
             }
-            ExitCode::SUCCESS
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Bench {
             what:
@@ -388,7 +416,7 @@ fn main() -> ExitCode {
                     r.partitions, r.refine, r.arc, r.median_us, r.p10_us, r.p90_us, r.certified, r.speedup_vs_paper
                 );
             }
-            ExitCode::SUCCESS
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Train {
             policy,
@@ -404,20 +432,14 @@ fn main() -> ExitCode {
             down_dims,
         } => {
             if !matches!(policy, PolicyArg::Diffusion) {
-                eprintln!("error: --policy: only diffusion can be trained so far (guided and act are not built yet)");
-                return ExitCode::from(2);
+                return Err(format!(
+                    "--policy: only diffusion can be trained so far (guided and act are not built yet)"
+                ));
             }
             if steps == 0 || batch == 0 || !(lr.is_finite() && lr > 0.0) {
-                eprintln!("error: --steps and --batch must be > 0 and --lr a finite number > 0");
-                return ExitCode::from(2);
+                return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
-            if out.exists() && std::fs::read_dir(&out).map(|mut d| d.next().is_some()).unwrap_or(true) {
-                eprintln!(
-                    "error: --out {}: exists and is not empty (nothing was overwritten)",
-                    out.display()
-                );
-                return ExitCode::from(2);
-            }
+            check_empty_out(&out)?;
             match rail_cli::train::train_diffusion(&rail_cli::train::TrainArgs {
                 dataset,
                 out,
@@ -432,12 +454,9 @@ fn main() -> ExitCode {
             }) {
                 Ok(msg) => {
                     println!("{msg}");
-                    ExitCode::SUCCESS
+                    Ok(ExitCode::SUCCESS)
                 }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
+                Err(e) => Err(e.to_string()),
             }
         }
         Cmd::Data {
@@ -450,40 +469,21 @@ fn main() -> ExitCode {
                     out,
                 },
         } => {
-            let layout = match load_layout(&name) {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
-            if !(noise.is_finite() && noise >= 0.0) {
-                eprintln!("error: --noise must be a finite number >= 0");
-                return ExitCode::from(2);
-            }
+            let layout = load_layout(&name)?;
+            check_noise(noise)?;
             if steps == 0 {
-                eprintln!("error: --steps must be > 0");
-                return ExitCode::from(2);
+                return Err("--steps must be > 0".into());
             }
-            if out.exists() && std::fs::read_dir(&out).map(|mut d| d.next().is_some()).unwrap_or(true) {
-                eprintln!(
-                    "error: --out {}: exists and is not empty (nothing was overwritten)",
-                    out.display()
-                );
-                return ExitCode::from(2);
-            }
+            check_empty_out(&out)?;
             match rail_cli::data::write_maze_dataset(&layout, &name, steps, noise, seed, &out) {
                 Ok((episodes, frames)) => {
                     println!(
                         "wrote {episodes} episodes, {frames} frames to {} (LeRobotDataset v3.0)",
                         out.display()
                     );
-                    ExitCode::SUCCESS
+                    Ok(ExitCode::SUCCESS)
                 }
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    ExitCode::from(2)
-                }
+                Err(e) => Err(e.to_string()),
             }
         }
         Cmd::Maze {
@@ -499,30 +499,19 @@ fn main() -> ExitCode {
                     out_dir,
                 },
         } => {
-            let layout = match load_layout(&name) {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
+            let layout = load_layout(&name)?;
             let policy = match policy {
                 PolicyArg::Expert => maze::MazePolicy::Expert,
                 PolicyArg::Backup => maze::MazePolicy::Backup,
                 _ => {
-                    eprintln!(
-                        "error: --policy: maze plot draws expert or backup episodes (learned policies: see maze eval)"
-                    );
-                    return ExitCode::from(2);
+                    return Err(format!(
+                        "--policy: maze plot draws expert or backup episodes (learned policies: see maze eval)"
+                    ));
                 }
             };
-            if !(noise.is_finite() && noise >= 0.0) {
-                eprintln!("error: --noise must be a finite number >= 0");
-                return ExitCode::from(2);
-            }
+            check_noise(noise)?;
             if let Err(e) = std::fs::create_dir_all(&out_dir) {
-                eprintln!("error: --out-dir {}: {e}", out_dir.display());
-                return ExitCode::from(2);
+                return Err(format!("--out-dir {}: {e}", out_dir.display()));
             }
             let spec = rail_env::default_safety_spec();
             let rail_on = filter == FilterArg::Rail;
@@ -540,7 +529,7 @@ fn main() -> ExitCode {
             let ep_path = out_dir.join(format!("episode-{episode}.svg"));
             if let Err(e) = rail_cli::plot::plot_episode(&layout, spec.wall_margin, &trace, &title, &ep_path) {
                 eprintln!("error: {}: {e}", ep_path.display());
-                return ExitCode::from(1);
+                return Ok(ExitCode::from(1));
             }
             println!("wrote {}", ep_path.display());
             if heatmap_episodes > 0 && rail_on {
@@ -553,11 +542,11 @@ fn main() -> ExitCode {
                     rail_cli::plot::plot_intervention_heatmap(&layout, &r.intervened_at, 4, &title, &hm_path)
                 {
                     eprintln!("error: {}: {e}", hm_path.display());
-                    return ExitCode::from(1);
+                    return Ok(ExitCode::from(1));
                 }
                 println!("wrote {}", hm_path.display());
             }
-            ExitCode::SUCCESS
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Maze {
             cmd:
@@ -577,52 +566,35 @@ fn main() -> ExitCode {
                     inference_steps,
                 },
         } => {
-            let layout = match load_layout(&name) {
-                Ok(l) => l,
-                Err(e) => {
-                    eprintln!("error: {e}");
-                    return ExitCode::from(2);
-                }
-            };
+            let layout = load_layout(&name)?;
             let policy = match policy {
                 PolicyArg::Expert => maze::MazePolicy::Expert,
                 PolicyArg::Backup => maze::MazePolicy::Backup,
                 PolicyArg::Diffusion => maze::MazePolicy::Diffusion,
                 PolicyArg::Guided | PolicyArg::Act => {
-                    eprintln!("error: --policy: guided and act are not built yet; use expert, backup or diffusion");
-                    return ExitCode::from(2);
+                    return Err(format!(
+                        "--policy: guided and act are not built yet; use expert, backup or diffusion"
+                    ));
                 }
             };
             let model = match policy {
-                maze::MazePolicy::Diffusion => match load_maze_policy(checkpoint.as_ref(), inference_steps) {
-                    Ok(m) => Some(m),
-                    Err(e) => {
-                        eprintln!("error: {e}");
-                        return ExitCode::from(2);
-                    }
-                },
+                maze::MazePolicy::Diffusion => Some(load_maze_policy(checkpoint.as_ref(), inference_steps)?),
                 _ => None,
             };
-            if !(noise.is_finite() && noise >= 0.0) {
-                eprintln!("error: --noise must be a finite number >= 0");
-                return ExitCode::from(2);
-            }
+            check_noise(noise)?;
             if !(success_radius.is_finite() && success_radius > 0.0) {
-                eprintln!("error: --success-radius must be a finite number > 0");
-                return ExitCode::from(2);
+                return Err("--success-radius must be a finite number > 0".into());
             }
             let mut spec = rail_env::default_safety_spec();
             if let Some(m) = wall_margin {
                 if !(m.is_finite() && m >= 0.0) {
-                    eprintln!("error: --wall-margin must be a finite number >= 0");
-                    return ExitCode::from(2);
+                    return Err("--wall-margin must be a finite number >= 0".into());
                 }
                 spec.wall_margin = m;
             }
             if let Some(v) = speed_limit {
                 if !(v.is_finite() && v > 0.0) {
-                    eprintln!("error: --speed-limit must be a finite number > 0");
-                    return ExitCode::from(2);
+                    return Err("--speed-limit must be a finite number > 0".into());
                 }
                 spec.speed_limit = Some(v);
             }
@@ -664,21 +636,17 @@ fn main() -> ExitCode {
             }
             if let Some(out) = out {
                 if let Err(e) = std::fs::write(&out, serde_json::to_string_pretty(&r).expect("report serialises")) {
-                    eprintln!("error: cannot write {}: {e}", out.display());
-                    return ExitCode::from(2);
+                    return Err(format!("cannot write {}: {e}", out.display()));
                 }
             }
-            ExitCode::SUCCESS
+            Ok(ExitCode::SUCCESS)
         }
         Cmd::Verify { scene, plan, verifier } => match verify_cmd::run(&scene, &plan, verifier.config()) {
             Ok(out) => {
                 println!("{out}");
-                ExitCode::SUCCESS
+                Ok(ExitCode::SUCCESS)
             }
-            Err(e) => {
-                eprintln!("error: {e}");
-                ExitCode::from(2)
-            }
+            Err(e) => Err(e.to_string()),
         },
     }
 }

@@ -263,20 +263,8 @@ impl<T: Coef> Poly<T> {
             self.exps = new_e;
             self.coeffs = new_c;
         }
-        // Drop zero terms.
-        let n = self.len();
-        let mut w = 0;
-        for t in 0..n {
-            if !self.coeffs[t].is_zero() {
-                if w != t {
-                    self.coeffs[w] = self.coeffs[t];
-                    self.exps.copy_within(t * p..(t + 1) * p, w * p);
-                }
-                w += 1;
-            }
-        }
-        self.coeffs.truncate(w);
-        self.exps.truncate(w * p);
+        self.drop_zeros();
+        let w = self.len();
         // Drop ids with exponent 0 in every term.
         let used: Vec<bool> = (0..p).map(|k| (0..w).any(|t| self.exps[t * p + k] != 0)).collect();
         if used.iter().any(|u| !u) {
