@@ -89,3 +89,35 @@ fn data_train_eval_pipeline() {
     assert!(err.contains("--checkpoint"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn shipped_checkpoint_runs_under_the_filter() {
+    let ck = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/diffusion-medium-3k");
+    let dir = std::env::temp_dir().join(format!("rail-shipped-test-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let report = dir.join("r.json");
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--maze",
+        "medium",
+        "--policy",
+        "diffusion",
+        "--checkpoint",
+        ck,
+        "--filter",
+        "rail",
+        "--episodes",
+        "2",
+        "--max-steps",
+        "200",
+        "--inference-steps",
+        "2",
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(v["collision_rate"], 0.0);
+    let _ = std::fs::remove_dir_all(&dir);
+}
