@@ -78,6 +78,17 @@ enum BenchWhat {
         #[arg(long, default_value_t = 3)]
         refine: usize,
     },
+    /// Inference time of a learned policy: one plan (action chunk) per DDIM step count
+    Policy {
+        /// Checkpoint directory (`rail train --out`)
+        #[arg(long)]
+        checkpoint: PathBuf,
+        /// DDIM step counts to time, comma separated
+        #[arg(long, value_delimiter = ',', default_value = "10,100")]
+        steps: Vec<usize>,
+        #[arg(long, default_value_t = 20)]
+        iters: usize,
+    },
 }
 
 #[derive(Clone, Copy, ValueEnum)]
@@ -385,6 +396,39 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             if report.per_partition.iter().any(|r| r.unsound > 0) {
                 eprintln!("UNSOUND certificates found: see unsound_cases in the report");
                 return Ok(ExitCode::from(1));
+            }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Bench {
+            what:
+                BenchWhat::Policy {
+                    checkpoint,
+                    steps,
+                    iters,
+                },
+        } => {
+            let base = rail_policy::diffusion::DiffusionPolicy::load(&checkpoint)
+                .map_err(|e| format!("--checkpoint {}: {e}", checkpoint.display()))?;
+            let c = base.config().clone();
+            let history: Vec<Vec<f32>> = vec![vec![0.5; c.obs_dim]; c.n_obs_steps];
+            println!("policy: Diffusion Policy, horizon {}, down_dims {:?}, one plan per call, one thread, {iters} runs each", c.horizon, c.down_dims);
+            println!(
+                "{:>10} {:>11} {:>9} {:>9}",
+                "DDIM steps", "median ms", "p10 ms", "p90 ms"
+            );
+            for n in steps {
+                let mut p = base.clone();
+                p.set_num_inference_steps(n).map_err(|e| format!("--steps {n}: {e}"))?;
+                let mut t: Vec<f64> = (0..iters.max(1))
+                    .map(|i| {
+                        let t0 = std::time::Instant::now();
+                        std::hint::black_box(p.predict_chunk(&history, i as u64).expect("shapes from the checkpoint"));
+                        t0.elapsed().as_secs_f64() * 1e3
+                    })
+                    .collect();
+                t.sort_by(f64::total_cmp);
+                let q = |f: f64| t[((t.len() - 1) as f64 * f).round() as usize];
+                println!("{:>10} {:>11.1} {:>9.1} {:>9.1}", n, q(0.5), q(0.1), q(0.9));
             }
             Ok(ExitCode::SUCCESS)
         }
