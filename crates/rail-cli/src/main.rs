@@ -203,32 +203,8 @@ enum Cmd {
     Train {
         #[arg(long, value_enum, default_value_t = PolicyArg::Diffusion)]
         policy: PolicyArg,
-        /// Dataset directory (LeRobotDataset v3.0)
-        #[arg(long)]
-        dataset: PathBuf,
-        /// Checkpoint directory to write (config.json, model.safetensors, loss.json, loss.svg)
-        #[arg(long)]
-        out: PathBuf,
-        #[arg(long, default_value_t = 2000)]
-        steps: usize,
-        #[arg(long, default_value_t = 0)]
-        seed: u64,
-        #[arg(long, default_value_t = 64)]
-        batch: usize,
-        /// Predicted actions per chunk (the paper's maze: 32)
-        #[arg(long, default_value_t = 32)]
-        horizon: usize,
-        /// Observations conditioned on
-        #[arg(long, default_value_t = 2)]
-        n_obs_steps: usize,
-        /// DDIM steps stored in the checkpoint for inference (the paper: 100)
-        #[arg(long, default_value_t = 10)]
-        inference_steps: usize,
-        #[arg(long, default_value_t = 1e-4)]
-        lr: f64,
-        /// U-Net channels per level, comma separated
-        #[arg(long, value_delimiter = ',', default_value = "64,128")]
-        down_dims: Vec<usize>,
+        #[command(flatten)]
+        args: rail_cli::train::TrainArgs,
     },
     /// Make datasets
     Data {
@@ -462,40 +438,15 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Train {
-            policy,
-            dataset,
-            out,
-            steps,
-            seed,
-            batch,
-            horizon,
-            n_obs_steps,
-            inference_steps,
-            lr,
-            down_dims,
-        } => {
+        Cmd::Train { policy, args } => {
             if !matches!(policy, PolicyArg::Diffusion) {
-                return Err(format!(
-                    "--policy: only diffusion can be trained so far (guided and act are not built yet)"
-                ));
+                return Err("--policy: only diffusion can be trained so far (guided and act are not built yet)".into());
             }
-            if steps == 0 || batch == 0 || !(lr.is_finite() && lr > 0.0) {
+            if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
-            check_empty_out(&out)?;
-            match rail_cli::train::train_diffusion(&rail_cli::train::TrainArgs {
-                dataset,
-                out,
-                steps,
-                seed,
-                batch,
-                horizon,
-                n_obs_steps,
-                inference_steps,
-                lr,
-                down_dims,
-            }) {
+            check_empty_out(&args.out)?;
+            match rail_cli::train::train_diffusion(&args) {
                 Ok(msg) => {
                     println!("{msg}");
                     Ok(ExitCode::SUCCESS)

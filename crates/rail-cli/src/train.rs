@@ -7,16 +7,34 @@ use rail_policy::diffusion::{train, DiffusionConfig, TrainConfig};
 use std::path::PathBuf;
 use std::time::Instant;
 
+/// The options of `rail train`.
+#[derive(clap::Args, Clone, Debug)]
 pub struct TrainArgs {
+    /// Dataset directory (LeRobotDataset v3.0)
+    #[arg(long)]
     pub dataset: PathBuf,
+    /// Checkpoint directory to write (config.json, model.safetensors, loss.json, loss.svg)
+    #[arg(long)]
     pub out: PathBuf,
+    #[arg(long, default_value_t = 2000)]
     pub steps: usize,
+    #[arg(long, default_value_t = 0)]
     pub seed: u64,
+    #[arg(long, default_value_t = 64)]
     pub batch: usize,
+    /// Predicted actions per chunk (the paper's maze: 32)
+    #[arg(long, default_value_t = 32)]
     pub horizon: usize,
+    /// Observations conditioned on
+    #[arg(long, default_value_t = 2)]
     pub n_obs_steps: usize,
+    /// DDIM steps stored in the checkpoint for inference (the paper: 100)
+    #[arg(long, default_value_t = 10)]
     pub inference_steps: usize,
+    #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
+    /// U-Net channels per level, comma separated
+    #[arg(long, value_delimiter = ',', default_value = "64,128")]
     pub down_dims: Vec<usize>,
 }
 
