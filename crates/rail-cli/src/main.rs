@@ -97,7 +97,7 @@ enum PolicyArg {
     Expert,
     /// The backup planner alone (model-based baseline)
     Backup,
-    /// Diffusion Policy (not available yet)
+    /// Diffusion Policy (trained with `rail train`; `--checkpoint DIR`)
     Diffusion,
     /// Classifier-guided diffusion (not available yet)
     Guided,
