@@ -135,6 +135,9 @@ enum MazeCmd {
         /// Output directory (created if missing)
         #[arg(long, default_value = "figures")]
         out_dir: PathBuf,
+        /// Checkpoint directory of a learned policy (`rail train --out`)
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
     },
     /// Evaluate a policy with or without the RAIL filter (paper Table I metrics)
     Eval {
@@ -267,6 +270,31 @@ fn load_layout(name: &str) -> Result<rail_env::MazeLayout, String> {
         return Err(format!("--maze {name}: the layout has no goal cell 'G'"));
     }
     Ok(layout)
+}
+
+/// The maze policy for `--policy` (loading the checkpoint of a learned one).
+fn maze_policy(
+    policy: PolicyArg,
+    checkpoint: Option<&PathBuf>,
+    inference_steps: Option<usize>,
+) -> Result<
+    (
+        maze::MazePolicy,
+        Option<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>>,
+    ),
+    String,
+> {
+    match policy {
+        PolicyArg::Expert => Ok((maze::MazePolicy::Expert, None)),
+        PolicyArg::Backup => Ok((maze::MazePolicy::Backup, None)),
+        PolicyArg::Diffusion => Ok((
+            maze::MazePolicy::Diffusion,
+            Some(load_maze_policy(checkpoint, inference_steps)?),
+        )),
+        PolicyArg::Guided | PolicyArg::Act => {
+            Err("--policy: guided and act are not built yet; use expert, backup or diffusion".into())
+        }
+    }
 }
 
 /// Load a maze Diffusion Policy checkpoint and check it fits the maze's observation and the
@@ -492,18 +520,11 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     heatmap_episodes,
                     noise,
                     out_dir,
+                    checkpoint,
                 },
         } => {
             let layout = load_layout(&name)?;
-            let policy = match policy {
-                PolicyArg::Expert => maze::MazePolicy::Expert,
-                PolicyArg::Backup => maze::MazePolicy::Backup,
-                _ => {
-                    return Err(format!(
-                        "--policy: maze plot draws expert or backup episodes (learned policies: see maze eval)"
-                    ));
-                }
-            };
+            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), None)?;
             check_noise(noise)?;
             if let Err(e) = std::fs::create_dir_all(&out_dir) {
                 return Err(format!("--out-dir {}: {e}", out_dir.display()));
@@ -513,6 +534,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             let cfg = maze::EvalConfig {
                 noise,
                 spec,
+                model,
                 ..maze::EvalConfig::new(policy, rail_on, seed)
             };
             let (rec, trace) = maze::trace_episode(&layout, &cfg, episode);
@@ -562,20 +584,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 },
         } => {
             let layout = load_layout(&name)?;
-            let policy = match policy {
-                PolicyArg::Expert => maze::MazePolicy::Expert,
-                PolicyArg::Backup => maze::MazePolicy::Backup,
-                PolicyArg::Diffusion => maze::MazePolicy::Diffusion,
-                PolicyArg::Guided | PolicyArg::Act => {
-                    return Err(format!(
-                        "--policy: guided and act are not built yet; use expert, backup or diffusion"
-                    ));
-                }
-            };
-            let model = match policy {
-                maze::MazePolicy::Diffusion => Some(load_maze_policy(checkpoint.as_ref(), inference_steps)?),
-                _ => None,
-            };
+            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps)?;
             check_noise(noise)?;
             if !(success_radius.is_finite() && success_radius > 0.0) {
                 return Err("--success-radius must be a finite number > 0".into());
