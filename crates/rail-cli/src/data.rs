@@ -28,16 +28,7 @@ pub fn write_maze_dataset(
         .map(|d| EpisodeData {
             observation: d.states[..d.actions.len()]
                 .iter()
-                .map(|s| {
-                    vec![
-                        s[0] as f32,
-                        s[1] as f32,
-                        s[2] as f32,
-                        s[3] as f32,
-                        d.goal[0] as f32,
-                        d.goal[1] as f32,
-                    ]
-                })
+                .map(|s| crate::maze::policy_observation(s, d.goal))
                 .collect(),
             action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
             task: TASK.to_string(),

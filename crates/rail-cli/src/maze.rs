@@ -247,16 +247,21 @@ struct DiffusionMazePolicy {
     noise_seed: u64,
 }
 
+/// The learned policies' input, as `rail data maze` records it: `[x, y, vx, vy, gx, gy]`.
+pub fn policy_observation(state: &[f64; 4], goal: [f64; 2]) -> Vec<f32> {
+    vec![
+        state[0] as f32,
+        state[1] as f32,
+        state[2] as f32,
+        state[3] as f32,
+        goal[0] as f32,
+        goal[1] as f32,
+    ]
+}
+
 impl DiffusionMazePolicy {
     fn obs(&self, x: &[f64; 4]) -> Vec<f32> {
-        vec![
-            x[0] as f32,
-            x[1] as f32,
-            x[2] as f32,
-            x[3] as f32,
-            self.goal[0] as f32,
-            self.goal[1] as f32,
-        ]
+        policy_observation(x, self.goal)
     }
 }
 

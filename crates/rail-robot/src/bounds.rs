@@ -213,36 +213,26 @@ mod tests {
         }
     }
 
+    fn knots(q0: f64, v0: f64, q1: f64, v1: f64) -> KnotInterval {
+        KnotInterval {
+            q0,
+            v0,
+            q1,
+            v1,
+            duration: 0.1,
+            accel: 10.0,
+        }
+    }
+
     #[test]
     fn infeasible_knots_are_detected() {
         // Velocity jump larger than a T.
-        let k = KnotInterval {
-            q0: 0.0,
-            v0: 0.0,
-            q1: 0.0,
-            v1: 2.0,
-            duration: 0.1,
-            accel: 10.0,
-        };
+        let k = knots(0.0, 0.0, 0.0, 2.0);
         assert!(!k.feasible());
         // Displacement too large for the velocities.
-        let k = KnotInterval {
-            q0: 0.0,
-            v0: 0.0,
-            q1: 1.0,
-            v1: 0.0,
-            duration: 0.1,
-            accel: 10.0,
-        };
+        let k = knots(0.0, 0.0, 1.0, 0.0);
         assert!(!k.feasible());
-        let k = KnotInterval {
-            q0: 0.0,
-            v0: 1.0,
-            q1: 0.1,
-            v1: 1.0,
-            duration: 0.1,
-            accel: 10.0,
-        };
+        let k = knots(0.0, 1.0, 0.1, 1.0);
         assert!(k.feasible());
         let b = k.position_bounds(0.0, 0.1);
         assert!(b.contains(0.0) && b.contains(0.1));
@@ -252,14 +242,7 @@ mod tests {
     fn both_knots_tighten_the_paper_bound() {
         // Constant velocity 1 over 0.1 s with a = 10: the forward-only bound at the end is
         // 0.1 +- 0.05; using the end knot pins q(T) to 0.1.
-        let k = KnotInterval {
-            q0: 0.0,
-            v0: 1.0,
-            q1: 0.1,
-            v1: 1.0,
-            duration: 0.1,
-            accel: 10.0,
-        };
+        let k = knots(0.0, 1.0, 0.1, 1.0);
         let b = k.position_bounds(0.1, 0.1);
         assert!(b.width() < 1e-12, "{b:?}");
         let mid = k.position_bounds(0.05, 0.05);
