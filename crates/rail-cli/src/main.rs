@@ -277,49 +277,47 @@ fn maze_policy(
     policy: PolicyArg,
     checkpoint: Option<&PathBuf>,
     inference_steps: Option<usize>,
-) -> Result<
-    (
-        maze::MazePolicy,
-        Option<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>>,
-    ),
-    String,
-> {
-    match policy {
-        PolicyArg::Expert => Ok((maze::MazePolicy::Expert, None)),
-        PolicyArg::Backup => Ok((maze::MazePolicy::Backup, None)),
-        PolicyArg::Diffusion => Ok((
-            maze::MazePolicy::Diffusion,
-            Some(load_maze_policy(checkpoint, inference_steps)?),
-        )),
-        PolicyArg::Guided | PolicyArg::Act => {
-            Err("--policy: guided and act are not built yet; use expert, backup or diffusion".into())
-        }
-    }
+) -> Result<(maze::MazePolicy, Option<std::sync::Arc<dyn rail_policy::ChunkPolicy>>), String> {
+    let kind = match policy {
+        PolicyArg::Expert => return Ok((maze::MazePolicy::Expert, None)),
+        PolicyArg::Backup => return Ok((maze::MazePolicy::Backup, None)),
+        PolicyArg::Diffusion => "diffusion",
+        PolicyArg::Guided => "guided",
+        PolicyArg::Act => "act",
+    };
+    let model = load_maze_policy(kind, checkpoint, inference_steps)?;
+    Ok((maze::MazePolicy::Learned { kind: model.kind() }, Some(model)))
 }
 
-/// Load a maze Diffusion Policy checkpoint and check it fits the maze's observation and the
-/// filter's action horizon.
+/// Load a maze policy checkpoint of the given kind and check it fits the maze's observation
+/// and the filter's action horizon.
 fn load_maze_policy(
+    kind: &str,
     checkpoint: Option<&PathBuf>,
     inference_steps: Option<usize>,
-) -> Result<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>, String> {
-    let dir = checkpoint.ok_or("--checkpoint DIR is required for --policy diffusion")?;
-    let mut p = rail_policy::diffusion::DiffusionPolicy::load(dir)
-        .map_err(|e| format!("--checkpoint {}: {e}", dir.display()))?;
-    let c = p.config();
-    if c.obs_dim != 6 || c.action_dim != 2 {
+) -> Result<std::sync::Arc<dyn rail_policy::ChunkPolicy>, String> {
+    let dir = checkpoint.ok_or_else(|| format!("--checkpoint DIR is required for --policy {kind}"))?;
+    let mut p = rail_policy::load_policy(dir).map_err(|e| format!("--checkpoint {}: {e}", dir.display()))?;
+    if p.kind() != kind {
+        return Err(format!(
+            "--checkpoint {}: a {} checkpoint, but --policy {kind}",
+            dir.display(),
+            p.kind()
+        ));
+    }
+    if p.obs_dim() != 6 || p.action_dim() != 2 {
         return Err(format!(
             "--checkpoint {}: observation/action sizes {}/{} do not fit PointMaze (6/2)",
             dir.display(),
-            c.obs_dim,
-            c.action_dim
+            p.obs_dim(),
+            p.action_dim()
         ));
     }
-    if c.horizon < maze::ACTION_HORIZON {
+    if p.chunk_len() < maze::ACTION_HORIZON {
         return Err(format!(
-            "--checkpoint {}: horizon {} is shorter than the filter's action horizon {}",
+            "--checkpoint {}: chunks of {} actions are shorter than the filter's action horizon {}",
             dir.display(),
-            c.horizon,
+            p.chunk_len(),
             maze::ACTION_HORIZON
         ));
     }
@@ -327,7 +325,7 @@ fn load_maze_policy(
         p.set_num_inference_steps(n)
             .map_err(|e| format!("--inference-steps: {e}"))?;
     }
-    Ok(std::sync::Arc::new(p))
+    Ok(std::sync::Arc::from(p))
 }
 
 fn main() -> ExitCode {
@@ -411,18 +409,26 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     iters,
                 },
         } => {
-            let base = rail_policy::diffusion::DiffusionPolicy::load(&checkpoint)
+            let base = rail_policy::load_policy(&checkpoint)
                 .map_err(|e| format!("--checkpoint {}: {e}", checkpoint.display()))?;
-            let c = base.config().clone();
-            let history: Vec<Vec<f32>> = vec![vec![0.5; c.obs_dim]; c.n_obs_steps];
-            println!("policy: Diffusion Policy, horizon {}, down_dims {:?}, one plan per call, one thread, {iters} runs each", c.horizon, c.down_dims);
+            let history: Vec<Vec<f32>> = vec![vec![0.5; base.obs_dim()]; base.n_obs_steps()];
             println!(
-                "{:>10} {:>11} {:>9} {:>9}",
-                "DDIM steps", "median ms", "p10 ms", "p90 ms"
+                "policy: {} ({}), chunks of {} actions, one plan per call, one thread, {iters} runs each",
+                base.kind(),
+                checkpoint.display(),
+                base.chunk_len()
             );
+            println!("{:>10} {:>11} {:>9} {:>9}", "DDIM steps", "median ms", "p10 ms", "p90 ms");
+            // Policies without sampling steps are timed once, whatever --steps says.
+            let steps: Vec<Option<usize>> = match base.num_inference_steps() {
+                Some(_) => steps.into_iter().map(Some).collect(),
+                None => vec![None],
+            };
+            let mut p = base;
             for n in steps {
-                let mut p = base.clone();
-                p.set_num_inference_steps(n).map_err(|e| format!("--steps {n}: {e}"))?;
+                if let Some(n) = n {
+                    p.set_num_inference_steps(n).map_err(|e| format!("--steps {n}: {e}"))?;
+                }
                 let mut t: Vec<f64> = (0..iters.max(1))
                     .map(|i| {
                         let t0 = std::time::Instant::now();
@@ -432,7 +438,8 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     .collect();
                 t.sort_by(f64::total_cmp);
                 let q = |f: f64| t[((t.len() - 1) as f64 * f).round() as usize];
-                println!("{:>10} {:>11.1} {:>9.1} {:>9.1}", n, q(0.5), q(0.1), q(0.9));
+                let label = n.map_or("-".to_string(), |n| n.to_string());
+                println!("{:>10} {:>11.1} {:>9.1} {:>9.1}", label, q(0.5), q(0.1), q(0.9));
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -79,9 +79,10 @@ pub enum MazePolicy {
     /// The backup planner alone (the paper's model-based baseline): it tracks the
     /// noise-free demonstrator's plan (the map's shortest path) within its safe family.
     Backup,
-    /// A trained Diffusion Policy ([`EvalConfig::model`]): its plan is one predicted chunk
-    /// from the last `n_obs_steps` goal-conditioned observations.
-    Diffusion,
+    /// A trained policy ([`EvalConfig::model`]: Diffusion Policy, guided diffusion or ACT,
+    /// `kind` as in its checkpoint): its plan is one predicted chunk from the last
+    /// `n_obs_steps` goal-conditioned observations.
+    Learned { kind: &'static str },
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -139,9 +140,9 @@ pub struct EvalConfig {
     pub success_radius: f64,
     /// The runtime safety specification.
     pub spec: SafetySpec,
-    /// The learned policy for [`MazePolicy::Diffusion`].
+    /// The learned policy for [`MazePolicy::Learned`].
     #[serde(skip)]
-    pub model: Option<std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>>,
+    pub model: Option<std::sync::Arc<dyn rail_policy::ChunkPolicy>>,
 }
 
 impl EvalConfig {
@@ -239,9 +240,9 @@ impl Policy<[f64; 4]> for BackupPolicy {
     }
 }
 
-/// A trained Diffusion Policy on the goal-conditioned observation queue.
-struct DiffusionMazePolicy {
-    model: std::sync::Arc<rail_policy::diffusion::DiffusionPolicy>,
+/// A trained policy on the goal-conditioned observation queue.
+struct LearnedMazePolicy {
+    model: std::sync::Arc<dyn rail_policy::ChunkPolicy>,
     goal: [f64; 2],
     history: Vec<Vec<f32>>,
     noise_seed: u64,
@@ -259,20 +260,20 @@ pub fn policy_observation(state: &[f64; 4], goal: [f64; 2]) -> Vec<f32> {
     ]
 }
 
-impl DiffusionMazePolicy {
+impl LearnedMazePolicy {
     fn obs(&self, x: &[f64; 4]) -> Vec<f32> {
         policy_observation(x, self.goal)
     }
 }
 
-impl Policy<[f64; 4]> for DiffusionMazePolicy {
+impl Policy<[f64; 4]> for LearnedMazePolicy {
     type Action = [f64; 2];
     fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
         self.noise_seed = self.noise_seed.wrapping_add(1);
         // The queue holds the states actions were applied from; the current one is next.
         let mut h = self.history.clone();
         h.push(self.obs(s));
-        let n = self.model.config().n_obs_steps;
+        let n = self.model.n_obs_steps();
         let h = &h[h.len().saturating_sub(n)..];
         let chunk = self
             .model
@@ -283,7 +284,7 @@ impl Policy<[f64; 4]> for DiffusionMazePolicy {
     fn observe(&mut self, s: &[f64; 4]) {
         let o = self.obs(s);
         self.history.push(o);
-        let n = self.model.config().n_obs_steps;
+        let n = self.model.n_obs_steps();
         if self.history.len() > n {
             self.history.remove(0);
         }
@@ -333,9 +334,9 @@ fn episode(
             rng,
             plan: Vec::new(),
         }),
-        MazePolicy::Diffusion => {
-            let model = model.clone().expect("MazePolicy::Diffusion needs EvalConfig::model");
-            Box::new(DiffusionMazePolicy {
+        MazePolicy::Learned { .. } => {
+            let model = model.clone().expect("MazePolicy::Learned needs EvalConfig::model");
+            Box::new(LearnedMazePolicy {
                 model,
                 goal: env.goal(),
                 history: Vec::new(),

@@ -13,7 +13,6 @@ use burn::store::{ModuleSnapshot, SafetensorsStore};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
-use thiserror::Error;
 
 use crate::dataset::Dataset;
 use crate::schedule::{Ddim, NoiseSchedule};
@@ -24,25 +23,7 @@ pub const CONFIG_FILE: &str = "config.json";
 /// Weights file of a saved policy directory (EMA weights, SafeTensors).
 pub const WEIGHTS_FILE: &str = "model.safetensors";
 
-/// Errors of building, running, saving and loading a [`DiffusionPolicy`].
-#[derive(Debug, Error)]
-pub enum PolicyError {
-    /// A configuration value the architecture cannot use.
-    #[error("invalid diffusion policy config: {0}")]
-    Config(String),
-    /// Input data of the wrong size or content.
-    #[error("invalid input: {0}")]
-    Input(String),
-    /// A checkpoint that does not match its config (missing, extra or mis-shaped tensors).
-    #[error("checkpoint mismatch: {0}")]
-    Checkpoint(String),
-    /// Reading or writing a file.
-    #[error("i/o error: {0}")]
-    Io(#[from] std::io::Error),
-    /// A malformed `config.json`.
-    #[error("config.json: {0}")]
-    Json(#[from] serde_json::Error),
-}
+pub use crate::error::PolicyError;
 
 /// Architecture and sampling configuration of a [`DiffusionPolicy`].
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
@@ -478,6 +459,36 @@ impl DiffusionPolicy {
             unet,
             device,
         )
+    }
+}
+
+impl crate::policy::ChunkPolicy for DiffusionPolicy {
+    fn kind(&self) -> &'static str {
+        "diffusion"
+    }
+    fn obs_dim(&self) -> usize {
+        self.config.obs_dim
+    }
+    fn action_dim(&self) -> usize {
+        self.config.action_dim
+    }
+    fn n_obs_steps(&self) -> usize {
+        self.config.n_obs_steps
+    }
+    fn chunk_len(&self) -> usize {
+        self.config.horizon
+    }
+    fn n_action_steps(&self) -> usize {
+        self.config.n_action_steps
+    }
+    fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
+        DiffusionPolicy::predict_chunk(self, obs_history, seed)
+    }
+    fn num_inference_steps(&self) -> Option<usize> {
+        Some(self.config.num_inference_steps)
+    }
+    fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
+        DiffusionPolicy::set_num_inference_steps(self, steps)
     }
 }
 

@@ -1,0 +1,63 @@
+//! What every learned policy of this crate offers its caller (the RAIL filter's `Policy`
+//! adapters in `rail-cli`): an observation history in, one action chunk out, in raw units.
+
+use std::path::Path;
+
+use crate::diffusion::{DiffusionPolicy, CONFIG_FILE};
+use crate::error::PolicyError;
+
+/// A learned policy that proposes an action chunk (the paper's "proposed plan") from the
+/// last observations. Implementations are immutable at inference, so one model serves many
+/// episodes in parallel.
+pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
+    /// What kind of policy this is (`"diffusion"`, `"guided"`, `"act"`), as in `config.json`.
+    fn kind(&self) -> &'static str;
+    /// Size of one observation vector.
+    fn obs_dim(&self) -> usize;
+    /// Size of one action vector.
+    fn action_dim(&self) -> usize;
+    /// Observations the policy is conditioned on (the caller keeps this many).
+    fn n_obs_steps(&self) -> usize;
+    /// Actions in the chunks [`predict_chunk`](Self::predict_chunk) returns.
+    fn chunk_len(&self) -> usize;
+    /// Actions the policy's own receding-horizon loop would execute before re-planning.
+    fn n_action_steps(&self) -> usize;
+    /// One action chunk for an observation history (oldest first; only the last
+    /// [`n_obs_steps`](Self::n_obs_steps) are used, a shorter history is padded with its
+    /// first observation). `chunk[0]` is the action at the time of the last observation.
+    /// Deterministic for a fixed `seed` (policies without sampling ignore it).
+    fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError>;
+    /// Sampling steps of a diffusion policy at inference; `None` for policies that do not
+    /// sample.
+    fn num_inference_steps(&self) -> Option<usize> {
+        None
+    }
+    /// Changes the sampling steps (an error for policies that do not sample).
+    fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
+        let _ = steps;
+        Err(PolicyError::Config(format!("a {} policy has no inference steps", self.kind())))
+    }
+}
+
+/// The `"type"` field of a checkpoint's `config.json`.
+pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
+    let path = dir.join(CONFIG_FILE);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let json: serde_json::Value = serde_json::from_str(&text)?;
+    json.get("type")
+        .and_then(|t| t.as_str())
+        .map(str::to_owned)
+        .ok_or_else(|| PolicyError::Checkpoint(format!("{}: no string field \"type\"", path.display())))
+}
+
+/// Loads any checkpoint this crate writes, by its `config.json` `"type"`.
+pub fn load_policy(dir: &Path) -> Result<Box<dyn ChunkPolicy>, PolicyError> {
+    match checkpoint_kind(dir)?.as_str() {
+        "diffusion" => Ok(Box::new(DiffusionPolicy::load(dir)?)),
+        other => Err(PolicyError::Checkpoint(format!(
+            "{}: unknown policy type {other:?} (expected \"diffusion\")",
+            dir.join(CONFIG_FILE).display()
+        ))),
+    }
+}
