@@ -50,6 +50,11 @@ pub struct DiffusionConfig {
     pub n_groups: usize,
     /// Diffusion-step embedding size.
     pub diffusion_step_embed_dim: usize,
+    /// Index, in the denoised horizon, of the action taken at the last observation: 0 for
+    /// rail's own training windows, `n_obs_steps - 1` for LeRobot checkpoints (whose windows
+    /// start at the first observation). Chunks returned to callers start here.
+    #[serde(default)]
+    pub action_start: usize,
 }
 
 impl DiffusionConfig {
@@ -69,6 +74,7 @@ impl DiffusionConfig {
             kernel_size: 5,
             n_groups: 8,
             diffusion_step_embed_dim: 64,
+            action_start: 0,
         }
     }
 
@@ -90,8 +96,18 @@ impl DiffusionConfig {
         if self.obs_dim == 0 || self.action_dim == 0 || self.n_obs_steps == 0 {
             return err("obs_dim, action_dim and n_obs_steps must be positive".into());
         }
-        if self.n_action_steps == 0 || self.n_action_steps > self.horizon {
-            return err(format!("n_action_steps {} must be in 1..=horizon", self.n_action_steps));
+        if self.action_start >= self.horizon {
+            return err(format!(
+                "action_start {} must be below horizon {}",
+                self.action_start, self.horizon
+            ));
+        }
+        if self.n_action_steps == 0 || self.n_action_steps > self.horizon - self.action_start {
+            return err(format!(
+                "n_action_steps {} must be in 1..=horizon - action_start ({})",
+                self.n_action_steps,
+                self.horizon - self.action_start
+            ));
         }
         if self.num_train_timesteps == 0 || !(1..=self.num_train_timesteps).contains(&self.num_inference_steps) {
             return err(format!(
@@ -177,6 +193,19 @@ pub struct MinMaxNormalizer {
     pub min: Vec<f32>,
     /// Per-dimension maximum.
     pub max: Vec<f32>,
+    /// Per-dimension `(scale, offset)` that replace the min-max rule: checkpoints imported from
+    /// LeRobot, whose rules differ (an epsilon in the range, features left unnormalised).
+    #[serde(default, skip_serializing_if = "Option::is_none")]
+    pub affine: Option<Affine>,
+}
+
+/// An explicit per-dimension affine map `y = scale * x + offset`.
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
+pub struct Affine {
+    /// Per-dimension scale (non-zero).
+    pub scale: Vec<f32>,
+    /// Per-dimension offset.
+    pub offset: Vec<f32>,
 }
 
 impl MinMaxNormalizer {
@@ -204,7 +233,32 @@ impl MinMaxNormalizer {
         if n == 0 {
             return Err(PolicyError::Input("no rows to fit a normaliser".into()));
         }
-        Ok(Self { min, max })
+        Ok(Self { min, max, affine: None })
+    }
+
+    /// A normaliser given by its affine map (scales must be finite and non-zero).
+    pub fn from_affine(scale: Vec<f32>, offset: Vec<f32>) -> Result<Self, PolicyError> {
+        if scale.len() != offset.len() || scale.iter().chain(&offset).any(|v| !v.is_finite()) || scale.contains(&0.0) {
+            return Err(PolicyError::Input(
+                "affine normaliser: scale and offset must have one finite value per dimension, scales non-zero".into(),
+            ));
+        }
+        // min/max describe the range mapped to [-1, 1], for callers that read them.
+        let min = scale
+            .iter()
+            .zip(&offset)
+            .map(|(s, o)| ((-1.0 - o) / s).min((1.0 - o) / s))
+            .collect();
+        let max = scale
+            .iter()
+            .zip(&offset)
+            .map(|(s, o)| ((-1.0 - o) / s).max((1.0 - o) / s))
+            .collect();
+        Ok(Self {
+            min,
+            max,
+            affine: Some(Affine { scale, offset }),
+        })
     }
 
     /// Dimension count.
@@ -213,6 +267,9 @@ impl MinMaxNormalizer {
     }
 
     fn scale_offset(&self, i: usize) -> (f32, f32) {
+        if let Some(a) = &self.affine {
+            return (a.scale[i], a.offset[i]);
+        }
         let range = self.max[i] - self.min[i];
         if range < Self::RANGE_EPS {
             (1.0, -self.min[i])
@@ -298,7 +355,7 @@ impl DiffusionPolicy {
         Self::from_parts(config, obs_norm, action_norm, unet, device)
     }
 
-    fn from_parts(
+    pub(crate) fn from_parts(
         config: DiffusionConfig,
         obs_norm: MinMaxNormalizer,
         action_norm: MinMaxNormalizer,
@@ -350,11 +407,12 @@ impl DiffusionPolicy {
         Ok(())
     }
 
-    /// Samples one action chunk of `horizon` actions (raw units) for an observation history
-    /// (oldest first). The last `n_obs_steps` observations are used; a shorter history is padded
-    /// by repeating its first observation (as LeRobot's queue does after `reset`). `chunk[0]` is
-    /// the action at the time of the last observation; the caller executes the first
-    /// `n_action_steps` and re-plans. Deterministic for a fixed `seed`.
+    /// Samples one action chunk (raw units) for an observation history (oldest first). The
+    /// last `n_obs_steps` observations are used; a shorter history is padded by repeating its
+    /// first observation (as LeRobot's queue does after `reset`). `chunk[0]` is the action at
+    /// the time of the last observation (denoised index `action_start`), and the chunk runs to
+    /// the end of the horizon; the caller executes the first `n_action_steps` and re-plans.
+    /// Deterministic for a fixed `seed`.
     pub fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
         Ok(self.predict_chunks(&[obs_history.to_vec()], seed)?.remove(0))
     }
@@ -362,15 +420,43 @@ impl DiffusionPolicy {
     /// Batched [`predict_chunk`](Self::predict_chunk): one chunk per history, one noise stream.
     pub fn predict_chunks(&self, histories: &[Vec<Vec<f32>>], seed: u64) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
         let c = &self.config;
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let noise = gaussian(&mut rng, histories.len() * c.horizon * c.action_dim);
+        let horizons = self.denoise_horizons(histories, noise)?;
+        Ok(horizons.into_iter().map(|h| h[c.action_start..].to_vec()).collect())
+    }
+
+    /// The whole denoised horizon (raw units, `horizon` actions, from the first observation's
+    /// time for LeRobot checkpoints) for one history and a given initial noise `x_T`
+    /// (`horizon * action_dim` values, normalised space): what LeRobot's `conditional_sample`
+    /// returns for the same noise, unnormalised.
+    pub fn denoise_horizon(&self, obs_history: &[Vec<f32>], noise: &[f32]) -> Result<Vec<Vec<f32>>, PolicyError> {
+        let c = &self.config;
+        if noise.len() != c.horizon * c.action_dim {
+            return Err(PolicyError::Input(format!(
+                "initial noise of {} values where horizon * action_dim = {} expected",
+                noise.len(),
+                c.horizon * c.action_dim
+            )));
+        }
+        Ok(self
+            .denoise_horizons(&[obs_history.to_vec()], noise.to_vec())?
+            .remove(0))
+    }
+
+    fn denoise_horizons(
+        &self,
+        histories: &[Vec<Vec<f32>>],
+        mut x: Vec<f32>,
+    ) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        let c = &self.config;
         let b = histories.len();
         let mut cond = Vec::with_capacity(b * c.n_obs_steps * c.obs_dim);
         for h in histories {
             cond.extend(self.obs_window(h)?);
         }
         let cond = Tensor::from_data(TensorData::new(cond, [b, c.n_obs_steps * c.obs_dim]), &self.device);
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let shape = [b, c.horizon, c.action_dim];
-        let mut x = gaussian(&mut rng, b * c.horizon * c.action_dim);
         for &t in self.ddim.timesteps() {
             let eps = self.unet.forward(
                 tensor3(x.clone(), shape, &self.device),
@@ -476,7 +562,7 @@ impl crate::policy::ChunkPolicy for DiffusionPolicy {
         self.config.n_obs_steps
     }
     fn chunk_len(&self) -> usize {
-        self.config.horizon
+        self.config.horizon - self.config.action_start
     }
     fn n_action_steps(&self) -> usize {
         self.config.n_action_steps
@@ -786,6 +872,7 @@ mod tests {
             kernel_size: 3,
             n_groups: 8,
             diffusion_step_embed_dim: 16,
+            action_start: 0,
         }
     }
 
@@ -793,6 +880,7 @@ mod tests {
         MinMaxNormalizer {
             min: vec![lo; dim],
             max: vec![hi; dim],
+            affine: None,
         }
     }
 

@@ -21,4 +21,3 @@ pub enum PolicyError {
     #[error("config.json: {0}")]
     Json(#[from] serde_json::Error),
 }
-

@@ -35,15 +35,18 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     /// Changes the sampling steps (an error for policies that do not sample).
     fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
         let _ = steps;
-        Err(PolicyError::Config(format!("a {} policy has no inference steps", self.kind())))
+        Err(PolicyError::Config(format!(
+            "a {} policy has no inference steps",
+            self.kind()
+        )))
     }
 }
 
 /// The `"type"` field of a checkpoint's `config.json`.
 pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
     let path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
     let json: serde_json::Value = serde_json::from_str(&text)?;
     json.get("type")
         .and_then(|t| t.as_str())
@@ -51,10 +54,22 @@ pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
         .ok_or_else(|| PolicyError::Checkpoint(format!("{}: no string field \"type\"", path.display())))
 }
 
-/// Loads any checkpoint this crate writes, by its `config.json` `"type"`.
+/// Loads any checkpoint this crate writes, by its `config.json` `"type"`, and LeRobot
+/// Diffusion Policy directories ([`crate::lerobot`]).
 pub fn load_policy(dir: &Path) -> Result<Box<dyn ChunkPolicy>, PolicyError> {
+    Ok(load_policy_with_notes(dir)?.0)
+}
+
+/// [`load_policy`], with notes on how an imported checkpoint is run differently from the
+/// framework that trained it (empty for rail's own checkpoints).
+pub fn load_policy_with_notes(dir: &Path) -> Result<(Box<dyn ChunkPolicy>, Vec<String>), PolicyError> {
+    if crate::lerobot::is_lerobot_checkpoint(dir) {
+        let (p, notes) = crate::lerobot::load_lerobot_diffusion(dir)?;
+        return Ok((Box::new(p), notes));
+    }
+    let none = Vec::new();
     match checkpoint_kind(dir)?.as_str() {
-        "diffusion" => Ok(Box::new(DiffusionPolicy::load(dir)?)),
+        "diffusion" => Ok((Box::new(DiffusionPolicy::load(dir)?), none)),
         other => Err(PolicyError::Checkpoint(format!(
             "{}: unknown policy type {other:?} (expected \"diffusion\")",
             dir.join(CONFIG_FILE).display()

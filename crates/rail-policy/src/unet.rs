@@ -33,6 +33,10 @@ pub struct UnetConfig {
     pub diffusion_step_embed_dim: usize,
 }
 
+/// GroupNorm groups of the final conv block: the reference code (Diffusion Policy's
+/// `ConditionalUnet1D` and LeRobot's port) builds it with the default 8, not `n_groups`.
+pub const FINAL_CONV_GROUPS: usize = 8;
+
 impl UnetConfig {
     /// A CPU-sized default: down_dims [64, 128], kernel 5, 8 groups, step embedding 64.
     pub fn small(input_dim: usize, global_cond_dim: usize) -> Self {
@@ -63,6 +67,12 @@ impl UnetConfig {
             .find(|d| self.n_groups == 0 || *d % self.n_groups != 0)
         {
             return Err(format!("n_groups {} does not divide channel count {d}", self.n_groups));
+        }
+        if self.down_dims[0] % FINAL_CONV_GROUPS != 0 {
+            return Err(format!(
+                "down_dims[0] = {} must be a multiple of {FINAL_CONV_GROUPS} (the final block's GroupNorm groups)",
+                self.down_dims[0]
+            ));
         }
         let factor = 1usize << (self.down_dims.len() - 1);
         if horizon == 0 || horizon % factor != 0 {
@@ -120,7 +130,7 @@ impl UnetConfig {
             mid_modules,
             up_modules,
             final_conv: FinalConv {
-                block: Conv1dBlock::new(d0, d0, k, g, device),
+                block: Conv1dBlock::new(d0, d0, k, FINAL_CONV_GROUPS, device),
                 conv: Conv1dConfig::new(d0, self.input_dim, 1).init(device),
             },
             diffusion_step_embed_dim: dsed,
