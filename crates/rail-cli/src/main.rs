@@ -418,7 +418,10 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 checkpoint.display(),
                 base.chunk_len()
             );
-            println!("{:>10} {:>11} {:>9} {:>9}", "DDIM steps", "median ms", "p10 ms", "p90 ms");
+            println!(
+                "{:>10} {:>11} {:>9} {:>9}",
+                "DDIM steps", "median ms", "p10 ms", "p90 ms"
+            );
             // Policies without sampling steps are timed once, whatever --steps says.
             let steps: Vec<Option<usize>> = match base.num_inference_steps() {
                 Some(_) => steps.into_iter().map(Some).collect(),
@@ -480,7 +483,9 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
-            check_empty_out(&args.out)?;
+            if !args.resume {
+                check_empty_out(&args.out)?;
+            }
             match rail_cli::train::train_diffusion(&args) {
                 Ok(msg) => {
                     println!("{msg}");

@@ -3,7 +3,7 @@
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rail_policy::dataset::read_dataset;
-use rail_policy::diffusion::{train, DiffusionConfig, TrainConfig};
+use rail_policy::diffusion::{DiffusionConfig, DiffusionRun, TrainConfig, TRAIN_STATE_DIR};
 use std::path::PathBuf;
 use std::time::Instant;
 
@@ -36,6 +36,12 @@ pub struct TrainArgs {
     /// U-Net channels per level, comma separated
     #[arg(long, value_delimiter = ',', default_value = "64,128")]
     pub down_dims: Vec<usize>,
+    /// Continue the run saved in --out (its train_state/) up to --steps steps in total
+    #[arg(long)]
+    pub resume: bool,
+    /// Save the checkpoint and training state every N steps (0: only at the end)
+    #[arg(long, default_value_t = 500)]
+    pub save_every: usize,
 }
 
 /// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
@@ -63,27 +69,50 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
         warmup_steps: (a.steps / 10).min(500),
         ..TrainConfig::default()
     };
-    let pb = ProgressBar::new(a.steps as u64);
-    pb.set_style(
-        ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})").unwrap(),
-    );
-    let mut losses = Vec::with_capacity(a.steps);
+    let mut run = if a.resume {
+        if !a.out.join(TRAIN_STATE_DIR).is_dir() {
+            return Err(format!(
+                "--resume: {} has no {TRAIN_STATE_DIR}/ to resume from",
+                a.out.display()
+            ));
+        }
+        let run =
+            DiffusionRun::resume(&ds, &a.out, Some(tc)).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
+        if run.trainer.steps_done() >= a.steps {
+            return Err(format!(
+                "--steps {}: the saved run has already done {} steps",
+                a.steps,
+                run.trainer.steps_done()
+            ));
+        }
+        run
+    } else {
+        DiffusionRun::new(&ds, cfg, tc, a.seed).map_err(|e| format!("training: {e}"))?
+    };
+    let pb = progress_bar(a.steps, run.trainer.steps_done());
     let t0 = Instant::now();
-    let policy = train(&ds, cfg, tc, a.steps, a.seed, |_, loss| {
-        losses.push(loss);
-        let n = losses.len();
-        let recent = &losses[n.saturating_sub(50)..];
-        pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
-        pb.inc(1);
-    })
+    let start = run.trainer.steps_done();
+    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
+    let out = a.out.clone();
+    run.run_until(
+        a.steps,
+        |_, loss| {
+            recent.push(loss);
+            if recent.len() > 50 {
+                recent.remove(0);
+            }
+            pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
+            pb.inc(1);
+        },
+        Some((a.save_every, |r: &DiffusionRun| r.save(&out))),
+    )
     .map_err(|e| format!("training: {e}"))?;
     pb.finish_and_clear();
+    let losses = run.losses.clone();
     let secs = t0.elapsed().as_secs_f64();
-    policy
-        .save(&a.out)
+    run.save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
-    let loss_json =
-        serde_json::json!({"steps": a.steps, "batch": a.batch, "seed": a.seed, "seconds": secs, "loss": losses});
+    let loss_json = serde_json::json!({"steps": a.steps, "batch": a.batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses});
     std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
         .map_err(|e| format!("--out: {e}"))?;
     crate::plot::plot_loss_curve(
@@ -94,13 +123,29 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
     )
     .map_err(|e| format!("loss curve: {e}"))?;
     let tail = &losses[losses.len().saturating_sub(50)..];
+    let done = a.steps - start;
     Ok(format!(
-        "trained {} steps (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
-        a.steps,
+        "trained {done} steps{} (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
+        if start > 0 {
+            format!(" after resuming at {start}")
+        } else {
+            String::new()
+        },
         a.batch,
         secs,
-        1e3 * secs / a.steps as f64,
+        1e3 * secs / done.max(1) as f64,
         tail.iter().sum::<f32>() / tail.len() as f32,
         a.out.display()
     ))
+}
+
+/// The training progress bar (steps done, loss, elapsed, eta), starting at `done` for a
+/// resumed run.
+pub fn progress_bar(steps: usize, done: usize) -> ProgressBar {
+    let pb = ProgressBar::new(steps as u64);
+    pb.set_style(
+        ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})").unwrap(),
+    );
+    pb.set_position(done as u64);
+    pb
 }

@@ -51,6 +51,36 @@ fn data_train_eval_pipeline() {
     let (code, _, err) = rail(&["train", "--dataset", ds, "--out", ck, "--steps", "1"]);
     assert_eq!(code, 2);
     assert!(err.contains("not empty"), "{err}");
+    // Resumes the saved run to more steps; a run that is already done is an error.
+    let resume = |steps: &str| {
+        rail(&[
+            "train",
+            "--dataset",
+            ds,
+            "--out",
+            ck,
+            "--steps",
+            steps,
+            "--batch",
+            "4",
+            "--horizon",
+            "16",
+            "--down-dims",
+            "16,32",
+            "--inference-steps",
+            "2",
+            "--resume",
+        ])
+    };
+    let (code, out, err) = resume("6");
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("trained 2 steps after resuming at 4"), "{out}");
+    let loss: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(ck).join("loss.json")).unwrap()).unwrap();
+    assert_eq!(loss["loss"].as_array().unwrap().len(), 6);
+    let (code, _, err) = resume("6");
+    assert_eq!(code, 2);
+    assert!(err.contains("already done 6 steps"), "{err}");
     // The (untrained) policy runs under the filter and stays safe.
     let report = dir.join("r.json");
     let (code, _, err) = rail(&[

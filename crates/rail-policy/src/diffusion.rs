@@ -9,7 +9,7 @@ use std::path::Path;
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
+use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -824,33 +824,245 @@ pub fn train(
     train: TrainConfig,
     steps: usize,
     seed: u64,
-    mut progress: impl FnMut(usize, f32),
+    progress: impl FnMut(usize, f32),
 ) -> Result<DiffusionPolicy, PolicyError> {
-    config.validate()?;
-    let frames = || dataset.episodes.iter();
-    let obs_norm = MinMaxNormalizer::fit(
-        config.obs_dim,
-        frames().flat_map(|e| e.observation.iter().map(Vec::as_slice)),
+    let mut run = DiffusionRun::new(dataset, config, train, seed)?;
+    run.run_until(
+        steps,
+        progress,
+        None::<(usize, fn(&DiffusionRun) -> Result<(), PolicyError>)>,
     )?;
-    let action_norm = MinMaxNormalizer::fit(
-        config.action_dim,
-        frames().flat_map(|e| e.action.iter().map(Vec::as_slice)),
-    )?;
-    let sampler = WindowSampler::new(dataset, config.n_obs_steps, config.horizon)?;
-    let batch = train.batch_size.max(1);
-    let mut trainer = DiffusionTrainer::new(config, train, obs_norm, action_norm, seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1));
-    let (mut obs, mut actions) = (Vec::new(), Vec::new());
-    for s in 0..steps {
-        obs.clear();
-        actions.clear();
-        for _ in 0..batch {
-            sampler.window_into(rng.gen_range(0..sampler.len()), &mut obs, &mut actions);
+    Ok(run.trainer.policy())
+}
+
+/// Training state of a [`DiffusionRun`] saved under `train_state/` of a checkpoint directory.
+pub const TRAIN_STATE_DIR: &str = "train_state";
+
+/// A training run that can be saved and resumed exactly: the trainer (weights, AdamW moments,
+/// EMA, noise stream) and the stream that draws training windows. Resuming a saved run and
+/// training on gives bit-identical weights to never having stopped.
+pub struct DiffusionRun<'a> {
+    /// The DDPM trainer.
+    pub trainer: DiffusionTrainer,
+    sampler: WindowSampler<'a>,
+    rng: ChaCha8Rng,
+    /// Loss of every step so far.
+    pub losses: Vec<f32>,
+    frames: usize,
+}
+
+/// `state.json` of a saved run.
+#[derive(Serialize, Deserialize)]
+struct RunState {
+    #[serde(rename = "type")]
+    kind: String,
+    step: usize,
+    config: DiffusionConfig,
+    train: TrainConfig,
+    obs_normalizer: MinMaxNormalizer,
+    action_normalizer: MinMaxNormalizer,
+    trainer_rng: RngState,
+    sampler_rng: RngState,
+    dataset_frames: usize,
+    losses: Vec<f32>,
+}
+
+/// The exact position of a ChaCha8 stream (`word_pos` as a decimal string: JSON numbers are
+/// not exact beyond 2^53).
+#[derive(Serialize, Deserialize)]
+pub(crate) struct RngState {
+    seed: Vec<u8>,
+    stream: u64,
+    word_pos: String,
+}
+
+impl RngState {
+    pub(crate) fn of(rng: &ChaCha8Rng) -> Self {
+        Self {
+            seed: rng.get_seed().to_vec(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
         }
-        let loss = trainer.step(&obs, &actions)?;
-        progress(s, loss);
     }
-    Ok(trainer.policy())
+
+    pub(crate) fn restore(&self) -> Result<ChaCha8Rng, PolicyError> {
+        let seed: [u8; 32] = self
+            .seed
+            .as_slice()
+            .try_into()
+            .map_err(|_| PolicyError::Checkpoint("train_state: an rng seed is not 32 bytes".into()))?;
+        let pos: u128 = self
+            .word_pos
+            .parse()
+            .map_err(|_| PolicyError::Checkpoint("train_state: an rng word_pos is not an integer".into()))?;
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(pos);
+        Ok(rng)
+    }
+}
+
+fn dataset_frames(dataset: &Dataset) -> usize {
+    dataset.episodes.iter().map(|e| e.action.len()).sum()
+}
+
+impl<'a> DiffusionRun<'a> {
+    /// A fresh run: fits the normalisers on `dataset` and initialises the trainer with `seed`.
+    pub fn new(
+        dataset: &'a Dataset,
+        config: DiffusionConfig,
+        train: TrainConfig,
+        seed: u64,
+    ) -> Result<Self, PolicyError> {
+        config.validate()?;
+        let frames = || dataset.episodes.iter();
+        let obs_norm = MinMaxNormalizer::fit(
+            config.obs_dim,
+            frames().flat_map(|e| e.observation.iter().map(Vec::as_slice)),
+        )?;
+        let action_norm = MinMaxNormalizer::fit(
+            config.action_dim,
+            frames().flat_map(|e| e.action.iter().map(Vec::as_slice)),
+        )?;
+        let sampler = WindowSampler::new(dataset, config.n_obs_steps, config.horizon)?;
+        let trainer = DiffusionTrainer::new(config, train, obs_norm, action_norm, seed)?;
+        Ok(Self {
+            trainer,
+            sampler,
+            rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
+            losses: Vec::new(),
+            frames: dataset_frames(dataset),
+        })
+    }
+
+    /// Trains until `steps` optimiser steps are done in total, calling `progress(step, loss)`
+    /// after each and, with `checkpoint = Some((every, save))`, `save(self)` every `every` steps.
+    pub fn run_until<F>(
+        &mut self,
+        steps: usize,
+        mut progress: impl FnMut(usize, f32),
+        mut checkpoint: Option<(usize, F)>,
+    ) -> Result<(), PolicyError>
+    where
+        F: FnMut(&Self) -> Result<(), PolicyError>,
+    {
+        let batch = self.trainer.train.batch_size.max(1);
+        let (mut obs, mut actions) = (Vec::new(), Vec::new());
+        while self.trainer.steps_done() < steps {
+            obs.clear();
+            actions.clear();
+            for _ in 0..batch {
+                let k = self.rng.gen_range(0..self.sampler.len());
+                self.sampler.window_into(k, &mut obs, &mut actions);
+            }
+            let loss = self.trainer.step(&obs, &actions)?;
+            self.losses.push(loss);
+            progress(self.trainer.steps_done() - 1, loss);
+            if let Some((every, save)) = checkpoint.as_mut() {
+                if *every > 0 && self.trainer.steps_done() % *every == 0 {
+                    save(self)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the EMA policy (`config.json`, `model.safetensors`) and the training state
+    /// (`train_state/`: raw weights and AdamW moments in burnpack, which keeps parameter ids,
+    /// and `state.json`) into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        self.trainer.policy().save(dir)?;
+        let state_dir = dir.join(TRAIN_STATE_DIR);
+        std::fs::create_dir_all(&state_dir)?;
+        let t = &self.trainer;
+        let model = t.model.as_ref().expect("model is always put back");
+        let mut store = BurnpackStore::from_file(state_dir.join("model.bpk")).overwrite(true);
+        model
+            .save_into(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(format!("writing train_state/model.bpk: {e}")))?;
+        t.optim
+            .save(state_dir.join("optimizer.bpk"))
+            .map_err(|e| PolicyError::Checkpoint(format!("writing train_state/optimizer.bpk: {e}")))?;
+        let state = RunState {
+            kind: "diffusion".into(),
+            step: t.step,
+            config: t.config.clone(),
+            train: t.train.clone(),
+            obs_normalizer: t.obs_norm.clone(),
+            action_normalizer: t.action_norm.clone(),
+            trainer_rng: RngState::of(&t.rng),
+            sampler_rng: RngState::of(&self.rng),
+            dataset_frames: self.frames,
+            losses: self.losses.clone(),
+        };
+        // Written last, so a state.json always describes complete weight files.
+        let tmp = state_dir.join("state.json.tmp");
+        std::fs::write(&tmp, serde_json::to_string(&state)?)?;
+        std::fs::rename(tmp, state_dir.join("state.json"))?;
+        Ok(())
+    }
+
+    /// Continues a run saved by [`save`](Self::save) in `dir`, on the same dataset (checked by
+    /// its frame count). `train` replaces the saved optimisation settings (e.g. a longer
+    /// `total_steps`); `None` keeps them.
+    pub fn resume(dataset: &'a Dataset, dir: &Path, train: Option<TrainConfig>) -> Result<Self, PolicyError> {
+        let state_dir = dir.join(TRAIN_STATE_DIR);
+        let path = state_dir.join("state.json");
+        let text = std::fs::read_to_string(&path).map_err(|e| {
+            PolicyError::Checkpoint(format!("{}: {e} (was the run saved by rail train?)", path.display()))
+        })?;
+        let st: RunState = serde_json::from_str(&text)?;
+        if st.kind != "diffusion" {
+            return Err(PolicyError::Checkpoint(format!(
+                "{}: a {:?} run, not diffusion",
+                path.display(),
+                st.kind
+            )));
+        }
+        if dataset_frames(dataset) != st.dataset_frames {
+            return Err(PolicyError::Input(format!(
+                "the dataset has {} frames, the saved run was trained on {}",
+                dataset_frames(dataset),
+                st.dataset_frames
+            )));
+        }
+        let mut trainer = DiffusionTrainer::new(
+            st.config.clone(),
+            train.unwrap_or(st.train),
+            st.obs_normalizer,
+            st.action_normalizer,
+            0,
+        )?;
+        let mut model = trainer.model.take().expect("fresh trainer has a model");
+        let mut store = BurnpackStore::from_file(state_dir.join("model.bpk")).validate(true);
+        let result = model
+            .load_from(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(format!("train_state/model.bpk: {e}")))?;
+        if !result.errors.is_empty() || !result.missing.is_empty() || !result.unused.is_empty() {
+            return Err(PolicyError::Checkpoint(format!(
+                "train_state/model.bpk does not match the config: {} errors, {} missing, {} unexpected tensors",
+                result.errors.len(),
+                result.missing.len(),
+                result.unused.len()
+            )));
+        }
+        trainer.model = Some(model);
+        let ema = DiffusionPolicy::load(dir)?;
+        trainer.ema = ema.unet;
+        let optim = std::mem::replace(&mut trainer.optim, AdamWConfig::new().init());
+        trainer.optim = optim
+            .load(state_dir.join("optimizer.bpk"))
+            .map_err(|e| PolicyError::Checkpoint(format!("train_state/optimizer.bpk: {e}")))?;
+        trainer.rng = st.trainer_rng.restore()?;
+        trainer.step = st.step;
+        Ok(Self {
+            trainer,
+            sampler: WindowSampler::new(dataset, st.config.n_obs_steps, st.config.horizon)?,
+            rng: st.sampler_rng.restore()?,
+            losses: st.losses,
+            frames: st.dataset_frames,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -1119,6 +1331,79 @@ mod tests {
         assert_eq!(p.obs_normalizer().max, vec![104.0, 0.0]);
         assert_eq!(p.action_normalizer().min, vec![0.0, 1.0]);
         assert_eq!(p.predict_chunk(&[vec![1.0, 0.0]], 0).unwrap().len(), 8);
+    }
+
+    #[test]
+    fn resumed_run_equals_an_uninterrupted_one() {
+        let ds = toy_dataset();
+        let mut cfg = tiny_config();
+        cfg.n_obs_steps = 2;
+        let tc = TrainConfig {
+            batch_size: 4,
+            warmup_steps: 2,
+            total_steps: Some(6),
+            ..TrainConfig::default()
+        };
+        let mut straight = DiffusionRun::new(&ds, cfg.clone(), tc.clone(), 5).unwrap();
+        straight
+            .run_until(
+                6,
+                |_, _| {},
+                None::<(usize, fn(&DiffusionRun) -> Result<(), PolicyError>)>,
+            )
+            .unwrap();
+
+        let dir = temp_dir("resume");
+        let mut first = DiffusionRun::new(&ds, cfg, tc, 5).unwrap();
+        let mut saves = 0;
+        first
+            .run_until(
+                3,
+                |_, _| {},
+                Some((3, |r: &DiffusionRun| {
+                    saves += 1;
+                    r.save(&dir)
+                })),
+            )
+            .unwrap();
+        assert_eq!(saves, 1);
+        drop(first);
+        let mut resumed = DiffusionRun::resume(&ds, &dir, None).unwrap();
+        assert_eq!(resumed.trainer.steps_done(), 3);
+        resumed
+            .run_until(
+                6,
+                |_, _| {},
+                None::<(usize, fn(&DiffusionRun) -> Result<(), PolicyError>)>,
+            )
+            .unwrap();
+        assert_eq!(
+            resumed.losses, straight.losses,
+            "same draws and same updates after resuming"
+        );
+        let h = vec![vec![1.0, 0.0], vec![2.0, 0.0]];
+        assert_eq!(
+            resumed.trainer.raw_policy().predict_chunk(&h, 1).unwrap(),
+            straight.trainer.raw_policy().predict_chunk(&h, 1).unwrap()
+        );
+        assert_eq!(
+            resumed.trainer.policy().predict_chunk(&h, 1).unwrap(),
+            straight.trainer.policy().predict_chunk(&h, 1).unwrap()
+        );
+
+        // Another dataset, or a damaged state, is refused.
+        let mut other = toy_dataset();
+        other.episodes.pop();
+        assert!(matches!(
+            DiffusionRun::resume(&other, &dir, None),
+            Err(PolicyError::Input(_))
+        ));
+        std::fs::remove_file(dir.join(TRAIN_STATE_DIR).join("optimizer.bpk")).unwrap();
+        assert!(matches!(
+            DiffusionRun::resume(&ds, &dir, None),
+            Err(PolicyError::Checkpoint(_))
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     /// Timings for the report: `cargo test -p rail-policy -- --ignored timing --nocapture`.
