@@ -240,7 +240,7 @@ impl MinMaxNormalizer {
 }
 
 /// Standard normal samples from a seeded ChaCha8 stream (Box-Muller).
-fn gaussian(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
+pub(crate) fn gaussian(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
     let mut out = Vec::with_capacity(n + 1);
     while out.len() < n {
         let u1: f64 = 1.0 - rng.gen::<f64>(); // (0, 1]
@@ -361,13 +361,30 @@ impl DiffusionPolicy {
 
     /// Batched [`predict_chunk`](Self::predict_chunk): one chunk per history, one noise stream.
     pub fn predict_chunks(&self, histories: &[Vec<Vec<f32>>], seed: u64) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        self.sample_with(histories, seed, |_, _, _, eps| Ok(eps))
+    }
+
+    /// The DDIM loop of [`predict_chunks`](Self::predict_chunks) with a hook on the predicted
+    /// noise: before each step, `adjust(t, x_t, cond, eps)` returns the noise the step uses
+    /// (`x_t` and `eps` are `[batch, horizon, action_dim]` flattened, `cond` the normalised
+    /// `[batch, n_obs_steps * obs_dim]` windows). Classifier guidance (`guided.rs`) plugs in
+    /// here; the identity hook is the plain sampler.
+    pub(crate) fn sample_with(
+        &self,
+        histories: &[Vec<Vec<f32>>],
+        seed: u64,
+        mut adjust: impl FnMut(usize, &[f32], &[f32], Vec<f32>) -> Result<Vec<f32>, PolicyError>,
+    ) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
         let c = &self.config;
         let b = histories.len();
-        let mut cond = Vec::with_capacity(b * c.n_obs_steps * c.obs_dim);
+        let mut cond_flat = Vec::with_capacity(b * c.n_obs_steps * c.obs_dim);
         for h in histories {
-            cond.extend(self.obs_window(h)?);
+            cond_flat.extend(self.obs_window(h)?);
         }
-        let cond = Tensor::from_data(TensorData::new(cond, [b, c.n_obs_steps * c.obs_dim]), &self.device);
+        let cond = Tensor::from_data(
+            TensorData::new(cond_flat.clone(), [b, c.n_obs_steps * c.obs_dim]),
+            &self.device,
+        );
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         let shape = [b, c.horizon, c.action_dim];
         let mut x = gaussian(&mut rng, b * c.horizon * c.action_dim);
@@ -377,7 +394,8 @@ impl DiffusionPolicy {
                 &vec![t as f32; b],
                 cond.clone(),
             );
-            x = self.ddim.step(t, &x, &to_vec(eps));
+            let eps = adjust(t, &x, &cond_flat, to_vec(eps))?;
+            x = self.ddim.step(t, &x, &eps);
         }
         self.action_norm.unnormalize(&mut x);
         Ok(x.chunks(c.horizon * c.action_dim)
@@ -385,8 +403,13 @@ impl DiffusionPolicy {
             .collect())
     }
 
+    /// The DDPM schedule the policy was trained with and samples on.
+    pub fn schedule(&self) -> &NoiseSchedule {
+        self.ddim.schedule()
+    }
+
     /// The normalised, flattened conditioning window of one history.
-    fn obs_window(&self, history: &[Vec<f32>]) -> Result<Vec<f32>, PolicyError> {
+    pub(crate) fn obs_window(&self, history: &[Vec<f32>]) -> Result<Vec<f32>, PolicyError> {
         let c = &self.config;
         let first = history
             .first()
@@ -442,16 +465,7 @@ impl DiffusionPolicy {
         }
         let device = Device::flex();
         let mut unet = saved.config.unet().init(&device);
-        let mut store = SafetensorsStore::from_file(weights).validate(true).allow_partial(false);
-        let result = unet
-            .load_from(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
-        let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
-        problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
-        problems.extend(result.unused.iter().map(|p| format!("unexpected tensor {p}")));
-        if !problems.is_empty() {
-            return Err(PolicyError::Checkpoint(problems.join("; ")));
-        }
+        load_weights(&mut unet, &weights)?;
         Self::from_parts(
             saved.config,
             saved.obs_normalizer,
@@ -490,6 +504,29 @@ impl crate::policy::ChunkPolicy for DiffusionPolicy {
     fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
         DiffusionPolicy::set_num_inference_steps(self, steps)
     }
+}
+
+/// Loads SafeTensors weights into `module`: every tensor must be present with the module's
+/// shape, and extra tensors are an error too ([`PolicyError::Checkpoint`]).
+pub(crate) fn load_weights<M: Module>(module: &mut M, path: &Path) -> Result<(), PolicyError> {
+    if !path.is_file() {
+        return Err(PolicyError::Checkpoint(format!("{} not found", path.display())));
+    }
+    let mut store = SafetensorsStore::from_file(path).validate(true).allow_partial(false);
+    let result = module
+        .load_from(&mut store)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
+    problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
+    problems.extend(result.unused.iter().map(|p| format!("unexpected tensor {p}")));
+    if !problems.is_empty() {
+        return Err(PolicyError::Checkpoint(format!(
+            "{}: {}",
+            path.display(),
+            problems.join("; ")
+        )));
+    }
+    Ok(())
 }
 
 fn check_norms(c: &DiffusionConfig, obs: &MinMaxNormalizer, act: &MinMaxNormalizer) -> Result<(), PolicyError> {
