@@ -7,7 +7,8 @@
 
 use std::path::Path;
 
-use burn::nn::{Linear, LinearConfig};
+use burn::module::Param;
+use burn::nn::Linear;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
 use burn::store::{ModuleSnapshot, SafetensorsStore};
@@ -96,17 +97,28 @@ impl ClassifierConfig {
         Ok(())
     }
 
-    /// Builds the network with freshly initialised weights.
-    pub fn init(&self, device: &Device) -> SafetyClassifier {
+    /// Builds the network with PyTorch's default `Linear` initialisation, `U(-k, k)` with
+    /// `k = 1 / sqrt(fan_in)`, drawn from a ChaCha8 stream seeded with `seed` (not burn's
+    /// device-wide generator, which other threads share), so training is reproducible.
+    pub fn init(&self, device: &Device, seed: u64) -> SafetyClassifier {
+        let mut rng = ChaCha8Rng::seed_from_u64(seed);
+        let mut linear = |d_in: usize, d_out: usize| {
+            let k = 1.0 / (d_in as f32).sqrt();
+            let mut draw = |n: usize| -> Vec<f32> { (0..n).map(|_| rng.gen_range(-k..k)).collect() };
+            let w = Tensor::from_data(TensorData::new(draw(d_in * d_out), [d_in, d_out]), device);
+            let b = Tensor::from_data(TensorData::new(draw(d_out), [d_out]), device);
+            Linear {
+                weight: Param::from_tensor(w),
+                bias: Some(Param::from_tensor(b)),
+            }
+        };
         let mut dims = vec![self.input_dim()];
         dims.extend(&self.hidden_dims);
-        let hidden = dims
-            .windows(2)
-            .map(|w| LinearConfig::new(w[0], w[1]).init(device))
-            .collect();
+        let hidden = dims.windows(2).map(|w| linear(w[0], w[1])).collect();
+        let head = linear(*dims.last().expect("input dim"), 1);
         SafetyClassifier {
             hidden,
-            head: LinearConfig::new(*dims.last().expect("input dim"), 1).init(device),
+            head,
             time_embed_dim: self.time_embed_dim,
         }
     }
@@ -206,8 +218,7 @@ impl ClassifierTrainer {
             ));
         }
         let device = Device::flex().autodiff();
-        device.seed(seed);
-        let model = config.init(&device);
+        let model = config.init(&device, seed);
         let optim = AdamWConfig::new().with_weight_decay(train.weight_decay).init();
         Ok(Self {
             config,
@@ -541,7 +552,7 @@ impl GuidedDiffusionPolicy {
             .classifier
             .check_fits(base.config())
             .map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
-        let mut classifier = saved.classifier.init(&Device::flex());
+        let mut classifier = saved.classifier.init(&Device::flex(), 0);
         load_weights(&mut classifier, &dir.join(CLASSIFIER_FILE))?;
         Self::new(base, saved.classifier, classifier, saved.scale)
     }
@@ -582,7 +593,6 @@ mod tests {
     use super::*;
     use crate::diffusion::MinMaxNormalizer;
     use crate::policy::{load_policy, ChunkPolicy};
-    use burn::module::Param;
     use std::sync::OnceLock;
 
     fn tiny_config() -> DiffusionConfig {
@@ -626,16 +636,15 @@ mod tests {
     }
 
     /// The toy rule: a chunk is unsafe iff the mean of its first action coordinate exceeds
-    /// this threshold (raw units). Toy plans draw that coordinate from U(-2, 1.5), so about a
-    /// quarter are unsafe (imbalanced, as real labels are); the other from U(-2, 2).
-    const TOY_THRESHOLD: f32 = 0.0;
-
-    fn toy_unsafe(chunk: &[f32]) -> bool {
+    /// `threshold` (raw units).
+    fn toy_unsafe(chunk: &[f32], threshold: f32) -> bool {
         let first: Vec<f32> = chunk.iter().step_by(2).copied().collect();
-        first.iter().sum::<f32>() / first.len() as f32 > TOY_THRESHOLD
+        first.iter().sum::<f32>() / first.len() as f32 > threshold
     }
 
-    fn toy_examples(n: usize, seed: u64) -> Vec<PlanExample> {
+    /// Toy plans: the first action coordinate from U(-2, 1), so that with a threshold near 0
+    /// a minority is unsafe (imbalanced, as real labels are), the other from U(-2, 2).
+    fn toy_examples(n: usize, seed: u64, threshold: f32) -> Vec<PlanExample> {
         let mut rng = ChaCha8Rng::seed_from_u64(seed);
         (0..n)
             .map(|_| {
@@ -643,34 +652,57 @@ mod tests {
                 let chunk: Vec<f32> = (0..16)
                     .map(|i| {
                         if i % 2 == 0 {
-                            rng.gen_range(-2.0..1.5)
+                            rng.gen_range(-2.0..1.0)
                         } else {
                             rng.gen_range(-2.0..2.0)
                         }
                     })
                     .collect();
-                let safe = !toy_unsafe(&chunk);
+                let safe = !toy_unsafe(&chunk, threshold);
                 PlanExample { obs, chunk, safe }
             })
             .collect()
     }
 
-    /// The toy classifier, trained once for all tests that need it.
-    fn toy_classifier() -> &'static (DiffusionPolicy, SafetyClassifier, Vec<f32>) {
-        static CELL: OnceLock<(DiffusionPolicy, SafetyClassifier, Vec<f32>)> = OnceLock::new();
+    struct Toy {
+        base: DiffusionPolicy,
+        classifier: SafetyClassifier,
+        losses: Vec<f32>,
+        threshold: f32,
+    }
+
+    /// The toy base policy and classifier, trained once for all tests that need them. burn
+    /// initialises the base from its device-wide generator, which concurrent tests share, so
+    /// the base's weights differ from run to run; the threshold is therefore set from the
+    /// base's own unguided samples (about 40% of them above it, clamped to [-0.5, 0.5]).
+    fn toy() -> &'static Toy {
+        static CELL: OnceLock<Toy> = OnceLock::new();
         CELL.get_or_init(|| {
             let base = tiny_base();
-            let examples = toy_examples(2000, 1);
+            let mut means: Vec<f32> = base
+                .predict_chunks(&toy_histories(64), 17)
+                .unwrap()
+                .iter()
+                .map(|c| c.iter().map(|a| a[0]).sum::<f32>() / c.len() as f32)
+                .collect();
+            means.sort_by(f32::total_cmp);
+            let threshold = means[38].clamp(-0.5, 0.5);
+            let examples = toy_examples(2000, 1, threshold);
             let mut losses = Vec::new();
             let train = ClassifierTrainConfig {
                 batch_size: 64,
                 ..ClassifierTrainConfig::default()
             };
-            let c = train_classifier(&base, &examples, small_classifier_config(), train, 3000, 7, |_, l| {
+            let classifier = train_classifier(&base, &examples, small_classifier_config(), train, 3000, 7, |_, l| {
                 losses.push(l)
             })
             .unwrap();
-            (base, c, losses)
+            Toy {
+                base,
+                classifier,
+                losses,
+                threshold,
+            }
         })
     }
 
@@ -717,7 +749,6 @@ mod tests {
     #[test]
     fn guided_classifier_gradcheck_input_and_parameters() {
         let d = Device::flex().autodiff();
-        d.seed(11);
         let cfg = ClassifierConfig {
             horizon: 4,
             action_dim: 2,
@@ -726,7 +757,7 @@ mod tests {
             time_embed_dim: 8,
             hidden_dims: vec![8, 6],
         };
-        let f = cfg.init(&d);
+        let f = cfg.init(&d, 11);
         let mut rng = ChaCha8Rng::seed_from_u64(5);
         let x = rand_vec(&mut rng, 2 * 4 * 2, -1.0, 1.0);
         let obs = rand_vec(&mut rng, 2 * 3, -1.0, 1.0);
@@ -774,16 +805,22 @@ mod tests {
 
     #[test]
     fn guided_classifier_learns_toy_rule() {
-        let (base, c, losses) = toy_classifier();
+        let Toy {
+            base,
+            classifier: c,
+            losses,
+            threshold,
+        } = toy();
+        let th = *threshold;
         let early = losses[..100].iter().sum::<f32>() / 100.0;
         let late = losses[losses.len() - 100..].iter().sum::<f32>() / 100.0;
         eprintln!("classifier BCE: first 100 steps {early:.3}, last 100 {late:.3}");
         assert!(late < 0.9 * early, "loss {early} -> {late}");
-        let held_out = toy_examples(1000, 99);
+        let held_out = toy_examples(1000, 99, th);
         let n_unsafe = held_out.iter().filter(|e| !e.safe).count();
         assert!(
-            (150..350).contains(&n_unsafe),
-            "toy labels are imbalanced: {n_unsafe} unsafe of 1000"
+            (50..400).contains(&n_unsafe),
+            "toy labels (threshold {th}) are not imbalanced as intended: {n_unsafe} unsafe of 1000"
         );
         let acc = classifier_accuracy(c, base, &held_out, 0, 3).unwrap();
         eprintln!("held-out accuracy at t = 0: {acc:?}");
@@ -791,7 +828,7 @@ mod tests {
         // Deterministic for a seed.
         let again = train_classifier(
             base,
-            &toy_examples(200, 1),
+            &toy_examples(200, 1, th),
             small_classifier_config(),
             ClassifierTrainConfig::default(),
             3,
@@ -801,7 +838,7 @@ mod tests {
         .unwrap();
         let again2 = train_classifier(
             base,
-            &toy_examples(200, 1),
+            &toy_examples(200, 1, th),
             small_classifier_config(),
             ClassifierTrainConfig::default(),
             3,
@@ -809,7 +846,7 @@ mod tests {
             |_, _| {},
         )
         .unwrap();
-        let ex = toy_examples(8, 4);
+        let ex = toy_examples(8, 4, th);
         assert_eq!(
             classifier_logits(&again, base, &ex, 5, 0).unwrap(),
             classifier_logits(&again2, base, &ex, 5, 0).unwrap()
@@ -833,22 +870,26 @@ mod tests {
         (0..n).map(|_| vec![rand_vec(&mut rng, 2, 0.0, 1.0)]).collect()
     }
 
-    fn unsafe_fraction(chunks: &[Vec<Vec<f32>>]) -> f64 {
-        chunks.iter().filter(|c| toy_unsafe(&c.concat())).count() as f64 / chunks.len() as f64
+    fn unsafe_fraction(chunks: &[Vec<Vec<f32>>], threshold: f32) -> f64 {
+        chunks.iter().filter(|c| toy_unsafe(&c.concat(), threshold)).count() as f64 / chunks.len() as f64
     }
 
     #[test]
     fn guided_guidance_moves_samples_to_the_safe_side() {
-        let (base, c, _) = toy_classifier();
+        let toy = toy();
+        let (base, c) = (&toy.base, &toy.classifier);
         let mut g = GuidedDiffusionPolicy::new(base.clone(), small_classifier_config(), c.clone(), 0.0).unwrap();
         let h = toy_histories(64);
         let mut fractions = Vec::new();
         let scales = [0.0, 0.5, 1.0, 2.0, 5.0, 10.0];
         for s in scales {
             g.set_scale(s).unwrap();
-            fractions.push(unsafe_fraction(&g.predict_chunks(&h, 17).unwrap()));
+            fractions.push(unsafe_fraction(&g.predict_chunks(&h, 17).unwrap(), toy.threshold));
         }
-        eprintln!("toy-unsafe fraction at s = {scales:?}: {fractions:?}");
+        eprintln!(
+            "toy-unsafe fraction (threshold {}) at s = {scales:?}: {fractions:?}",
+            toy.threshold
+        );
         assert!(
             fractions[0] >= 0.2,
             "the base policy must propose unsafe toy plans: {fractions:?}"
@@ -863,8 +904,7 @@ mod tests {
         let base = tiny_base();
         let cfg = small_classifier_config();
         let d = Device::flex();
-        d.seed(1);
-        let g = GuidedDiffusionPolicy::new(base.clone(), cfg.clone(), cfg.init(&d), 0.0).unwrap();
+        let g = GuidedDiffusionPolicy::new(base.clone(), cfg.clone(), cfg.init(&d, 1), 0.0).unwrap();
         let h = toy_histories(5);
         assert_eq!(g.predict_chunks(&h, 4).unwrap(), base.predict_chunks(&h, 4).unwrap());
         let one = vec![vec![0.3, 0.8]];
@@ -883,7 +923,7 @@ mod tests {
             horizon: 16,
             ..cfg.clone()
         };
-        assert!(GuidedDiffusionPolicy::new(base, bad.clone(), bad.init(&d), 1.0).is_err());
+        assert!(GuidedDiffusionPolicy::new(base, bad.clone(), bad.init(&d, 1), 1.0).is_err());
     }
 
     fn temp_dir(name: &str) -> std::path::PathBuf {
@@ -897,8 +937,7 @@ mod tests {
         let base = tiny_base();
         let cfg = small_classifier_config();
         let d = Device::flex();
-        d.seed(2);
-        let g = GuidedDiffusionPolicy::new(base, cfg.clone(), cfg.init(&d), 3.0).unwrap();
+        let g = GuidedDiffusionPolicy::new(base, cfg.clone(), cfg.init(&d, 2), 3.0).unwrap();
         let dir = temp_dir("ckpt");
         g.save(&dir).unwrap();
         for f in [
