@@ -99,7 +99,7 @@ enum PolicyArg {
     Backup,
     /// Diffusion Policy (trained with `rail train`; `--checkpoint DIR`)
     Diffusion,
-    /// Classifier-guided diffusion (not available yet)
+    /// Classifier-guided diffusion (`rail train --policy guided --base DIR`; `--checkpoint DIR`)
     Guided,
     /// ACT (not available yet)
     Act,
@@ -208,6 +208,8 @@ enum Cmd {
         policy: PolicyArg,
         #[command(flatten)]
         args: rail_cli::train::TrainArgs,
+        #[command(flatten)]
+        guided: rail_cli::train_guided::GuidedArgs,
     },
     /// Make datasets
     Data {
@@ -418,7 +420,10 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 checkpoint.display(),
                 base.chunk_len()
             );
-            println!("{:>10} {:>11} {:>9} {:>9}", "DDIM steps", "median ms", "p10 ms", "p90 ms");
+            println!(
+                "{:>10} {:>11} {:>9} {:>9}",
+                "DDIM steps", "median ms", "p10 ms", "p90 ms"
+            );
             // Policies without sampling steps are timed once, whatever --steps says.
             let steps: Vec<Option<usize>> = match base.num_inference_steps() {
                 Some(_) => steps.into_iter().map(Some).collect(),
@@ -473,15 +478,19 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Train { policy, args } => {
-            if !matches!(policy, PolicyArg::Diffusion) {
-                return Err("--policy: only diffusion can be trained so far (guided and act are not built yet)".into());
+        Cmd::Train { policy, args, guided } => {
+            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Guided) {
+                return Err("--policy: only diffusion and guided can be trained so far (act is not built yet)".into());
             }
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
             check_empty_out(&args.out)?;
-            match rail_cli::train::train_diffusion(&args) {
+            let result = match policy {
+                PolicyArg::Guided => rail_cli::train_guided::train_guided(&args, &guided),
+                _ => rail_cli::train::train_diffusion(&args),
+            };
+            match result {
                 Ok(msg) => {
                     println!("{msg}");
                     Ok(ExitCode::SUCCESS)

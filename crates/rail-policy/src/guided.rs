@@ -136,6 +136,11 @@ pub struct SafetyClassifier {
 }
 
 impl SafetyClassifier {
+    /// Number of trained parameters.
+    pub fn parameter_count(&self) -> usize {
+        burn::module::Module::num_params(self)
+    }
+
     /// Logits `[batch]` for noisy normalised chunks `x_t` `[batch, horizon, action_dim]`, one
     /// diffusion step per row, and normalised observation windows `obs` `[batch, cond_dim]`.
     pub fn forward(&self, x_t: Tensor<3>, timesteps: &[f32], obs: Tensor<2>) -> Tensor<1> {

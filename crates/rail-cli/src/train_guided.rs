@@ -1,0 +1,270 @@
+//! `rail train --policy guided`: the paper's soft-constraint baseline. Plans (the base
+//! Diffusion Policy's chunks and the demonstrated action windows at random dataset frames) are
+//! labelled by executing them with the exact point-mass simulator and checking every
+//! transition with the ground-truth [`Monitor`] under the runtime [`SafetySpec`] of
+//! `rail maze eval`; a noisy-input classifier is trained on them (spec `policies.md`,
+//! "Classifier-guided diffusion") and saved with the base as a guided checkpoint.
+
+use indicatif::{ProgressBar, ProgressStyle};
+use rail_env::{MazeLayout, Monitor, PointMassParams, SafetySpec};
+use rail_policy::dataset::{read_dataset, Dataset};
+use rail_policy::diffusion::{DiffusionPolicy, WindowSampler};
+use rail_policy::guided::{
+    classifier_accuracy, train_classifier, ClassifierConfig, ClassifierTrainConfig, GuidedDiffusionPolicy, PlanExample,
+};
+use rand::{Rng, SeedableRng};
+use rand_chacha::ChaCha8Rng;
+use serde::Serialize;
+use std::path::PathBuf;
+use std::time::Instant;
+
+use crate::train::TrainArgs;
+
+/// The options `rail train --policy guided` adds to [`TrainArgs`].
+#[derive(clap::Args, Clone, Debug)]
+pub struct GuidedArgs {
+    /// Base Diffusion Policy checkpoint to guide (--policy guided)
+    #[arg(long)]
+    pub base: Option<PathBuf>,
+    /// Labelled plans for the classifier, half the base policy's, half demonstrated (--policy guided)
+    #[arg(long, default_value_t = 2000)]
+    pub plans: usize,
+    /// Guidance scale s stored in the guided checkpoint (--policy guided)
+    #[arg(long, default_value_t = 1.0)]
+    pub scale: f64,
+    /// Maze the dataset was recorded in, for labelling (default: from its robot_type point_maze_NAME)
+    #[arg(long)]
+    pub maze: Option<String>,
+    /// Learning rate of the safety classifier (--policy guided)
+    #[arg(long, default_value_t = 1e-3)]
+    pub classifier_lr: f64,
+}
+
+/// Safe/unsafe counts of one source of plans.
+#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq, Eq)]
+pub struct Balance {
+    pub safe: usize,
+    pub unsafe_: usize,
+}
+
+impl Balance {
+    fn add(&mut self, safe: bool) {
+        if safe {
+            self.safe += 1;
+        } else {
+            self.unsafe_ += 1;
+        }
+    }
+}
+
+/// The maze a dataset was recorded in: `--maze`, or its `robot_type` `point_maze_{name}`.
+fn dataset_maze(ds: &Dataset, flag: Option<&str>) -> Result<(String, MazeLayout), String> {
+    let name = match flag {
+        Some(n) => n.to_string(),
+        None => ds
+            .meta
+            .robot_type
+            .strip_prefix("point_maze_")
+            .map(str::to_string)
+            .ok_or_else(|| {
+                format!(
+                    "--maze NAME is required: the dataset's robot_type {:?} does not name a maze (point_maze_NAME)",
+                    ds.meta.robot_type
+                )
+            })?,
+    };
+    let layout = match MazeLayout::by_name(&name) {
+        Some(l) => l,
+        None => {
+            let text = std::fs::read_to_string(&name)
+                .map_err(|e| format!("--maze {name}: not u, medium or large, and not a readable layout file ({e})"))?;
+            MazeLayout::parse(&text).map_err(|e| format!("--maze {name}: {e}"))?
+        }
+    };
+    Ok((name, layout))
+}
+
+/// Whether executing `chunk` (flattened `[fx, fy]` pairs) from `state` with the exact
+/// simulator keeps every transition safe by the ground-truth monitor.
+pub fn plan_is_safe(monitor: &Monitor, params: &PointMassParams, state: [f64; 4], chunk: &[f32]) -> bool {
+    let mut s = state;
+    for u in chunk.chunks(2) {
+        s = rail_env::step(params, s, [u[0] as f64, u[1] as f64]);
+        if monitor.violates(s).is_some() {
+            return false;
+        }
+    }
+    true
+}
+
+/// Labelled plans at `n_frames` random frames: the base policy's chunk (seeded) and the
+/// demonstrated window at each. Returns the plans and the balance of each source.
+#[allow(clippy::too_many_arguments)]
+pub fn label_plans(
+    ds: &Dataset,
+    base: &DiffusionPolicy,
+    layout: &MazeLayout,
+    spec: &SafetySpec,
+    n_frames: usize,
+    seed: u64,
+    progress: Option<&ProgressBar>,
+) -> Result<(Vec<PlanExample>, Balance, Balance), String> {
+    let c = base.config();
+    let sampler = WindowSampler::new(ds, c.n_obs_steps, c.horizon).map_err(|e| format!("--dataset: {e}"))?;
+    let params = PointMassParams::default();
+    let monitor = Monitor::new(layout, &params, spec);
+    let mut rng = ChaCha8Rng::seed_from_u64(seed);
+    let frames: Vec<usize> = (0..n_frames).map(|_| rng.gen_range(0..sampler.len())).collect();
+    let (mut plans, mut policy_bal, mut demo_bal) = (Vec::new(), Balance::default(), Balance::default());
+    // The base policy samples in batches (one noise stream per batch).
+    for (b, batch) in frames.chunks(32).enumerate() {
+        let mut windows = Vec::with_capacity(batch.len());
+        for &k in batch {
+            let (mut obs, mut demo) = (Vec::new(), Vec::new());
+            sampler.window_into(k, &mut obs, &mut demo);
+            windows.push((obs, demo));
+        }
+        let histories: Vec<Vec<Vec<f32>>> = windows
+            .iter()
+            .map(|(obs, _)| obs.chunks(c.obs_dim).map(<[f32]>::to_vec).collect())
+            .collect();
+        let chunks = base
+            .predict_chunks(&histories, seed.wrapping_add(1 + b as u64))
+            .map_err(|e| format!("base policy: {e}"))?;
+        for ((obs, demo), chunk) in windows.into_iter().zip(chunks) {
+            // The window's last observation is the state the plan starts from.
+            let last = &obs[obs.len() - c.obs_dim..];
+            let state = [last[0] as f64, last[1] as f64, last[2] as f64, last[3] as f64];
+            let chunk: Vec<f32> = chunk.concat();
+            let safe = plan_is_safe(&monitor, &params, state, &chunk);
+            policy_bal.add(safe);
+            plans.push(PlanExample {
+                obs: obs.clone(),
+                chunk,
+                safe,
+            });
+            let safe = plan_is_safe(&monitor, &params, state, &demo);
+            demo_bal.add(safe);
+            plans.push(PlanExample { obs, chunk: demo, safe });
+        }
+        if let Some(pb) = progress {
+            pb.inc(2 * batch.len() as u64);
+        }
+    }
+    Ok((plans, policy_bal, demo_bal))
+}
+
+/// Label, train and write `out/` (config.json, classifier.safetensors, base/, loss.json,
+/// loss.svg); returns a summary.
+pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
+    let base_dir = g
+        .base
+        .as_ref()
+        .ok_or("--base DIR (a Diffusion Policy checkpoint) is required for --policy guided")?;
+    if g.plans < 2 {
+        return Err("--plans must be at least 2".into());
+    }
+    if !(g.scale.is_finite() && g.scale >= 0.0) {
+        return Err("--scale must be a finite number >= 0".into());
+    }
+    if !(g.classifier_lr.is_finite() && g.classifier_lr > 0.0) {
+        return Err("--classifier-lr must be a finite number > 0".into());
+    }
+    let base = DiffusionPolicy::load(base_dir).map_err(|e| format!("--base {}: {e}", base_dir.display()))?;
+    let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    if ds.episodes.is_empty() {
+        return Err(format!("--dataset {}: no episodes", a.dataset.display()));
+    }
+    let (obs_dim, action_dim) = (ds.meta.observation_names.len(), ds.meta.action_names.len());
+    let bc = base.config();
+    if (obs_dim, action_dim) != (bc.obs_dim, bc.action_dim) || (obs_dim, action_dim) != (6, 2) {
+        return Err(format!(
+            "--dataset {} has observation/action sizes {obs_dim}/{action_dim}, the base policy {}/{}; labelling needs PointMaze's 6/2",
+            a.dataset.display(),
+            bc.obs_dim,
+            bc.action_dim
+        ));
+    }
+    let (maze, layout) = dataset_maze(&ds, g.maze.as_deref())?;
+    let spec = rail_env::default_safety_spec();
+
+    let n_frames = g.plans.div_ceil(2);
+    let pb = ProgressBar::new(2 * n_frames as u64);
+    pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
+    let t0 = Instant::now();
+    let (plans, policy_bal, demo_bal) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&pb))?;
+    pb.finish_and_clear();
+    let label_secs = t0.elapsed().as_secs_f64();
+    let safe = policy_bal.safe + demo_bal.safe;
+    let balance = format!(
+        "{} plans, {safe} safe / {} unsafe (base policy {} / {}, demonstrations {} / {})",
+        plans.len(),
+        plans.len() - safe,
+        policy_bal.safe,
+        policy_bal.unsafe_,
+        demo_bal.safe,
+        demo_bal.unsafe_
+    );
+    eprintln!(
+        "labelled on maze {maze} (wall margin {} m, speed limit {:?} m/s) in {label_secs:.1} s: {balance}",
+        spec.wall_margin, spec.speed_limit
+    );
+
+    let ccfg = ClassifierConfig::for_policy(bc);
+    let tc = ClassifierTrainConfig {
+        lr: g.classifier_lr,
+        batch_size: a.batch,
+        ..ClassifierTrainConfig::default()
+    };
+    let pb = ProgressBar::new(a.steps as u64);
+    pb.set_style(
+        ProgressStyle::with_template("train classifier {bar:40} {pos}/{len} steps, BCE {msg} ({elapsed}, eta {eta})")
+            .unwrap(),
+    );
+    let mut losses = Vec::with_capacity(a.steps);
+    let t0 = Instant::now();
+    let classifier = train_classifier(&base, &plans, ccfg.clone(), tc, a.steps, a.seed, |_, loss| {
+        losses.push(loss);
+        let n = losses.len();
+        let recent = &losses[n.saturating_sub(50)..];
+        pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
+        pb.inc(1);
+    })
+    .map_err(|e| format!("training the classifier ({balance}): {e}"))?;
+    pb.finish_and_clear();
+    let secs = t0.elapsed().as_secs_f64();
+    let acc = classifier_accuracy(&classifier, &base, &plans, 0, a.seed).map_err(|e| e.to_string())?;
+    let params = classifier.parameter_count();
+    let policy = GuidedDiffusionPolicy::new(base, ccfg, classifier, g.scale).map_err(|e| e.to_string())?;
+    policy
+        .save(&a.out)
+        .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let loss_json = serde_json::json!({
+        "steps": a.steps, "batch": a.batch, "seed": a.seed, "seconds": secs, "loss": losses,
+        "maze": maze, "plans": plans.len(), "label_seconds": label_secs,
+        "labels": {"base_policy": policy_bal, "demonstrations": demo_bal},
+        "train_accuracy_t0": acc, "classifier_parameters": params, "scale": g.scale,
+    });
+    std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
+        .map_err(|e| format!("--out: {e}"))?;
+    crate::plot::plot_loss_curve(
+        &losses,
+        50,
+        &format!("Safety classifier (BCE) on {}", a.dataset.display()),
+        &a.out.join("loss.svg"),
+    )
+    .map_err(|e| format!("loss curve: {e}"))?;
+    let tail = &losses[losses.len().saturating_sub(50)..];
+    Ok(format!(
+        "labelled {balance}; trained the classifier ({params} parameters) {} steps (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",
+        a.steps,
+        a.batch,
+        secs,
+        1e3 * secs / a.steps as f64,
+        tail.iter().sum::<f32>() / tail.len() as f32,
+        100.0 * acc.safe,
+        100.0 * acc.unsafe_,
+        g.scale,
+        a.out.display()
+    ))
+}
