@@ -1038,17 +1038,21 @@ mod tests {
         );
         let mut g = GuidedDiffusionPolicy::new(base, ccfg, trainer.classifier(), 1.0).unwrap();
         let h = vec![vec![0.0; 6]; 2];
-        for s in [0.0, 1.0] {
-            g.set_scale(s).unwrap();
-            g.predict_chunk(&h, 0).unwrap();
-            let t0 = Instant::now();
-            for k in 0..5 {
+        // Interleaved runs (the machine is shared), medians of 15 plans per scale.
+        let mut times = [Vec::new(), Vec::new()];
+        for k in 0..16 {
+            for (i, s) in [0.0, 1.0].into_iter().enumerate() {
+                g.set_scale(s).unwrap();
+                let t0 = Instant::now();
                 g.predict_chunk(&h, k).unwrap();
+                if k > 0 {
+                    times[i].push(t0.elapsed().as_secs_f64() * 1e3);
+                }
             }
-            eprintln!(
-                "plan, 10 DDIM steps, scale {s}: {:.1} ms",
-                t0.elapsed().as_secs_f64() * 1e3 / 5.0
-            );
+        }
+        for (i, mut t) in times.into_iter().enumerate() {
+            t.sort_by(f64::total_cmp);
+            eprintln!("plan, 10 DDIM steps, scale {i}: median {:.1} ms", t[t.len() / 2]);
         }
     }
 }
