@@ -99,7 +99,7 @@ enum PolicyArg {
     Backup,
     /// Diffusion Policy (trained with `rail train`; `--checkpoint DIR`)
     Diffusion,
-    /// Classifier-guided diffusion (not available yet)
+    /// Classifier-guided diffusion (`rail train --policy guided --base DIR`; `--checkpoint DIR`)
     Guided,
     /// ACT (not available yet)
     Act,
@@ -208,6 +208,8 @@ enum Cmd {
         policy: PolicyArg,
         #[command(flatten)]
         args: rail_cli::train::TrainArgs,
+        #[command(flatten)]
+        guided: rail_cli::train_guided::GuidedArgs,
     },
     /// Make datasets
     Data {
@@ -476,17 +478,27 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             Ok(ExitCode::SUCCESS)
         }
-        Cmd::Train { policy, args } => {
-            if !matches!(policy, PolicyArg::Diffusion) {
-                return Err("--policy: only diffusion can be trained so far (guided and act are not built yet)".into());
+        Cmd::Train { policy, args, guided } => {
+            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Guided) {
+                return Err("--policy: only diffusion and guided can be trained so far (act is not built yet)".into());
             }
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
+            if args.resume && matches!(policy, PolicyArg::Guided) {
+                return Err(
+                    "--resume: the guided classifier trains in seconds and does not resume; rerun without --resume"
+                        .into(),
+                );
+            }
             if !args.resume {
                 check_empty_out(&args.out)?;
             }
-            match rail_cli::train::train_diffusion(&args) {
+            let result = match policy {
+                PolicyArg::Guided => rail_cli::train_guided::train_guided(&args, &guided),
+                _ => rail_cli::train::train_diffusion(&args),
+            };
+            match result {
                 Ok(msg) => {
                     println!("{msg}");
                     Ok(ExitCode::SUCCESS)

@@ -4,12 +4,14 @@
 //! ([`dataset`]), written by `rail data` and readable by LeRobot, and the policies RAIL
 //! filters, on burn's pure-Rust Flex CPU backend: Diffusion Policy ([`diffusion`], with its
 //! noise [`schedule`] and conditional [`unet`]), including checkpoints trained with LeRobot
-//! ([`lerobot`]). Every policy implements [`ChunkPolicy`];
+//! ([`lerobot`]), and its classifier-guided variant ([`guided`]). Every policy implements
+//! [`ChunkPolicy`];
 //! [`load_policy`] opens any checkpoint by its `config.json` type.
 
 pub mod dataset;
 pub mod diffusion;
 pub mod error;
+pub mod guided;
 pub mod lerobot;
 pub mod policy;
 pub mod schedule;
@@ -17,3 +19,14 @@ pub mod unet;
 
 pub use error::PolicyError;
 pub use policy::{load_policy, load_policy_with_notes, ChunkPolicy};
+
+/// Runs `init` with burn's device random stream seeded with `seed`, holding a lock: the stream
+/// is process-global, so two threads initialising models at once would interleave their draws
+/// and the same seed could give different weights. Every seeded initialisation of this crate
+/// goes through here.
+pub(crate) fn seeded_init<T>(device: &burn::prelude::Device, seed: u64, init: impl FnOnce() -> T) -> T {
+    static INIT: std::sync::Mutex<()> = std::sync::Mutex::new(());
+    let _guard = INIT.lock().unwrap_or_else(|e| e.into_inner());
+    device.seed(seed);
+    init()
+}

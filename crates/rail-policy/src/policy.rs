@@ -70,6 +70,7 @@ pub fn load_policy_with_notes(dir: &Path) -> Result<(Box<dyn ChunkPolicy>, Vec<S
     let none = Vec::new();
     match checkpoint_kind(dir)?.as_str() {
         "diffusion" => Ok((Box::new(DiffusionPolicy::load(dir)?), none)),
+        "guided" => Ok((Box::new(crate::guided::GuidedDiffusionPolicy::load(dir)?), none)),
         other => Err(PolicyError::Checkpoint(format!(
             "{}: unknown policy type {other:?} (expected \"diffusion\")",
             dir.join(CONFIG_FILE).display()
