@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use crate::act::ActPolicy;
 use crate::diffusion::{DiffusionPolicy, CONFIG_FILE};
 use crate::error::PolicyError;
 
@@ -35,15 +36,18 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     /// Changes the sampling steps (an error for policies that do not sample).
     fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
         let _ = steps;
-        Err(PolicyError::Config(format!("a {} policy has no inference steps", self.kind())))
+        Err(PolicyError::Config(format!(
+            "a {} policy has no inference steps",
+            self.kind()
+        )))
     }
 }
 
 /// The `"type"` field of a checkpoint's `config.json`.
 pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
     let path = dir.join(CONFIG_FILE);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
+    let text =
+        std::fs::read_to_string(&path).map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
     let json: serde_json::Value = serde_json::from_str(&text)?;
     json.get("type")
         .and_then(|t| t.as_str())
@@ -55,8 +59,9 @@ pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
 pub fn load_policy(dir: &Path) -> Result<Box<dyn ChunkPolicy>, PolicyError> {
     match checkpoint_kind(dir)?.as_str() {
         "diffusion" => Ok(Box::new(DiffusionPolicy::load(dir)?)),
+        "act" => Ok(Box::new(ActPolicy::load(dir)?)),
         other => Err(PolicyError::Checkpoint(format!(
-            "{}: unknown policy type {other:?} (expected \"diffusion\")",
+            "{}: unknown policy type {other:?} (expected \"diffusion\" or \"act\")",
             dir.join(CONFIG_FILE).display()
         ))),
     }
