@@ -7,4 +7,5 @@ pub mod input;
 pub mod maze;
 pub mod plot;
 pub mod train;
+pub mod train_act;
 pub mod verify_cmd;

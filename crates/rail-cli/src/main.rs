@@ -101,7 +101,7 @@ enum PolicyArg {
     Diffusion,
     /// Classifier-guided diffusion (not available yet)
     Guided,
-    /// ACT (not available yet)
+    /// ACT (trained with `rail train --policy act`; `--checkpoint DIR`)
     Act,
 }
 
@@ -474,14 +474,18 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Train { policy, args } => {
-            if !matches!(policy, PolicyArg::Diffusion) {
-                return Err("--policy: only diffusion can be trained so far (guided and act are not built yet)".into());
+            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Act) {
+                return Err("--policy: diffusion and act can be trained so far (guided is not built yet)".into());
             }
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
             check_empty_out(&args.out)?;
-            match rail_cli::train::train_diffusion(&args) {
+            let trained = match policy {
+                PolicyArg::Act => rail_cli::train_act::train_act_cmd(&args),
+                _ => rail_cli::train::train_diffusion(&args),
+            };
+            match trained {
                 Ok(msg) => {
                     println!("{msg}");
                     Ok(ExitCode::SUCCESS)

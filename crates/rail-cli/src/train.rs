@@ -22,18 +22,18 @@ pub struct TrainArgs {
     pub seed: u64,
     #[arg(long, default_value_t = 64)]
     pub batch: usize,
-    /// Predicted actions per chunk (the paper's maze: 32)
+    /// Predicted actions per chunk (the paper's maze: 32; ACT's chunk_size)
     #[arg(long, default_value_t = 32)]
     pub horizon: usize,
-    /// Observations conditioned on
+    /// Observations conditioned on (diffusion; ACT uses the current one)
     #[arg(long, default_value_t = 2)]
     pub n_obs_steps: usize,
-    /// DDIM steps stored in the checkpoint for inference (the paper: 100)
+    /// DDIM steps stored in the checkpoint for inference (diffusion; the paper: 100)
     #[arg(long, default_value_t = 10)]
     pub inference_steps: usize,
     #[arg(long, default_value_t = 1e-4)]
     pub lr: f64,
-    /// U-Net channels per level, comma separated
+    /// U-Net channels per level, comma separated (diffusion)
     #[arg(long, value_delimiter = ',', default_value = "64,128")]
     pub down_dims: Vec<usize>,
 }

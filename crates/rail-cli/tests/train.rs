@@ -1,5 +1,5 @@
-//! `rail data` -> `rail train` -> `rail maze eval --policy diffusion --checkpoint` end to end on
-//! a tiny model, and the checkpoint's files.
+//! `rail data` -> `rail train` -> `rail maze eval --policy diffusion|act --checkpoint` end to end
+//! on tiny models, and the checkpoints' files.
 
 use std::process::Command;
 
@@ -87,6 +87,82 @@ fn data_train_eval_pipeline() {
     ]);
     assert_eq!(code, 2);
     assert!(err.contains("--checkpoint"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}
+
+#[test]
+fn act_data_train_eval_pipeline() {
+    let dir = std::env::temp_dir().join(format!("rail-train-act-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ds, ck) = (dir.join("ds"), dir.join("ck"));
+    let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());
+    let (code, _, err) = rail(&[
+        "data", "maze", "--maze", "u", "--steps", "3000", "--seed", "3", "--out", ds,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, out, err) = rail(&[
+        "train",
+        "--policy",
+        "act",
+        "--dataset",
+        ds,
+        "--out",
+        ck,
+        "--steps",
+        "3",
+        "--batch",
+        "4",
+        "--horizon",
+        "16",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("trained ACT") && out.contains("3 steps"), "{out}");
+    for f in ["config.json", "model.safetensors", "loss.json", "loss.svg"] {
+        assert!(std::path::Path::new(ck).join(f).exists(), "{f} missing");
+    }
+    let config: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(ck).join("config.json")).unwrap()).unwrap();
+    assert_eq!(config["type"], "act");
+    assert_eq!(config["config"]["chunk_size"], 16);
+    let losses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(ck).join("loss.json")).unwrap()).unwrap();
+    assert_eq!(losses["loss"].as_array().unwrap().len(), 3);
+    // The (untrained) ACT policy runs under the filter and stays safe.
+    let report = dir.join("r.json");
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--maze",
+        "u",
+        "--policy",
+        "act",
+        "--checkpoint",
+        ck,
+        "--filter",
+        "rail",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "100",
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
+    assert_eq!(v["collision_rate"], 0.0);
+    // An ACT checkpoint is not a diffusion one.
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--policy",
+        "diffusion",
+        "--checkpoint",
+        ck,
+        "--episodes",
+        "1",
+    ]);
+    assert_eq!(code, 2);
+    assert!(err.contains("act checkpoint"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
 

@@ -1868,9 +1868,8 @@ mod tests {
             lr: 0.0,
             ..ActTrainConfig::default()
         };
-        assert!(
-            matches!(ActTrainer::new(tiny(), bad_lr, unit_norms(&tiny()), 0), Err(PolicyError::Config(m)) if m.contains("lr"))
-        );
+        let err = ActTrainer::new(tiny(), bad_lr, unit_norms(&tiny()), 0);
+        assert!(matches!(err, Err(PolicyError::Config(m)) if m.contains("lr")));
     }
 
     #[test]
