@@ -122,7 +122,7 @@ impl ActConfig {
                 self.n_action_steps, self.chunk_size
             ));
         }
-        if self.dim_model % self.n_heads != 0 {
+        if !self.dim_model.is_multiple_of(self.n_heads) {
             return err(format!(
                 "n_heads {} must divide dim_model {}",
                 self.n_heads, self.dim_model
@@ -1822,7 +1822,8 @@ mod tests {
     fn act_config_validation_names_the_field() {
         assert!(tiny().validate().is_ok());
         assert!(ActConfig::new(6, 2).validate().is_ok());
-        let cases: Vec<(&str, Box<dyn Fn(&mut ActConfig)>)> = vec![
+        type Edit = Box<dyn Fn(&mut ActConfig)>;
+        let cases: Vec<(&str, Edit)> = vec![
             ("obs_dim", Box::new(|c| c.obs_dim = 0)),
             ("action_dim", Box::new(|c| c.action_dim = 0)),
             ("chunk_size", Box::new(|c| c.chunk_size = 0)),
