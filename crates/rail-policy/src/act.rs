@@ -150,9 +150,10 @@ impl ActConfig {
 }
 
 /// Optimisation settings of [`ActTrainer`]: AdamW with betas (0.9, 0.999) and weight decay 1e-4
-/// as in LeRobot's ACT preset. The spec's lr 1e-5 is tuned for ACT's ~100k-step ALOHA runs at
-/// dim_model 512; the default here is 1e-4, which brings the CPU-sized model down in a few
-/// thousand steps and is still stable for a post-norm transformer of this width without warm-up.
+/// as in LeRobot's ACT preset. The spec's lr 1e-5 belongs to ACT's ~100k-step ALOHA runs at
+/// dim_model 512; a CPU budget is a few thousand steps (about 1.3 s each at batch 64 and the
+/// default size here), so the default is 1e-4, the usual AdamW rate for a post-norm transformer
+/// of width 128 without warm-up. (The tiny test model overfits at 1e-3 in 1500 steps.)
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActTrainConfig {
     /// Learning rate (constant, as LeRobot's ACT preset has no scheduler).
