@@ -7,5 +7,6 @@ pub mod input;
 pub mod maze;
 pub mod plot;
 pub mod train;
+pub mod train_act;
 pub mod train_guided;
 pub mod verify_cmd;

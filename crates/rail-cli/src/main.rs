@@ -101,7 +101,7 @@ enum PolicyArg {
     Diffusion,
     /// Classifier-guided diffusion (`rail train --policy guided --base DIR`; `--checkpoint DIR`)
     Guided,
-    /// ACT (not available yet)
+    /// ACT (trained with `rail train --policy act`; `--checkpoint DIR`)
     Act,
 }
 
@@ -479,8 +479,8 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Train { policy, args, guided } => {
-            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Guided) {
-                return Err("--policy: only diffusion and guided can be trained so far (act is not built yet)".into());
+            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Guided | PolicyArg::Act) {
+                return Err("--policy: trainable policies are diffusion, guided and act".into());
             }
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
@@ -496,6 +496,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             let result = match policy {
                 PolicyArg::Guided => rail_cli::train_guided::train_guided(&args, &guided),
+                PolicyArg::Act => rail_cli::train_act::train_act_cmd(&args),
                 _ => rail_cli::train::train_diffusion(&args),
             };
             match result {

@@ -4,10 +4,11 @@
 //! ([`dataset`]), written by `rail data` and readable by LeRobot, and the policies RAIL
 //! filters, on burn's pure-Rust Flex CPU backend: Diffusion Policy ([`diffusion`], with its
 //! noise [`schedule`] and conditional [`unet`]), including checkpoints trained with LeRobot
-//! ([`lerobot`]), and its classifier-guided variant ([`guided`]). Every policy implements
-//! [`ChunkPolicy`];
-//! [`load_policy`] opens any checkpoint by its `config.json` type.
+//! ([`lerobot`]), its classifier-guided variant ([`guided`]) and ACT ([`act`], state-only).
+//! Every policy implements [`ChunkPolicy`]; [`load_policy`] opens any checkpoint by its
+//! `config.json` type.
 
+pub mod act;
 pub mod dataset;
 pub mod diffusion;
 pub mod error;
@@ -15,6 +16,8 @@ pub mod guided;
 pub mod lerobot;
 pub mod policy;
 pub mod schedule;
+#[cfg(test)]
+pub(crate) mod test_util;
 pub mod unet;
 
 pub use error::PolicyError;

@@ -3,6 +3,7 @@
 
 use std::path::Path;
 
+use crate::act::ActPolicy;
 use crate::diffusion::{DiffusionPolicy, CONFIG_FILE};
 use crate::error::PolicyError;
 
@@ -71,8 +72,9 @@ pub fn load_policy_with_notes(dir: &Path) -> Result<(Box<dyn ChunkPolicy>, Vec<S
     match checkpoint_kind(dir)?.as_str() {
         "diffusion" => Ok((Box::new(DiffusionPolicy::load(dir)?), none)),
         "guided" => Ok((Box::new(crate::guided::GuidedDiffusionPolicy::load(dir)?), none)),
+        "act" => Ok((Box::new(ActPolicy::load(dir)?), none)),
         other => Err(PolicyError::Checkpoint(format!(
-            "{}: unknown policy type {other:?} (expected \"diffusion\")",
+            "{}: unknown policy type {other:?} (expected \"diffusion\", \"guided\" or \"act\")",
             dir.join(CONFIG_FILE).display()
         ))),
     }
