@@ -36,6 +36,12 @@ pub struct TrainArgs {
     /// U-Net channels per level, comma separated (diffusion)
     #[arg(long, value_delimiter = ',', default_value = "64,128")]
     pub down_dims: Vec<usize>,
+    /// ACT only: transformer width (the published 512 is too slow for a CPU)
+    #[arg(long, default_value_t = 128)]
+    pub dim_model: usize,
+    /// ACT only: layers of the transformer encoder and of the CVAE encoder
+    #[arg(long, default_value_t = 4)]
+    pub act_layers: usize,
     /// Continue the run saved in --out (its train_state/) up to --steps steps in total
     #[arg(long)]
     pub resume: bool,

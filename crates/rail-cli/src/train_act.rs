@@ -3,9 +3,9 @@
 //! --checkpoint` loads. `--horizon` is ACT's `chunk_size`.
 
 use crate::train::TrainArgs;
-use indicatif::{ProgressBar, ProgressStyle};
-use rail_policy::act::{train_act, ActConfig, ActTrainConfig};
+use rail_policy::act::{ActConfig, ActRun, ActTrainConfig};
 use rail_policy::dataset::read_dataset;
+use rail_policy::train_state::TRAIN_STATE_DIR;
 use std::time::Instant;
 
 /// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
@@ -18,6 +18,10 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
     let cfg = ActConfig {
         chunk_size: a.horizon,
         n_action_steps: a.horizon.min(16),
+        dim_model: a.dim_model,
+        dim_feedforward: 4 * a.dim_model,
+        n_encoder_layers: a.act_layers,
+        n_vae_encoder_layers: a.act_layers,
         ..ActConfig::new(ds.meta.observation_names.len(), ds.meta.action_names.len())
     };
     cfg.validate().map_err(|e| format!("model configuration: {e}"))?;
@@ -26,27 +30,52 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
         batch_size: a.batch,
         ..ActTrainConfig::default()
     };
-    let pb = ProgressBar::new(a.steps as u64);
-    pb.set_style(
-        ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})").unwrap(),
-    );
-    let mut losses = Vec::with_capacity(a.steps);
+    let mut run = if a.resume {
+        if !a.out.join(TRAIN_STATE_DIR).is_dir() {
+            return Err(format!(
+                "--resume: {} has no {TRAIN_STATE_DIR}/ to resume from",
+                a.out.display()
+            ));
+        }
+        let run = ActRun::resume(&ds, &a.out, Some(tc)).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
+        if run.trainer.steps_done() >= a.steps {
+            return Err(format!(
+                "--steps {}: the saved run has already done {} steps",
+                a.steps,
+                run.trainer.steps_done()
+            ));
+        }
+        run
+    } else {
+        ActRun::new(&ds, cfg, tc, a.seed).map_err(|e| format!("training: {e}"))?
+    };
+    let start = run.trainer.steps_done();
+    let pb = crate::train::progress_bar(a.steps, start);
+    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
+    let out = a.out.clone();
     let t0 = Instant::now();
-    let policy = train_act(&ds, cfg, tc, a.steps, a.seed, |_, loss| {
-        losses.push(loss);
-        let n = losses.len();
-        let recent = &losses[n.saturating_sub(50)..];
-        pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
-        pb.inc(1);
-    })
+    run.run_until(
+        a.steps,
+        |_, loss| {
+            recent.push(loss);
+            if recent.len() > 50 {
+                recent.remove(0);
+            }
+            pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
+            pb.inc(1);
+        },
+        Some((a.save_every, |r: &ActRun| r.save(&out))),
+    )
     .map_err(|e| format!("training: {e}"))?;
     pb.finish_and_clear();
-    let secs = t0.elapsed().as_secs_f64();
-    policy
-        .save(&a.out)
+    run.save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let policy = run.trainer.policy();
+    let losses = run.losses.clone();
+    let secs = t0.elapsed().as_secs_f64();
     let loss_json = serde_json::json!({
-        "policy": "act", "steps": a.steps, "batch": a.batch, "seed": a.seed, "seconds": secs,
+        "policy": "act", "steps": a.steps, "batch": a.batch, "seed": a.seed, "resumed_at": start,
+        "seconds_this_run": secs,
         "parameters": policy.num_params(), "loss": losses,
     });
     std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
@@ -60,12 +89,13 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
     .map_err(|e| format!("loss curve: {e}"))?;
     let tail = &losses[losses.len().saturating_sub(50)..];
     Ok(format!(
-        "trained ACT ({} parameters) {} steps (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
+        "trained ACT ({} parameters) {} steps{} (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
         policy.num_params(),
-        a.steps,
+        a.steps - start,
+        if start > 0 { format!(" after resuming at {start}") } else { String::new() },
         a.batch,
         secs,
-        1e3 * secs / a.steps as f64,
+        1e3 * secs / (a.steps - start).max(1) as f64,
         tail.iter().sum::<f32>() / tail.len() as f32,
         a.out.display()
     ))

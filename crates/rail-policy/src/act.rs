@@ -30,6 +30,7 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::Dataset;
 use crate::diffusion::{CONFIG_FILE, WEIGHTS_FILE};
 use crate::error::PolicyError;
+use crate::train_state::RngState;
 
 /// Architecture of an [`ActPolicy`].
 ///
@@ -1294,26 +1295,148 @@ pub fn train_act(
     train: ActTrainConfig,
     steps: usize,
     seed: u64,
-    mut progress: impl FnMut(usize, f32),
+    progress: impl FnMut(usize, f32),
 ) -> Result<ActPolicy, PolicyError> {
-    config.validate()?;
-    let norms = ActNormalizers::fit(dataset, config.obs_dim, config.action_dim)?;
-    let windows = ActWindows::new(dataset, config.chunk_size)?;
-    let batch = train.batch_size.max(1);
-    let mut trainer = ActTrainer::new(config, train, norms, seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1));
-    let (mut obs, mut actions, mut pad) = (Vec::new(), Vec::new(), Vec::new());
-    for s in 0..steps {
-        obs.clear();
-        actions.clear();
-        pad.clear();
-        for _ in 0..batch {
-            windows.window_into(rng.gen_range(0..windows.len()), &mut obs, &mut actions, &mut pad);
-        }
-        let loss = trainer.step_masked(&obs, &actions, &pad)?;
-        progress(s, loss);
+    let mut run = ActRun::new(dataset, config, train, seed)?;
+    run.run_until(steps, progress, None::<(usize, fn(&ActRun) -> Result<(), PolicyError>)>)?;
+    Ok(run.trainer.policy())
+}
+
+/// A training run that can be saved and resumed exactly (weights, AdamW moments, the latent,
+/// dropout and window streams): resuming and training on gives the weights of never stopping.
+pub struct ActRun<'a> {
+    /// The trainer.
+    pub trainer: ActTrainer,
+    windows: ActWindows<'a>,
+    rng: ChaCha8Rng,
+    /// Loss of every step so far.
+    pub losses: Vec<f32>,
+    frames: usize,
+}
+
+/// `train_state/state.json` of a saved ACT run.
+#[derive(Serialize, Deserialize)]
+struct ActRunState {
+    #[serde(rename = "type")]
+    kind: String,
+    step: usize,
+    config: ActConfig,
+    train: ActTrainConfig,
+    normalizers: ActNormalizers,
+    trainer_rng: RngState,
+    dropout_rng: Option<RngState>,
+    window_rng: RngState,
+    dataset_frames: usize,
+    losses: Vec<f32>,
+}
+
+fn dataset_frames(dataset: &Dataset) -> usize {
+    dataset.episodes.iter().map(|e| e.action.len()).sum()
+}
+
+impl<'a> ActRun<'a> {
+    /// A fresh run: fits the normalisers on `dataset` and initialises the trainer with `seed`.
+    pub fn new(dataset: &'a Dataset, config: ActConfig, train: ActTrainConfig, seed: u64) -> Result<Self, PolicyError> {
+        config.validate()?;
+        let norms = ActNormalizers::fit(dataset, config.obs_dim, config.action_dim)?;
+        let windows = ActWindows::new(dataset, config.chunk_size)?;
+        Ok(Self {
+            trainer: ActTrainer::new(config, train, norms, seed)?,
+            windows,
+            rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
+            losses: Vec::new(),
+            frames: dataset_frames(dataset),
+        })
     }
-    Ok(trainer.policy())
+
+    /// Trains until `steps` steps are done in total, calling `progress(step, loss)` after each
+    /// and, with `checkpoint = Some((every, save))`, `save(self)` every `every` steps.
+    pub fn run_until<F>(
+        &mut self,
+        steps: usize,
+        mut progress: impl FnMut(usize, f32),
+        mut checkpoint: Option<(usize, F)>,
+    ) -> Result<(), PolicyError>
+    where
+        F: FnMut(&Self) -> Result<(), PolicyError>,
+    {
+        let batch = self.trainer.train.batch_size.max(1);
+        let (mut obs, mut actions, mut pad) = (Vec::new(), Vec::new(), Vec::new());
+        while self.trainer.steps_done() < steps {
+            obs.clear();
+            actions.clear();
+            pad.clear();
+            for _ in 0..batch {
+                let k = self.rng.gen_range(0..self.windows.len());
+                self.windows.window_into(k, &mut obs, &mut actions, &mut pad);
+            }
+            let loss = self.trainer.step_masked(&obs, &actions, &pad)?;
+            self.losses.push(loss);
+            progress(self.trainer.steps_done() - 1, loss);
+            if let Some((every, save)) = checkpoint.as_mut() {
+                if *every > 0 && self.trainer.steps_done() % *every == 0 {
+                    save(self)?;
+                }
+            }
+        }
+        Ok(())
+    }
+
+    /// Writes the policy (`config.json`, `model.safetensors`) and the training state
+    /// (`train_state/`) into `dir`.
+    pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
+        self.trainer.policy().save(dir)?;
+        let t = &self.trainer;
+        let state = ActRunState {
+            kind: "act".into(),
+            step: t.step,
+            config: t.config.clone(),
+            train: t.train.clone(),
+            normalizers: t.norms.clone(),
+            trainer_rng: RngState::of(&t.rng),
+            dropout_rng: t.drop.rng.as_ref().map(RngState::of),
+            window_rng: RngState::of(&self.rng),
+            dataset_frames: self.frames,
+            losses: self.losses.clone(),
+        };
+        let model = t.model.as_ref().expect("model is always put back");
+        crate::train_state::save(dir, model, &t.optim, &state)
+    }
+
+    /// Continues a run saved by [`save`](Self::save) in `dir` on the same dataset (checked by
+    /// its frame count); `train` replaces the saved optimisation settings.
+    pub fn resume(dataset: &'a Dataset, dir: &Path, train: Option<ActTrainConfig>) -> Result<Self, PolicyError> {
+        let st: ActRunState = crate::train_state::read_state(dir)?;
+        if st.kind != "act" {
+            return Err(PolicyError::Checkpoint(format!(
+                "{}: a {:?} run, not act",
+                dir.display(),
+                st.kind
+            )));
+        }
+        if dataset_frames(dataset) != st.dataset_frames {
+            return Err(PolicyError::Input(format!(
+                "the dataset has {} frames, the saved run was trained on {}",
+                dataset_frames(dataset),
+                st.dataset_frames
+            )));
+        }
+        let mut trainer = ActTrainer::new(st.config.clone(), train.unwrap_or(st.train), st.normalizers, 0)?;
+        let mut model = trainer.model.take().expect("fresh trainer has a model");
+        let optim = std::mem::replace(&mut trainer.optim, AdamWConfig::new().init());
+        trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
+        trainer.model = Some(model);
+        trainer.rng = st.trainer_rng.restore()?;
+        trainer.drop.rng = st.dropout_rng.as_ref().map(RngState::restore).transpose()?;
+        trainer.step = st.step;
+        Ok(Self {
+            trainer,
+            windows: ActWindows::new(dataset, st.config.chunk_size)?,
+            rng: st.window_rng.restore()?,
+            losses: st.losses,
+            frames: st.dataset_frames,
+        })
+    }
 }
 
 #[cfg(test)]
@@ -1372,6 +1495,59 @@ mod tests {
             device,
         }
         .attention(d, heads, false)
+    }
+
+    #[test]
+    fn resumed_act_run_equals_an_uninterrupted_one() {
+        let ds = toy_dataset_for_resume();
+        let cfg = tiny();
+        let tc = ActTrainConfig {
+            batch_size: 4,
+            ..ActTrainConfig::default()
+        };
+        let none = None::<(usize, fn(&ActRun) -> Result<(), PolicyError>)>;
+        let mut straight = ActRun::new(&ds, cfg.clone(), tc.clone(), 3).unwrap();
+        straight.run_until(6, |_, _| {}, none).unwrap();
+        let dir = std::env::temp_dir().join(format!("rail-act-resume-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let mut first = ActRun::new(&ds, cfg, tc, 3).unwrap();
+        first
+            .run_until(3, |_, _| {}, Some((3, |r: &ActRun| r.save(&dir))))
+            .unwrap();
+        drop(first);
+        let mut resumed = ActRun::resume(&ds, &dir, None).unwrap();
+        assert_eq!(resumed.trainer.steps_done(), 3);
+        resumed.run_until(6, |_, _| {}, none).unwrap();
+        assert_eq!(resumed.losses, straight.losses);
+        let h = vec![vec![0.5, -0.5]];
+        assert_eq!(
+            resumed.trainer.policy().predict_chunk(&h).unwrap(),
+            straight.trainer.policy().predict_chunk(&h).unwrap()
+        );
+        std::fs::remove_file(dir.join(crate::train_state::TRAIN_STATE_DIR).join("model.bpk")).unwrap();
+        assert!(matches!(
+            ActRun::resume(&ds, &dir, None),
+            Err(PolicyError::Checkpoint(_))
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    fn toy_dataset_for_resume() -> Dataset {
+        let ep = |off: f32| EpisodeData {
+            observation: (0..12).map(|i| vec![i as f32 * 0.1 + off, -off]).collect(),
+            action: (0..12).map(|i| vec![(i as f32 * 0.3).sin() + off, 0.5 * off]).collect(),
+            task: "toy".into(),
+        };
+        Dataset {
+            meta: DatasetMeta {
+                fps: 10.0,
+                robot_type: "toy".into(),
+                observation_names: vec!["a".into(), "b".into()],
+                action_names: vec!["a".into(), "b".into()],
+            },
+            info: serde_json::Value::Null,
+            episodes: vec![ep(0.0), ep(1.0)],
+        }
     }
 
     #[test]

@@ -9,7 +9,7 @@ use std::path::Path;
 use burn::module::{ModuleMapper, ModuleVisitor, Param};
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::{BurnpackStore, ModuleSnapshot, SafetensorsStore};
+use burn::store::{ModuleSnapshot, SafetensorsStore};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -872,8 +872,8 @@ pub fn train(
     Ok(run.trainer.policy())
 }
 
-/// Training state of a [`DiffusionRun`] saved under `train_state/` of a checkpoint directory.
-pub const TRAIN_STATE_DIR: &str = "train_state";
+use crate::train_state::RngState;
+pub use crate::train_state::TRAIN_STATE_DIR;
 
 /// A training run that can be saved and resumed exactly: the trainer (weights, AdamW moments,
 /// EMA, noise stream) and the stream that draws training windows. Resuming a saved run and
@@ -902,41 +902,6 @@ struct RunState {
     sampler_rng: RngState,
     dataset_frames: usize,
     losses: Vec<f32>,
-}
-
-/// The exact position of a ChaCha8 stream (`word_pos` as a decimal string: JSON numbers are
-/// not exact beyond 2^53).
-#[derive(Serialize, Deserialize)]
-pub(crate) struct RngState {
-    seed: Vec<u8>,
-    stream: u64,
-    word_pos: String,
-}
-
-impl RngState {
-    pub(crate) fn of(rng: &ChaCha8Rng) -> Self {
-        Self {
-            seed: rng.get_seed().to_vec(),
-            stream: rng.get_stream(),
-            word_pos: rng.get_word_pos().to_string(),
-        }
-    }
-
-    pub(crate) fn restore(&self) -> Result<ChaCha8Rng, PolicyError> {
-        let seed: [u8; 32] = self
-            .seed
-            .as_slice()
-            .try_into()
-            .map_err(|_| PolicyError::Checkpoint("train_state: an rng seed is not 32 bytes".into()))?;
-        let pos: u128 = self
-            .word_pos
-            .parse()
-            .map_err(|_| PolicyError::Checkpoint("train_state: an rng word_pos is not an integer".into()))?;
-        let mut rng = ChaCha8Rng::from_seed(seed);
-        rng.set_stream(self.stream);
-        rng.set_word_pos(pos);
-        Ok(rng)
-    }
 }
 
 fn dataset_frames(dataset: &Dataset) -> usize {
@@ -1009,17 +974,7 @@ impl<'a> DiffusionRun<'a> {
     /// and `state.json`) into `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
         self.trainer.policy().save(dir)?;
-        let state_dir = dir.join(TRAIN_STATE_DIR);
-        std::fs::create_dir_all(&state_dir)?;
         let t = &self.trainer;
-        let model = t.model.as_ref().expect("model is always put back");
-        let mut store = BurnpackStore::from_file(state_dir.join("model.bpk")).overwrite(true);
-        model
-            .save_into(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(format!("writing train_state/model.bpk: {e}")))?;
-        t.optim
-            .save(state_dir.join("optimizer.bpk"))
-            .map_err(|e| PolicyError::Checkpoint(format!("writing train_state/optimizer.bpk: {e}")))?;
         let state = RunState {
             kind: "diffusion".into(),
             step: t.step,
@@ -1032,10 +987,8 @@ impl<'a> DiffusionRun<'a> {
             dataset_frames: self.frames,
             losses: self.losses.clone(),
         };
-        // Written last, so a state.json always describes complete weight files.
-        let tmp = state_dir.join("state.json.tmp");
-        std::fs::write(&tmp, serde_json::to_string(&state)?)?;
-        std::fs::rename(tmp, state_dir.join("state.json"))?;
+        let model = t.model.as_ref().expect("model is always put back");
+        crate::train_state::save(dir, model, &t.optim, &state)?;
         Ok(())
     }
 
@@ -1043,16 +996,11 @@ impl<'a> DiffusionRun<'a> {
     /// its frame count). `train` replaces the saved optimisation settings (e.g. a longer
     /// `total_steps`); `None` keeps them.
     pub fn resume(dataset: &'a Dataset, dir: &Path, train: Option<TrainConfig>) -> Result<Self, PolicyError> {
-        let state_dir = dir.join(TRAIN_STATE_DIR);
-        let path = state_dir.join("state.json");
-        let text = std::fs::read_to_string(&path).map_err(|e| {
-            PolicyError::Checkpoint(format!("{}: {e} (was the run saved by rail train?)", path.display()))
-        })?;
-        let st: RunState = serde_json::from_str(&text)?;
+        let st: RunState = crate::train_state::read_state(dir)?;
         if st.kind != "diffusion" {
             return Err(PolicyError::Checkpoint(format!(
                 "{}: a {:?} run, not diffusion",
-                path.display(),
+                dir.display(),
                 st.kind
             )));
         }
@@ -1071,25 +1019,10 @@ impl<'a> DiffusionRun<'a> {
             0,
         )?;
         let mut model = trainer.model.take().expect("fresh trainer has a model");
-        let mut store = BurnpackStore::from_file(state_dir.join("model.bpk")).validate(true);
-        let result = model
-            .load_from(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(format!("train_state/model.bpk: {e}")))?;
-        if !result.errors.is_empty() || !result.missing.is_empty() || !result.unused.is_empty() {
-            return Err(PolicyError::Checkpoint(format!(
-                "train_state/model.bpk does not match the config: {} errors, {} missing, {} unexpected tensors",
-                result.errors.len(),
-                result.missing.len(),
-                result.unused.len()
-            )));
-        }
-        trainer.model = Some(model);
-        let ema = DiffusionPolicy::load(dir)?;
-        trainer.ema = ema.unet;
         let optim = std::mem::replace(&mut trainer.optim, AdamWConfig::new().init());
-        trainer.optim = optim
-            .load(state_dir.join("optimizer.bpk"))
-            .map_err(|e| PolicyError::Checkpoint(format!("train_state/optimizer.bpk: {e}")))?;
+        trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
+        trainer.model = Some(model);
+        trainer.ema = DiffusionPolicy::load(dir)?.unet;
         trainer.rng = st.trainer_rng.restore()?;
         trainer.step = st.step;
         Ok(Self {

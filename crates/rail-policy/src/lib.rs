@@ -18,6 +18,7 @@ pub mod policy;
 pub mod schedule;
 #[cfg(test)]
 pub(crate) mod test_util;
+pub mod train_state;
 pub mod unet;
 
 pub use error::PolicyError;

@@ -1,0 +1,116 @@
+//! The training state a checkpoint directory keeps under `train_state/` so that `rail train
+//! --resume` continues a run exactly: the raw weights and the AdamW moments in burnpack (which
+//! persists parameter ids, the key of the optimiser state; SafeTensors does not), the exact
+//! positions of the run's random streams, and a JSON record written last.
+
+use std::path::Path;
+
+use burn::module::Module;
+use burn::optim::ModuleOptimizer;
+use burn::store::{BurnpackStore, ModuleSnapshot};
+use rand::SeedableRng;
+use rand_chacha::ChaCha8Rng;
+use serde::de::DeserializeOwned;
+use serde::{Deserialize, Serialize};
+
+use crate::error::PolicyError;
+
+/// Folder of a checkpoint directory holding the training state.
+pub const TRAIN_STATE_DIR: &str = "train_state";
+const MODEL_FILE: &str = "model.bpk";
+const OPTIMIZER_FILE: &str = "optimizer.bpk";
+const STATE_FILE: &str = "state.json";
+
+/// The exact position of a ChaCha8 stream (`word_pos` as a decimal string: JSON numbers are
+/// not exact beyond 2^53).
+#[derive(Serialize, Deserialize)]
+pub struct RngState {
+    seed: Vec<u8>,
+    stream: u64,
+    word_pos: String,
+}
+
+impl RngState {
+    /// Where `rng` stands.
+    pub fn of(rng: &ChaCha8Rng) -> Self {
+        Self {
+            seed: rng.get_seed().to_vec(),
+            stream: rng.get_stream(),
+            word_pos: rng.get_word_pos().to_string(),
+        }
+    }
+
+    /// A stream at the saved position.
+    pub fn restore(&self) -> Result<ChaCha8Rng, PolicyError> {
+        let seed: [u8; 32] = self
+            .seed
+            .as_slice()
+            .try_into()
+            .map_err(|_| PolicyError::Checkpoint("train_state: an rng seed is not 32 bytes".into()))?;
+        let pos: u128 = self
+            .word_pos
+            .parse()
+            .map_err(|_| PolicyError::Checkpoint("train_state: an rng word_pos is not an integer".into()))?;
+        let mut rng = ChaCha8Rng::from_seed(seed);
+        rng.set_stream(self.stream);
+        rng.set_word_pos(pos);
+        Ok(rng)
+    }
+}
+
+/// Writes the raw training weights, the optimiser state and then `state` into
+/// `dir/train_state/` (the JSON last, through a rename, so it always describes complete
+/// weight files).
+pub(crate) fn save<M: Module>(
+    dir: &Path,
+    model: &M,
+    optim: &ModuleOptimizer,
+    state: &impl Serialize,
+) -> Result<(), PolicyError> {
+    let state_dir = dir.join(TRAIN_STATE_DIR);
+    std::fs::create_dir_all(&state_dir)?;
+    let mut store = BurnpackStore::from_file(state_dir.join(MODEL_FILE)).overwrite(true);
+    model
+        .save_into(&mut store)
+        .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{MODEL_FILE}: {e}")))?;
+    optim
+        .save(state_dir.join(OPTIMIZER_FILE))
+        .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))?;
+    let tmp = state_dir.join("state.json.tmp");
+    std::fs::write(&tmp, serde_json::to_string(state)?)?;
+    std::fs::rename(tmp, state_dir.join(STATE_FILE))?;
+    Ok(())
+}
+
+/// Reads `dir/train_state/state.json`.
+pub(crate) fn read_state<T: DeserializeOwned>(dir: &Path) -> Result<T, PolicyError> {
+    let path = dir.join(TRAIN_STATE_DIR).join(STATE_FILE);
+    let text = std::fs::read_to_string(&path)
+        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e} (was the run saved by rail train?)", path.display())))?;
+    Ok(serde_json::from_str(&text)?)
+}
+
+/// Loads the raw weights into `model` (adopting the saved parameter ids) and the optimiser
+/// state into `optim`; every tensor must match.
+pub(crate) fn load<M: Module>(
+    dir: &Path,
+    model: &mut M,
+    optim: ModuleOptimizer,
+) -> Result<ModuleOptimizer, PolicyError> {
+    let state_dir = dir.join(TRAIN_STATE_DIR);
+    let mut store = BurnpackStore::from_file(state_dir.join(MODEL_FILE)).validate(true);
+    let result = model
+        .load_from(&mut store)
+        .map_err(|e| PolicyError::Checkpoint(format!("{TRAIN_STATE_DIR}/{MODEL_FILE}: {e}")))?;
+    if !result.errors.is_empty() || !result.missing.is_empty() || !result.unused.is_empty() {
+        return Err(PolicyError::Checkpoint(format!(
+            "{TRAIN_STATE_DIR}/{MODEL_FILE} does not match the config: {} errors, {} missing, {} unexpected tensors",
+            result.errors.len(),
+            result.missing.len(),
+            result.unused.len()
+        )));
+    }
+    optim
+        .load(state_dir.join(OPTIMIZER_FILE))
+        .map_err(|e| PolicyError::Checkpoint(format!("{TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))
+}
