@@ -176,6 +176,9 @@ enum MazeCmd {
         /// DDIM steps for the learned policy (default: the checkpoint's)
         #[arg(long)]
         inference_steps: Option<usize>,
+        /// Guidance scale s of a guided policy (default: the checkpoint's)
+        #[arg(long)]
+        guidance_scale: Option<f64>,
     },
 }
 
@@ -279,6 +282,7 @@ fn maze_policy(
     policy: PolicyArg,
     checkpoint: Option<&PathBuf>,
     inference_steps: Option<usize>,
+    guidance_scale: Option<f64>,
 ) -> Result<(maze::MazePolicy, Option<std::sync::Arc<dyn rail_policy::ChunkPolicy>>), String> {
     let kind = match policy {
         PolicyArg::Expert => return Ok((maze::MazePolicy::Expert, None)),
@@ -287,7 +291,7 @@ fn maze_policy(
         PolicyArg::Guided => "guided",
         PolicyArg::Act => "act",
     };
-    let model = load_maze_policy(kind, checkpoint, inference_steps)?;
+    let model = load_maze_policy(kind, checkpoint, inference_steps, guidance_scale)?;
     Ok((maze::MazePolicy::Learned { kind: model.kind() }, Some(model)))
 }
 
@@ -297,9 +301,14 @@ fn load_maze_policy(
     kind: &str,
     checkpoint: Option<&PathBuf>,
     inference_steps: Option<usize>,
+    guidance_scale: Option<f64>,
 ) -> Result<std::sync::Arc<dyn rail_policy::ChunkPolicy>, String> {
     let dir = checkpoint.ok_or_else(|| format!("--checkpoint DIR is required for --policy {kind}"))?;
-    let mut p = rail_policy::load_policy(dir).map_err(|e| format!("--checkpoint {}: {e}", dir.display()))?;
+    let (mut p, notes) =
+        rail_policy::load_policy_with_notes(dir).map_err(|e| format!("--checkpoint {}: {e}", dir.display()))?;
+    for n in notes {
+        eprintln!("note: --checkpoint {}: {n}", dir.display());
+    }
     if p.kind() != kind {
         return Err(format!(
             "--checkpoint {}: a {} checkpoint, but --policy {kind}",
@@ -326,6 +335,9 @@ fn load_maze_policy(
     if let Some(n) = inference_steps {
         p.set_num_inference_steps(n)
             .map_err(|e| format!("--inference-steps: {e}"))?;
+    }
+    if let Some(s) = guidance_scale {
+        p.set_guidance_scale(s).map_err(|e| format!("--guidance-scale: {e}"))?;
     }
     Ok(std::sync::Arc::from(p))
 }
@@ -549,7 +561,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 },
         } => {
             let layout = load_layout(&name)?;
-            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), None)?;
+            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), None, None)?;
             check_noise(noise)?;
             if let Err(e) = std::fs::create_dir_all(&out_dir) {
                 return Err(format!("--out-dir {}: {e}", out_dir.display()));
@@ -606,10 +618,11 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     out,
                     checkpoint,
                     inference_steps,
+                    guidance_scale,
                 },
         } => {
             let layout = load_layout(&name)?;
-            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps)?;
+            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale)?;
             check_noise(noise)?;
             if !(success_radius.is_finite() && success_radius > 0.0) {
                 return Err("--success-radius must be a finite number > 0".into());

@@ -157,6 +157,16 @@ fn act_data_train_eval_pipeline() {
     let losses: serde_json::Value =
         serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(ck).join("loss.json")).unwrap()).unwrap();
     assert_eq!(losses["loss"].as_array().unwrap().len(), 3);
+    // Resumes to 5 steps; the loss record continues.
+    let (code, out, err) = rail(&[
+        "train", "--policy", "act", "--dataset", ds, "--out", ck, "--steps", "5", "--batch", "4", "--horizon", "16",
+        "--resume",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("2 steps after resuming at 3"), "{out}");
+    let losses: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(ck).join("loss.json")).unwrap()).unwrap();
+    assert_eq!(losses["loss"].as_array().unwrap().len(), 5);
     // The (untrained) ACT policy runs under the filter and stays safe.
     let report = dir.join("r.json");
     let (code, _, err) = rail(&[

@@ -567,6 +567,9 @@ impl crate::policy::ChunkPolicy for GuidedDiffusionPolicy {
     fn kind(&self) -> &'static str {
         "guided"
     }
+    fn set_guidance_scale(&mut self, scale: f64) -> Result<(), PolicyError> {
+        self.set_scale(scale)
+    }
     fn obs_dim(&self) -> usize {
         self.base.config().obs_dim
     }

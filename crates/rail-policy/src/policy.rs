@@ -33,6 +33,14 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     fn num_inference_steps(&self) -> Option<usize> {
         None
     }
+    /// Changes the guidance scale `s` of a classifier-guided policy (an error for others).
+    fn set_guidance_scale(&mut self, scale: f64) -> Result<(), PolicyError> {
+        let _ = scale;
+        Err(PolicyError::Config(format!(
+            "a {} policy has no guidance scale",
+            self.kind()
+        )))
+    }
     /// Changes the sampling steps (an error for policies that do not sample).
     fn set_num_inference_steps(&mut self, steps: usize) -> Result<(), PolicyError> {
         let _ = steps;
