@@ -575,7 +575,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 ..maze::EvalConfig::new(policy, rail_on, seed)
             };
             let (rec, trace) = maze::trace_episode(&layout, &cfg, episode);
-            let method = format!("{:?}{}", policy, if rail_on { "+RAIL" } else { "" }).to_lowercase();
+            let method = format!("{}{}", policy.name(), if rail_on { "+rail" } else { "" });
             let title = format!(
                 "{name} maze, {method}, seed {seed}, episode {episode}: {} steps, {} unsafe, {} interventions",
                 rec.steps, rec.unsafe_steps, rec.interventions
@@ -665,7 +665,11 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
                 "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions"
             );
-            let method = format!("{:?}{}", r.config.policy, if r.config.filter { "+RAIL" } else { "" }).to_lowercase();
+            let method = format!(
+                "{}{}",
+                r.config.policy.name(),
+                if r.config.filter { "+rail" } else { "" }
+            );
             println!(
                 "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14}",
                 method, r.success_rate, r.collision_rate, r.safe_success_rate, r.mean_horizon, r.interventions

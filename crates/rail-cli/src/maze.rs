@@ -85,6 +85,17 @@ pub enum MazePolicy {
     Learned { kind: &'static str },
 }
 
+impl MazePolicy {
+    /// The name a report prints: `expert`, `backup`, or the learned policy's kind.
+    pub fn name(&self) -> &'static str {
+        match self {
+            MazePolicy::Expert => "expert",
+            MazePolicy::Backup => "backup",
+            MazePolicy::Learned { kind } => kind,
+        }
+    }
+}
+
 #[derive(Clone, Debug, Serialize)]
 pub struct EpisodeRecord {
     pub episode: usize,

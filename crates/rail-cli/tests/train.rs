@@ -159,7 +159,19 @@ fn act_data_train_eval_pipeline() {
     assert_eq!(losses["loss"].as_array().unwrap().len(), 3);
     // Resumes to 5 steps; the loss record continues.
     let (code, out, err) = rail(&[
-        "train", "--policy", "act", "--dataset", ds, "--out", ck, "--steps", "5", "--batch", "4", "--horizon", "16",
+        "train",
+        "--policy",
+        "act",
+        "--dataset",
+        ds,
+        "--out",
+        ck,
+        "--steps",
+        "5",
+        "--batch",
+        "4",
+        "--horizon",
+        "16",
         "--resume",
     ]);
     assert_eq!(code, 0, "{err}");
@@ -208,7 +220,7 @@ fn act_data_train_eval_pipeline() {
 
 #[test]
 fn shipped_checkpoint_runs_under_the_filter() {
-    let ck = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/diffusion-medium-3k");
+    let ck = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/diffusion-medium");
     let dir = std::env::temp_dir().join(format!("rail-shipped-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let report = dir.join("r.json");
