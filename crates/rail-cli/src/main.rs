@@ -497,12 +497,6 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
                 return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
             }
-            if args.resume && matches!(policy, PolicyArg::Guided) {
-                return Err(
-                    "--resume: the guided classifier trains in seconds and does not resume; rerun without --resume"
-                        .into(),
-                );
-            }
             if !args.resume {
                 check_empty_out(&args.out)?;
             }

@@ -10,15 +10,16 @@ use rail_env::{MazeLayout, Monitor, PointMassParams, SafetySpec};
 use rail_policy::dataset::{read_dataset, Dataset};
 use rail_policy::diffusion::{DiffusionPolicy, WindowSampler};
 use rail_policy::guided::{
-    classifier_accuracy, train_classifier, ClassifierConfig, ClassifierTrainConfig, GuidedDiffusionPolicy, PlanExample,
+    classifier_accuracy, ClassifierConfig, ClassifierRun, ClassifierTrainConfig, GuidedDiffusionPolicy, PlanExample,
 };
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
-use serde::Serialize;
+use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Instant;
 
 use crate::train::TrainArgs;
+use rail_policy::train_state::TRAIN_STATE_DIR;
 
 /// The options `rail train --policy guided` adds to [`TrainArgs`].
 #[derive(clap::Args, Clone, Debug)]
@@ -40,8 +41,19 @@ pub struct GuidedArgs {
     pub classifier_lr: f64,
 }
 
+/// File of the labelled plans under `train_state/`.
+pub const PLANS_FILE: &str = "plans.json";
+
+/// Labelled plans and the balance of each source, as kept for `--resume`.
+#[derive(Serialize, Deserialize)]
+struct Labelled {
+    plans: Vec<PlanExample>,
+    policy: Balance,
+    demonstrations: Balance,
+}
+
 /// Safe/unsafe counts of one source of plans.
-#[derive(Clone, Copy, Debug, Default, Serialize, PartialEq, Eq)]
+#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
 pub struct Balance {
     pub safe: usize,
     pub unsafe_: usize,
@@ -188,12 +200,37 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
     let (maze, layout) = dataset_maze(&ds, g.maze.as_deref())?;
     let spec = rail_env::default_safety_spec();
 
-    let n_frames = g.plans.div_ceil(2);
-    let pb = ProgressBar::new(2 * n_frames as u64);
-    pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
+    // The labelled plans are kept in train_state/ (labelling is the long part), so --resume
+    // continues the classifier on the same plans.
+    let plans_file = a.out.join(TRAIN_STATE_DIR).join(PLANS_FILE);
     let t0 = Instant::now();
-    let (plans, policy_bal, demo_bal) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&pb))?;
-    pb.finish_and_clear();
+    let Labelled {
+        plans,
+        policy: policy_bal,
+        demonstrations: demo_bal,
+    } = if a.resume {
+        let text = std::fs::read_to_string(&plans_file).map_err(|e| {
+            format!(
+                "--resume: {}: {e} (was it written by rail train --policy guided?)",
+                plans_file.display()
+            )
+        })?;
+        serde_json::from_str(&text).map_err(|e| format!("--resume: {}: {e}", plans_file.display()))?
+    } else {
+        let n_frames = g.plans.div_ceil(2);
+        let pb = ProgressBar::new(2 * n_frames as u64);
+        pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
+        let (plans, policy, demonstrations) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&pb))?;
+        pb.finish_and_clear();
+        let labelled = Labelled {
+            plans,
+            policy,
+            demonstrations,
+        };
+        std::fs::create_dir_all(plans_file.parent().unwrap()).map_err(|e| format!("--out: {e}"))?;
+        std::fs::write(&plans_file, serde_json::to_string(&labelled).unwrap()).map_err(|e| format!("--out: {e}"))?;
+        labelled
+    };
     let label_secs = t0.elapsed().as_secs_f64();
     let safe = policy_bal.safe + demo_bal.safe;
     let balance = format!(
@@ -216,22 +253,39 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         batch_size: a.batch,
         ..ClassifierTrainConfig::default()
     };
-    let pb = ProgressBar::new(a.steps as u64);
-    pb.set_style(
-        ProgressStyle::with_template("train classifier {bar:40} {pos}/{len} steps, BCE {msg} ({elapsed}, eta {eta})")
-            .unwrap(),
-    );
-    let mut losses = Vec::with_capacity(a.steps);
+    let mut run = if a.resume {
+        let run =
+            ClassifierRun::resume(&base, &plans, &a.out).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
+        if run.steps_done() >= a.steps {
+            return Err(format!(
+                "--steps {}: the saved run has already done {} steps",
+                a.steps,
+                run.steps_done()
+            ));
+        }
+        run
+    } else {
+        ClassifierRun::new(&base, &plans, ccfg.clone(), tc, a.seed)
+            .map_err(|e| format!("training the classifier ({balance}): {e}"))?
+    };
+    let start = run.steps_done();
+    let pb = crate::train::progress_bar(a.steps, start);
+    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
     let t0 = Instant::now();
-    let classifier = train_classifier(&base, &plans, ccfg.clone(), tc, a.steps, a.seed, |_, loss| {
-        losses.push(loss);
-        let n = losses.len();
-        let recent = &losses[n.saturating_sub(50)..];
+    run.run_until(a.steps, |_, loss| {
+        recent.push(loss);
+        if recent.len() > 50 {
+            recent.remove(0);
+        }
         pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
         pb.inc(1);
     })
     .map_err(|e| format!("training the classifier ({balance}): {e}"))?;
     pb.finish_and_clear();
+    run.save_state(&a.out)
+        .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    let losses = run.losses.clone();
+    let classifier = run.trainer.classifier();
     let secs = t0.elapsed().as_secs_f64();
     let acc = classifier_accuracy(&classifier, &base, &plans, 0, a.seed).map_err(|e| e.to_string())?;
     let params = classifier.parameter_count();
@@ -240,7 +294,7 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         .save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
     let loss_json = serde_json::json!({
-        "steps": a.steps, "batch": a.batch, "seed": a.seed, "seconds": secs, "loss": losses,
+        "steps": a.steps, "batch": a.batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses,
         "maze": maze, "plans": plans.len(), "label_seconds": label_secs,
         "labels": {"base_policy": policy_bal, "demonstrations": demo_bal},
         "train_accuracy_t0": acc, "classifier_parameters": params, "scale": g.scale,
@@ -256,11 +310,12 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
     .map_err(|e| format!("loss curve: {e}"))?;
     let tail = &losses[losses.len().saturating_sub(50)..];
     Ok(format!(
-        "labelled {balance}; trained the classifier ({params} parameters) {} steps (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",
-        a.steps,
+        "labelled {balance}; trained the classifier ({params} parameters) {} steps{} (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",
+        a.steps - start,
+        if start > 0 { format!(" after resuming at {start}") } else { String::new() },
         a.batch,
         secs,
-        1e3 * secs / a.steps as f64,
+        1e3 * secs / (a.steps - start).max(1) as f64,
         tail.iter().sum::<f32>() / tail.len() as f32,
         100.0 * acc.safe,
         100.0 * acc.unsafe_,

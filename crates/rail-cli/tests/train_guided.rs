@@ -92,6 +92,32 @@ fn guided_pipeline() {
         .sum();
     assert_eq!(n, 64);
     assert_eq!(loss["loss"].as_array().unwrap().len(), 5);
+    // --resume continues on the kept labelled plans (no relabelling) to more steps.
+    let (code, out, err) = rail(&[
+        "train",
+        "--policy",
+        "guided",
+        "--dataset",
+        &ds,
+        "--base",
+        &base,
+        "--out",
+        &ck,
+        "--steps",
+        "8",
+        "--batch",
+        "8",
+        "--plans",
+        "64",
+        "--scale",
+        "2",
+        "--resume",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(out.contains("3 steps after resuming at 5"), "{out}");
+    let loss: serde_json::Value =
+        serde_json::from_str(&std::fs::read_to_string(dir.join("ck/loss.json")).unwrap()).unwrap();
+    assert_eq!(loss["loss"].as_array().unwrap().len(), 8);
 
     // The guided policy runs under the filter and stays safe.
     let report = path("r.json");

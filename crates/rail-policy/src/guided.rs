@@ -19,6 +19,7 @@ use serde::{Deserialize, Serialize};
 
 use crate::diffusion::{gaussian, load_weights, DiffusionConfig, DiffusionPolicy, CONFIG_FILE};
 use crate::error::PolicyError;
+use crate::train_state::RngState;
 use crate::unet::sinusoidal_pos_emb;
 
 /// Classifier weights of a saved guided policy (SafeTensors).
@@ -164,7 +165,7 @@ fn bce_with_logits(logits: Tensor<1>, labels: Tensor<1>) -> Tensor<1> {
 
 /// One labelled plan: an observation window and an action chunk in raw units, and whether
 /// executing the chunk from the window's last state stayed safe.
-#[derive(Debug, Clone, PartialEq)]
+#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct PlanExample {
     /// `n_obs_steps * obs_dim` values, oldest observation first (as the base policy sees them).
     pub obs: Vec<f32>,
@@ -302,30 +303,138 @@ pub fn train_classifier(
     train: ClassifierTrainConfig,
     steps: usize,
     seed: u64,
-    mut progress: impl FnMut(usize, f32),
+    progress: impl FnMut(usize, f32),
 ) -> Result<SafetyClassifier, PolicyError> {
-    let (safe, unsafe_): (Vec<&PlanExample>, Vec<&PlanExample>) = examples.iter().partition(|e| e.safe);
-    if safe.is_empty() || unsafe_.is_empty() {
-        return Err(PolicyError::Input(format!(
-            "the classifier needs safe and unsafe plans, got {} safe and {} unsafe",
-            safe.len(),
-            unsafe_.len()
-        )));
-    }
-    let batch_size = train.batch_size;
-    let mut trainer = ClassifierTrainer::new(config, train, base, seed)?;
-    let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_add(1));
-    let mut batch = Vec::with_capacity(batch_size);
-    for s in 0..steps {
-        batch.clear();
-        for _ in 0..batch_size {
-            let class = if rng.gen_bool(0.5) { &safe } else { &unsafe_ };
-            batch.push(class[rng.gen_range(0..class.len())]);
+    let mut run = ClassifierRun::new(base, examples, config, train, seed)?;
+    run.run_until(steps, progress)?;
+    Ok(run.trainer.classifier())
+}
+
+/// A classifier training run ([`train_classifier`]'s loop) that can be saved and resumed
+/// exactly: weights, AdamW moments and both random streams.
+pub struct ClassifierRun<'a> {
+    /// The trainer.
+    pub trainer: ClassifierTrainer,
+    safe: Vec<&'a PlanExample>,
+    unsafe_: Vec<&'a PlanExample>,
+    rng: ChaCha8Rng,
+    step: usize,
+    /// Loss of every step so far.
+    pub losses: Vec<f32>,
+}
+
+/// `train_state/state.json` of a saved classifier run.
+#[derive(Serialize, Deserialize)]
+struct ClassifierRunState {
+    #[serde(rename = "type")]
+    kind: String,
+    step: usize,
+    config: ClassifierConfig,
+    train: ClassifierTrainConfig,
+    trainer_rng: RngState,
+    batch_rng: RngState,
+    examples: usize,
+    losses: Vec<f32>,
+}
+
+impl<'a> ClassifierRun<'a> {
+    /// A fresh run on `examples` (both classes must occur).
+    pub fn new(
+        base: &DiffusionPolicy,
+        examples: &'a [PlanExample],
+        config: ClassifierConfig,
+        train: ClassifierTrainConfig,
+        seed: u64,
+    ) -> Result<Self, PolicyError> {
+        let (safe, unsafe_): (Vec<&PlanExample>, Vec<&PlanExample>) = examples.iter().partition(|e| e.safe);
+        if safe.is_empty() || unsafe_.is_empty() {
+            return Err(PolicyError::Input(format!(
+                "the classifier needs safe and unsafe plans, got {} safe and {} unsafe",
+                safe.len(),
+                unsafe_.len()
+            )));
         }
-        let loss = trainer.step(&batch)?;
-        progress(s, loss);
+        Ok(Self {
+            trainer: ClassifierTrainer::new(config, train, base, seed)?,
+            safe,
+            unsafe_,
+            rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
+            step: 0,
+            losses: Vec::new(),
+        })
     }
-    Ok(trainer.classifier())
+
+    /// Steps done so far.
+    pub fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// Trains until `steps` steps are done in total.
+    pub fn run_until(&mut self, steps: usize, mut progress: impl FnMut(usize, f32)) -> Result<(), PolicyError> {
+        let batch_size = self.trainer.train.batch_size;
+        let mut batch = Vec::with_capacity(batch_size);
+        while self.step < steps {
+            batch.clear();
+            for _ in 0..batch_size {
+                let class = if self.rng.gen_bool(0.5) {
+                    &self.safe
+                } else {
+                    &self.unsafe_
+                };
+                batch.push(class[self.rng.gen_range(0..class.len())]);
+            }
+            let loss = self.trainer.step(&batch)?;
+            self.losses.push(loss);
+            progress(self.step, loss);
+            self.step += 1;
+        }
+        Ok(())
+    }
+
+    /// Writes the training state into `dir/train_state/`.
+    pub fn save_state(&self, dir: &Path) -> Result<(), PolicyError> {
+        let t = &self.trainer;
+        let state = ClassifierRunState {
+            kind: "guided".into(),
+            step: self.step,
+            config: t.config.clone(),
+            train: t.train.clone(),
+            trainer_rng: RngState::of(&t.rng),
+            batch_rng: RngState::of(&self.rng),
+            examples: self.safe.len() + self.unsafe_.len(),
+            losses: self.losses.clone(),
+        };
+        crate::train_state::save(dir, t.model.as_ref().expect("model present"), &t.optim, &state)
+    }
+
+    /// Continues a run saved by [`save_state`](Self::save_state) on the same examples.
+    pub fn resume(base: &DiffusionPolicy, examples: &'a [PlanExample], dir: &Path) -> Result<Self, PolicyError> {
+        let st: ClassifierRunState = crate::train_state::read_state(dir)?;
+        if st.kind != "guided" {
+            return Err(PolicyError::Checkpoint(format!(
+                "{}: a {:?} run, not guided",
+                dir.display(),
+                st.kind
+            )));
+        }
+        if st.examples != examples.len() {
+            return Err(PolicyError::Input(format!(
+                "{} labelled plans, the saved run was trained on {}",
+                examples.len(),
+                st.examples
+            )));
+        }
+        let mut run = Self::new(base, examples, st.config, st.train, 0)?;
+        let mut model = run.trainer.model.take().expect("fresh trainer has a model");
+        let optim = std::mem::replace(&mut run.trainer.optim, AdamWConfig::new().init());
+        run.trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
+        run.trainer.model = Some(model);
+        run.trainer.rng = st.trainer_rng.restore()?;
+        run.rng = st.batch_rng.restore()?;
+        run.step = st.step;
+        run.losses = st.losses;
+        Ok(run)
+    }
 }
 
 /// Per-class accuracy of a classifier (logit > 0 means "safe").
@@ -934,6 +1043,32 @@ mod tests {
             ..cfg.clone()
         };
         assert!(GuidedDiffusionPolicy::new(base, bad.clone(), bad.init(&d, 1), 1.0).is_err());
+    }
+
+    #[test]
+    fn guided_resumed_classifier_run_equals_an_uninterrupted_one() {
+        let base = tiny_base();
+        let examples = toy_examples(64, 4, 0.0);
+        let cfg = small_classifier_config();
+        let tc = ClassifierTrainConfig {
+            batch_size: 8,
+            ..ClassifierTrainConfig::default()
+        };
+        let mut straight = ClassifierRun::new(&base, &examples, cfg.clone(), tc.clone(), 9).unwrap();
+        straight.run_until(6, |_, _| {}).unwrap();
+        let dir = temp_dir("classifier-resume");
+        let mut first = ClassifierRun::new(&base, &examples, cfg, tc, 9).unwrap();
+        first.run_until(3, |_, _| {}).unwrap();
+        first.save_state(&dir).unwrap();
+        drop(first);
+        let mut resumed = ClassifierRun::resume(&base, &examples, &dir).unwrap();
+        resumed.run_until(6, |_, _| {}).unwrap();
+        assert_eq!(resumed.losses, straight.losses);
+        assert!(matches!(
+            ClassifierRun::resume(&base, &examples[..10], &dir),
+            Err(PolicyError::Input(_))
+        ));
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     fn temp_dir(name: &str) -> std::path::PathBuf {

@@ -22,7 +22,7 @@ pub mod train_state;
 pub mod unet;
 
 pub use error::PolicyError;
-pub use policy::{load_policy, load_policy_with_notes, ChunkPolicy};
+pub use policy::{load_policy, load_policy_with_notes, ActionQueue, ChunkPolicy};
 
 /// Runs `init` with burn's device random stream seeded with `seed`, holding a lock: the stream
 /// is process-global, so two threads initialising models at once would interleave their draws

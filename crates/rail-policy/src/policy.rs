@@ -87,3 +87,104 @@ pub fn load_policy_with_notes(dir: &Path) -> Result<(Box<dyn ChunkPolicy>, Vec<S
         ))),
     }
 }
+
+/// LeRobot's `select_action` loop over any [`ChunkPolicy`]: an observation queue of
+/// `n_obs_steps` (filled with the first observation after [`reset`](Self::reset)) and an
+/// action queue refilled with the first `n_action_steps` actions of a new chunk when empty
+/// (receding horizon: predict `chunk_len`, execute `n_action_steps`, re-plan).
+#[derive(Debug)]
+pub struct ActionQueue<P> {
+    policy: P,
+    observations: std::collections::VecDeque<Vec<f32>>,
+    actions: std::collections::VecDeque<Vec<f32>>,
+    seed: u64,
+}
+
+impl<P: std::ops::Deref<Target = dyn ChunkPolicy>> ActionQueue<P> {
+    /// A queue over `policy`; chunk `k` after a reset is sampled with seed `seed + k`.
+    pub fn new(policy: P, seed: u64) -> Self {
+        Self {
+            policy,
+            observations: Default::default(),
+            actions: Default::default(),
+            seed,
+        }
+    }
+
+    /// Empties both queues (call at the start of every episode).
+    pub fn reset(&mut self) {
+        self.observations.clear();
+        self.actions.clear();
+    }
+
+    /// Records `obs` and returns the action to apply now.
+    pub fn select_action(&mut self, obs: &[f32]) -> Result<Vec<f32>, PolicyError> {
+        let n = self.policy.n_obs_steps();
+        if self.observations.is_empty() {
+            self.observations.extend(std::iter::repeat_n(obs.to_vec(), n));
+        } else {
+            self.observations.push_back(obs.to_vec());
+            while self.observations.len() > n {
+                self.observations.pop_front();
+            }
+        }
+        if self.actions.is_empty() {
+            let history: Vec<Vec<f32>> = self.observations.iter().cloned().collect();
+            let chunk = self.policy.predict_chunk(&history, self.seed)?;
+            self.seed = self.seed.wrapping_add(1);
+            let k = self.policy.n_action_steps().min(chunk.len());
+            self.actions.extend(chunk.into_iter().take(k));
+        }
+        Ok(self.actions.pop_front().expect("a chunk has at least one action"))
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    /// A policy whose chunk encodes the history it saw: action i = [sum of history's first
+    /// entries, i, seed].
+    #[derive(Debug)]
+    struct Echo;
+
+    impl ChunkPolicy for Echo {
+        fn kind(&self) -> &'static str {
+            "echo"
+        }
+        fn obs_dim(&self) -> usize {
+            1
+        }
+        fn action_dim(&self) -> usize {
+            3
+        }
+        fn n_obs_steps(&self) -> usize {
+            2
+        }
+        fn chunk_len(&self) -> usize {
+            4
+        }
+        fn n_action_steps(&self) -> usize {
+            3
+        }
+        fn predict_chunk(&self, h: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
+            let s: f32 = h.iter().map(|o| o[0]).sum();
+            Ok((0..4).map(|i| vec![s, i as f32, seed as f32]).collect())
+        }
+    }
+
+    #[test]
+    fn action_queue_replans_every_n_action_steps_on_the_last_observations() {
+        let policy: Box<dyn ChunkPolicy> = Box::new(Echo);
+        let mut q = ActionQueue::new(policy, 10);
+        let acts: Vec<Vec<f32>> = (1..=7).map(|t| q.select_action(&[t as f32]).unwrap()).collect();
+        // Step 1: history [1, 1] (padded); steps 2, 3 execute the same chunk.
+        assert_eq!(acts[0], vec![2.0, 0.0, 10.0]);
+        assert_eq!(acts[2], vec![2.0, 2.0, 10.0]);
+        // Step 4 re-plans on [3, 4] with the next seed.
+        assert_eq!(acts[3], vec![7.0, 0.0, 11.0]);
+        assert_eq!(acts[6], vec![13.0, 0.0, 12.0]);
+        q.reset();
+        assert_eq!(q.select_action(&[5.0]).unwrap(), vec![10.0, 0.0, 13.0]);
+    }
+}
