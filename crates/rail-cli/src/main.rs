@@ -446,6 +446,8 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 if let Some(n) = n {
                     p.set_num_inference_steps(n).map_err(|e| format!("--steps {n}: {e}"))?;
                 }
+                // One untimed plan first: the first call of a process pays for allocations.
+                p.predict_chunk(&history, u64::MAX).expect("shapes from the checkpoint");
                 let mut t: Vec<f64> = (0..iters.max(1))
                     .map(|i| {
                         let t0 = std::time::Instant::now();
