@@ -584,7 +584,7 @@ pub fn plot_intervention_heatmap(
             ticks.push((1, bar_bottom));
         }
         if max >= 3 {
-            let mid = (1 + max) / 2;
+            let mid = max.div_ceil(2);
             let y = bar_bottom - ((mid - 1) as f64 / (max - 1) as f64 * bar_h as f64).round() as i32;
             ticks.push((mid, y));
         }
@@ -610,6 +610,55 @@ pub fn plot_intervention_heatmap(
     side.draw(&Text::new("0", (bar_x1 + 9, zero_top + 8), left.clone()))?;
     side.draw(&Text::new(format!("max: {max}"), (10, zero_top + 40), left.clone()))?;
     side.draw(&Text::new(format!("total: {total}"), (10, zero_top + 60), left))?;
+    root.present()?;
+    Ok(())
+}
+
+/// The training loss curve: the raw per-step loss (faint) and its running mean over
+/// `window` steps, on a log scale.
+pub fn plot_loss_curve(losses: &[f32], window: usize, title: &str, path: &Path) -> Result<(), PlotError> {
+    if losses.is_empty() || losses.iter().any(|l| !l.is_finite() || *l <= 0.0) {
+        return Err(PlotError::InvalidInput(
+            "losses must be non-empty, finite and > 0".into(),
+        ));
+    }
+    let w = window.max(1);
+    let smooth: Vec<(f64, f64)> = (0..losses.len())
+        .map(|i| {
+            let lo = i.saturating_sub(w - 1);
+            let m = losses[lo..=i].iter().map(|&x| x as f64).sum::<f64>() / (i - lo + 1) as f64;
+            (i as f64, m)
+        })
+        .collect();
+    let (lo, hi) = losses
+        .iter()
+        .fold((f64::INFINITY, 0.0f64), |(a, b), &l| (a.min(l as f64), b.max(l as f64)));
+    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    root.fill(&WHITE)?;
+    let mut chart = ChartBuilder::on(&root)
+        .caption(title, ("sans-serif", 18))
+        .margin(15)
+        .x_label_area_size(40)
+        .y_label_area_size(60)
+        .build_cartesian_2d(0f64..losses.len().max(2) as f64, (lo * 0.9..hi * 1.1).log_scale())?;
+    chart
+        .configure_mesh()
+        .x_desc("training step")
+        .y_desc("loss (MSE on noise)")
+        .draw()?;
+    chart.draw_series(LineSeries::new(
+        losses.iter().enumerate().map(|(i, &l)| (i as f64, l as f64)),
+        RGBColor(170, 190, 230),
+    ))?;
+    chart
+        .draw_series(LineSeries::new(smooth, RGBColor(20, 60, 160).stroke_width(2)))?
+        .label(format!("running mean ({w} steps)"))
+        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 60, 160).stroke_width(2)));
+    chart
+        .configure_series_labels()
+        .background_style(WHITE.mix(0.9))
+        .border_style(BLACK)
+        .draw()?;
     root.present()?;
     Ok(())
 }
@@ -833,53 +882,4 @@ mod tests {
         .unwrap();
         println!("{}", dir.0.display());
     }
-}
-
-/// The training loss curve: the raw per-step loss (faint) and its running mean over
-/// `window` steps, on a log scale.
-pub fn plot_loss_curve(losses: &[f32], window: usize, title: &str, path: &Path) -> Result<(), PlotError> {
-    if losses.is_empty() || losses.iter().any(|l| !l.is_finite() || *l <= 0.0) {
-        return Err(PlotError::InvalidInput(
-            "losses must be non-empty, finite and > 0".into(),
-        ));
-    }
-    let w = window.max(1);
-    let smooth: Vec<(f64, f64)> = (0..losses.len())
-        .map(|i| {
-            let lo = i.saturating_sub(w - 1);
-            let m = losses[lo..=i].iter().map(|&x| x as f64).sum::<f64>() / (i - lo + 1) as f64;
-            (i as f64, m)
-        })
-        .collect();
-    let (lo, hi) = losses
-        .iter()
-        .fold((f64::INFINITY, 0.0f64), |(a, b), &l| (a.min(l as f64), b.max(l as f64)));
-    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
-    root.fill(&WHITE)?;
-    let mut chart = ChartBuilder::on(&root)
-        .caption(title, ("sans-serif", 18))
-        .margin(15)
-        .x_label_area_size(40)
-        .y_label_area_size(60)
-        .build_cartesian_2d(0f64..losses.len().max(2) as f64, (lo * 0.9..hi * 1.1).log_scale())?;
-    chart
-        .configure_mesh()
-        .x_desc("training step")
-        .y_desc("loss (MSE on noise)")
-        .draw()?;
-    chart.draw_series(LineSeries::new(
-        losses.iter().enumerate().map(|(i, &l)| (i as f64, l as f64)),
-        RGBColor(170, 190, 230),
-    ))?;
-    chart
-        .draw_series(LineSeries::new(smooth, RGBColor(20, 60, 160).stroke_width(2)))?
-        .label(format!("running mean ({w} steps)"))
-        .legend(|(x, y)| PathElement::new(vec![(x, y), (x + 20, y)], RGBColor(20, 60, 160).stroke_width(2)));
-    chart
-        .configure_series_labels()
-        .background_style(WHITE.mix(0.9))
-        .border_style(BLACK)
-        .draw()?;
-    root.present()?;
-    Ok(())
 }

@@ -1374,7 +1374,7 @@ impl<'a> ActRun<'a> {
             self.losses.push(loss);
             progress(self.trainer.steps_done() - 1, loss);
             if let Some((every, save)) = checkpoint.as_mut() {
-                if *every > 0 && self.trainer.steps_done() % *every == 0 {
+                if *every > 0 && self.trainer.steps_done().is_multiple_of(*every) {
                     save(self)?;
                 }
             }

@@ -721,7 +721,7 @@ impl DiffusionTrainer {
     pub fn step(&mut self, obs: &[f32], actions: &[f32]) -> Result<f32, PolicyError> {
         let c = &self.config;
         let (ow, aw) = (c.n_obs_steps * c.obs_dim, c.horizon * c.action_dim);
-        if actions.is_empty() || actions.len() % aw != 0 || obs.len() * aw != actions.len() * ow {
+        if actions.is_empty() || !actions.len().is_multiple_of(aw) || obs.len() * aw != actions.len() * ow {
             return Err(PolicyError::Input(format!(
                 "batch sizes disagree: {} observation values (windows of {ow}), {} action values (chunks of {aw})",
                 obs.len(),
@@ -961,7 +961,7 @@ impl<'a> DiffusionRun<'a> {
             self.losses.push(loss);
             progress(self.trainer.steps_done() - 1, loss);
             if let Some((every, save)) = checkpoint.as_mut() {
-                if *every > 0 && self.trainer.steps_done() % *every == 0 {
+                if *every > 0 && self.trainer.steps_done().is_multiple_of(*every) {
                     save(self)?;
                 }
             }

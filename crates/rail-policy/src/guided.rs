@@ -69,13 +69,13 @@ impl ClassifierConfig {
         if self.horizon == 0 || self.action_dim == 0 || self.cond_dim == 0 || self.num_train_timesteps == 0 {
             return err("classifier horizon, action_dim, cond_dim and num_train_timesteps must be positive".into());
         }
-        if self.time_embed_dim < 4 || self.time_embed_dim % 2 != 0 {
+        if self.time_embed_dim < 4 || !self.time_embed_dim.is_multiple_of(2) {
             return err(format!(
                 "classifier time_embed_dim {} must be even and at least 4",
                 self.time_embed_dim
             ));
         }
-        if self.hidden_dims.iter().any(|&d| d == 0) {
+        if self.hidden_dims.contains(&0) {
             return err("classifier hidden_dims must be positive".into());
         }
         Ok(())

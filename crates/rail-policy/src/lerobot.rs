@@ -129,10 +129,11 @@ fn processor_step(dir: &Path, file: &str, registry_name: &str) -> Result<Option<
 /// Which LeRobot normalisation rule the statistics come with.
 #[derive(Clone, Copy)]
 enum Rule {
-    /// >= 0.4 processors: `2 (x - min) / d - 1` with `d = max - min` (eps only where 0);
-    /// `(x - mean) / (std + eps)`.
+    /// The processors of LeRobot 0.4 and later: `2 (x - min) / d - 1` with `d = max - min`
+    /// (eps only where 0); `(x - mean) / (std + eps)`.
     Processor { eps: f32 },
-    /// <= 0.3 `Normalize`: `d = max - min + 1e-8`; `(x - mean) / (std + 1e-8)`.
+    /// The `Normalize` modules of LeRobot 0.3 and earlier: `d = max - min + 1e-8`;
+    /// `(x - mean) / (std + 1e-8)`.
     Legacy,
 }
 

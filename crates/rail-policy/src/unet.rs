@@ -55,10 +55,10 @@ impl UnetConfig {
         if self.down_dims.is_empty() {
             return Err("down_dims must not be empty".into());
         }
-        if self.kernel_size % 2 == 0 {
+        if self.kernel_size.is_multiple_of(2) {
             return Err(format!("kernel_size must be odd, got {}", self.kernel_size));
         }
-        if self.diffusion_step_embed_dim < 4 || self.diffusion_step_embed_dim % 2 != 0 {
+        if self.diffusion_step_embed_dim < 4 || !self.diffusion_step_embed_dim.is_multiple_of(2) {
             return Err("diffusion_step_embed_dim must be even and at least 4".into());
         }
         if let Some(d) = self
@@ -68,14 +68,14 @@ impl UnetConfig {
         {
             return Err(format!("n_groups {} does not divide channel count {d}", self.n_groups));
         }
-        if self.down_dims[0] % FINAL_CONV_GROUPS != 0 {
+        if !self.down_dims[0].is_multiple_of(FINAL_CONV_GROUPS) {
             return Err(format!(
                 "down_dims[0] = {} must be a multiple of {FINAL_CONV_GROUPS} (the final block's GroupNorm groups)",
                 self.down_dims[0]
             ));
         }
         let factor = 1usize << (self.down_dims.len() - 1);
-        if horizon == 0 || horizon % factor != 0 {
+        if horizon == 0 || !horizon.is_multiple_of(factor) {
             return Err(format!("horizon {horizon} must be a positive multiple of {factor}"));
         }
         Ok(())
