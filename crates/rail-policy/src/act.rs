@@ -20,7 +20,6 @@ use std::path::Path;
 use burn::module::Param;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::activation::{relu, softmax};
 use burn::tensor::module::{layer_norm, linear};
 use rand::{Rng, SeedableRng};
@@ -975,17 +974,12 @@ impl ActPolicy {
 
     /// Writes `config.json` (`"type": "act"`, config, normalisers) and `model.safetensors`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir)?;
         let saved = SavedConfig {
             kind: "act".into(),
             config: self.config.clone(),
             normalizers: self.norms.clone(),
         };
-        std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(&saved)?)?;
-        let mut store = SafetensorsStore::from_file(dir.join(WEIGHTS_FILE)).overwrite(true);
-        self.module
-            .save_into(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(format!("writing {WEIGHTS_FILE}: {e}")))
+        crate::diffusion::save_checkpoint(dir, &saved, &self.module, WEIGHTS_FILE)
     }
 
     /// Reads a directory written by [`save`](Self::save). Every tensor must be present with the
@@ -1000,22 +994,9 @@ impl ActPolicy {
         }
         saved.config.validate()?;
         saved.normalizers.check(&saved.config)?;
-        let weights = dir.join(WEIGHTS_FILE);
-        if !weights.is_file() {
-            return Err(PolicyError::Checkpoint(format!("{} not found", weights.display())));
-        }
         let device = Device::flex();
         let mut module = init_module(&saved.config, 0, &device);
-        let mut store = SafetensorsStore::from_file(weights).validate(true).allow_partial(false);
-        let result = module
-            .load_from(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(e.to_string()))?;
-        let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
-        problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
-        problems.extend(result.unused.iter().map(|p| format!("unexpected tensor {p}")));
-        if !problems.is_empty() {
-            return Err(PolicyError::Checkpoint(problems.join("; ")));
-        }
+        crate::diffusion::load_weights(&mut module, &dir.join(WEIGHTS_FILE))?;
         Ok(Self {
             config: saved.config,
             norms: saved.normalizers,
@@ -1444,6 +1425,7 @@ mod tests {
     use super::*;
     use crate::dataset::{DatasetMeta, EpisodeData};
     use crate::test_util::{dev, gradcheck, gradcheck_h, rand_vec, tensor, values, weighted_sum};
+    use burn::store::ModuleSnapshot;
     use std::time::Instant;
 
     fn tiny() -> ActConfig {

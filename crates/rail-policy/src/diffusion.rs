@@ -520,18 +520,13 @@ impl DiffusionPolicy {
 
     /// Writes `config.json` (config and normaliser statistics) and `model.safetensors` into `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir)?;
         let saved = SavedConfig {
             kind: "diffusion".into(),
             config: self.config.clone(),
             obs_normalizer: self.obs_norm.clone(),
             action_normalizer: self.action_norm.clone(),
         };
-        std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(&saved)?)?;
-        let mut store = SafetensorsStore::from_file(dir.join(WEIGHTS_FILE)).overwrite(true);
-        self.unet
-            .save_into(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(format!("writing {WEIGHTS_FILE}: {e}")))
+        save_checkpoint(dir, &saved, &self.unet, WEIGHTS_FILE)
     }
 
     /// Reads a directory written by [`save`](Self::save). Every tensor must be present with the
@@ -546,13 +541,9 @@ impl DiffusionPolicy {
         }
         saved.config.validate()?;
         check_norms(&saved.config, &saved.obs_normalizer, &saved.action_normalizer)?;
-        let weights = dir.join(WEIGHTS_FILE);
-        if !weights.is_file() {
-            return Err(PolicyError::Checkpoint(format!("{} not found", weights.display())));
-        }
         let device = Device::flex();
         let mut unet = saved.config.unet().init(&device);
-        load_weights(&mut unet, &weights)?;
+        load_weights(&mut unet, &dir.join(WEIGHTS_FILE))?;
         Self::from_parts(
             saved.config,
             saved.obs_normalizer,
@@ -595,6 +586,24 @@ impl crate::policy::ChunkPolicy for DiffusionPolicy {
 
 /// Loads SafeTensors weights into `module`: every tensor must be present with the module's
 /// shape, and extra tensors are an error too ([`PolicyError::Checkpoint`]).
+/// Writes `config.json` (`saved`, pretty JSON) and the module's tensors as `weights_file`
+/// (SafeTensors, named by module path) into `dir`: every policy's checkpoint layout.
+pub(crate) fn save_checkpoint<M: Module>(
+    dir: &Path,
+    saved: &impl Serialize,
+    module: &M,
+    weights_file: &str,
+) -> Result<(), PolicyError> {
+    std::fs::create_dir_all(dir)?;
+    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(saved)?)?;
+    let mut store = SafetensorsStore::from_file(dir.join(weights_file)).overwrite(true);
+    module
+        .save_into(&mut store)
+        .map_err(|e| PolicyError::Checkpoint(format!("writing {weights_file}: {e}")))
+}
+
+/// Loads `path` into `module`: every tensor must be present with the module's shape, and no
+/// other tensor may be there.
 pub(crate) fn load_weights<M: Module>(module: &mut M, path: &Path) -> Result<(), PolicyError> {
     if !path.is_file() {
         return Err(PolicyError::Checkpoint(format!("{} not found", path.display())));

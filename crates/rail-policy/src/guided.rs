@@ -11,7 +11,6 @@ use burn::module::Param;
 use burn::nn::Linear;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::store::{ModuleSnapshot, SafetensorsStore};
 use burn::tensor::activation::{log_sigmoid, mish};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
@@ -625,7 +624,6 @@ impl GuidedDiffusionPolicy {
     /// Writes a self-contained checkpoint: `config.json` (type "guided", scale, classifier
     /// config), `classifier.safetensors`, and the base policy in `base/`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        std::fs::create_dir_all(dir)?;
         self.base.save(&dir.join(BASE_DIR))?;
         let saved = SavedConfig {
             kind: "guided".into(),
@@ -633,11 +631,7 @@ impl GuidedDiffusionPolicy {
             classifier: self.classifier_config.clone(),
             base: BASE_DIR.into(),
         };
-        std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(&saved)?)?;
-        let mut store = SafetensorsStore::from_file(dir.join(CLASSIFIER_FILE)).overwrite(true);
-        self.classifier
-            .save_into(&mut store)
-            .map_err(|e| PolicyError::Checkpoint(format!("writing {CLASSIFIER_FILE}: {e}")))
+        crate::diffusion::save_checkpoint(dir, &saved, &self.classifier, CLASSIFIER_FILE)
     }
 
     /// Reads a directory written by [`save`](Self::save). Every classifier tensor must be
