@@ -95,25 +95,17 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
     } else {
         DiffusionRun::new(&ds, cfg, tc, a.seed).map_err(|e| format!("training: {e}"))?
     };
-    let pb = progress_bar(a.steps, run.trainer.steps_done());
     let t0 = Instant::now();
     let start = run.trainer.steps_done();
-    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
     let out = a.out.clone();
+    let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
     run.run_until(
         a.steps,
-        |_, loss| {
-            recent.push(loss);
-            if recent.len() > 50 {
-                recent.remove(0);
-            }
-            pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
-            pb.inc(1);
-        },
+        |_, loss| progress.step(loss),
         Some((a.save_every, |r: &DiffusionRun| r.save(&out))),
     )
     .map_err(|e| format!("training: {e}"))?;
-    pb.finish_and_clear();
+    progress.finish();
     let losses = run.losses.clone();
     let secs = t0.elapsed().as_secs_f64();
     run.save(&a.out)
@@ -128,7 +120,6 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
         &a.out.join("loss.svg"),
     )
     .map_err(|e| format!("loss curve: {e}"))?;
-    let tail = &losses[losses.len().saturating_sub(50)..];
     let done = a.steps - start;
     Ok(format!(
         "trained {done} steps{} (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
@@ -140,18 +131,56 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
         a.batch,
         secs,
         1e3 * secs / done.max(1) as f64,
-        tail.iter().sum::<f32>() / tail.len() as f32,
+        crate::train::recent_mean(&losses),
         a.out.display()
     ))
 }
 
-/// The training progress bar (steps done, loss, elapsed, eta), starting at `done` for a
-/// resumed run.
-pub fn progress_bar(steps: usize, done: usize) -> ProgressBar {
-    let pb = ProgressBar::new(steps as u64);
-    pb.set_style(
-        ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})").unwrap(),
-    );
-    pb.set_position(done as u64);
-    pb
+/// Losses averaged for the progress bar and the summary line.
+const LOSS_WINDOW: usize = 50;
+
+/// Mean of the last [`LOSS_WINDOW`] losses (0 for none).
+pub fn recent_mean(losses: &[f32]) -> f32 {
+    let tail = &losses[losses.len().saturating_sub(LOSS_WINDOW)..];
+    tail.iter().sum::<f32>() / tail.len().max(1) as f32
+}
+
+/// The training progress bar (steps done, running mean loss, elapsed, eta), starting where a
+/// resumed run stands.
+pub struct TrainProgress {
+    pb: ProgressBar,
+    recent: std::collections::VecDeque<f32>,
+}
+
+impl TrainProgress {
+    /// A bar over `steps` steps, `done` of them (with losses `previous`) already done.
+    pub fn new(steps: usize, done: usize, previous: &[f32]) -> Self {
+        let pb = ProgressBar::new(steps as u64);
+        pb.set_style(
+            ProgressStyle::with_template("train {bar:40} {pos}/{len} steps, loss {msg} ({elapsed}, eta {eta})")
+                .unwrap(),
+        );
+        pb.set_position(done as u64);
+        let recent = previous[previous.len().saturating_sub(LOSS_WINDOW)..]
+            .iter()
+            .copied()
+            .collect();
+        Self { pb, recent }
+    }
+
+    /// Records one step's loss.
+    pub fn step(&mut self, loss: f32) {
+        self.recent.push_back(loss);
+        if self.recent.len() > LOSS_WINDOW {
+            self.recent.pop_front();
+        }
+        let mean = self.recent.iter().sum::<f32>() / self.recent.len() as f32;
+        self.pb.set_message(format!("{mean:.4}"));
+        self.pb.inc(1);
+    }
+
+    /// Removes the bar.
+    pub fn finish(self) {
+        self.pb.finish_and_clear();
+    }
 }

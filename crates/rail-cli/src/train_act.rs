@@ -50,24 +50,16 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
         ActRun::new(&ds, cfg, tc, a.seed).map_err(|e| format!("training: {e}"))?
     };
     let start = run.trainer.steps_done();
-    let pb = crate::train::progress_bar(a.steps, start);
-    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
     let out = a.out.clone();
     let t0 = Instant::now();
+    let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
     run.run_until(
         a.steps,
-        |_, loss| {
-            recent.push(loss);
-            if recent.len() > 50 {
-                recent.remove(0);
-            }
-            pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
-            pb.inc(1);
-        },
+        |_, loss| progress.step(loss),
         Some((a.save_every, |r: &ActRun| r.save(&out))),
     )
     .map_err(|e| format!("training: {e}"))?;
-    pb.finish_and_clear();
+    progress.finish();
     run.save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
     let policy = run.trainer.policy();
@@ -87,7 +79,6 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
         &a.out.join("loss.svg"),
     )
     .map_err(|e| format!("loss curve: {e}"))?;
-    let tail = &losses[losses.len().saturating_sub(50)..];
     Ok(format!(
         "trained ACT ({} parameters) {} steps{} (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
         policy.num_params(),
@@ -96,7 +87,7 @@ pub fn train_act_cmd(a: &TrainArgs) -> Result<String, String> {
         a.batch,
         secs,
         1e3 * secs / (a.steps - start).max(1) as f64,
-        tail.iter().sum::<f32>() / tail.len() as f32,
+        crate::train::recent_mean(&losses),
         a.out.display()
     ))
 }

@@ -269,19 +269,11 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
             .map_err(|e| format!("training the classifier ({balance}): {e}"))?
     };
     let start = run.steps_done();
-    let pb = crate::train::progress_bar(a.steps, start);
-    let mut recent: Vec<f32> = run.losses[run.losses.len().saturating_sub(50)..].to_vec();
     let t0 = Instant::now();
-    run.run_until(a.steps, |_, loss| {
-        recent.push(loss);
-        if recent.len() > 50 {
-            recent.remove(0);
-        }
-        pb.set_message(format!("{:.4}", recent.iter().sum::<f32>() / recent.len() as f32));
-        pb.inc(1);
-    })
-    .map_err(|e| format!("training the classifier ({balance}): {e}"))?;
-    pb.finish_and_clear();
+    let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
+    run.run_until(a.steps, |_, loss| progress.step(loss))
+        .map_err(|e| format!("training the classifier ({balance}): {e}"))?;
+    progress.finish();
     run.save_state(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
     let losses = run.losses.clone();
@@ -308,7 +300,6 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         &a.out.join("loss.svg"),
     )
     .map_err(|e| format!("loss curve: {e}"))?;
-    let tail = &losses[losses.len().saturating_sub(50)..];
     Ok(format!(
         "labelled {balance}; trained the classifier ({params} parameters) {} steps{} (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",
         a.steps - start,
@@ -316,7 +307,7 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         a.batch,
         secs,
         1e3 * secs / (a.steps - start).max(1) as f64,
-        tail.iter().sum::<f32>() / tail.len() as f32,
+        crate::train::recent_mean(&losses),
         100.0 * acc.safe,
         100.0 * acc.unsafe_,
         g.scale,

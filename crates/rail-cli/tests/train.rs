@@ -1,19 +1,8 @@
 //! `rail data` -> `rail train` -> `rail maze eval --policy diffusion|act --checkpoint` end to end
 //! on tiny models, and the checkpoints' files.
 
-use std::process::Command;
-
-fn rail(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rail"))
-        .args(args)
-        .output()
-        .expect("run rail");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+mod common;
+use common::rail;
 
 #[test]
 fn data_train_eval_pipeline() {

@@ -1,19 +1,8 @@
 //! `rail data` -> `rail train --policy diffusion` -> `rail train --policy guided` ->
 //! `rail maze eval --policy guided` end to end on tiny models, and the guided checkpoint's files.
 
-use std::process::Command;
-
-fn rail(args: &[&str]) -> (i32, String, String) {
-    let out = Command::new(env!("CARGO_BIN_EXE_rail"))
-        .args(args)
-        .output()
-        .expect("run rail");
-    (
-        out.status.code().unwrap_or(-1),
-        String::from_utf8_lossy(&out.stdout).into(),
-        String::from_utf8_lossy(&out.stderr).into(),
-    )
-}
+mod common;
+use common::rail;
 
 #[test]
 fn guided_pipeline() {
