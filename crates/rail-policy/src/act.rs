@@ -1311,10 +1311,6 @@ struct ActRunState {
     losses: Vec<f32>,
 }
 
-fn dataset_frames(dataset: &Dataset) -> usize {
-    dataset.episodes.iter().map(|e| e.action.len()).sum()
-}
-
 impl<'a> ActRun<'a> {
     /// A fresh run: fits the normalisers on `dataset` and initialises the trainer with `seed`.
     pub fn new(dataset: &'a Dataset, config: ActConfig, train: ActTrainConfig, seed: u64) -> Result<Self, PolicyError> {
@@ -1326,7 +1322,7 @@ impl<'a> ActRun<'a> {
             windows,
             rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
             losses: Vec::new(),
-            frames: dataset_frames(dataset),
+            frames: crate::train_state::dataset_frames(dataset),
         })
     }
 
@@ -1395,18 +1391,9 @@ impl<'a> ActRun<'a> {
                 st.kind
             )));
         }
-        if dataset_frames(dataset) != st.dataset_frames {
-            return Err(PolicyError::Input(format!(
-                "the dataset has {} frames, the saved run was trained on {}",
-                dataset_frames(dataset),
-                st.dataset_frames
-            )));
-        }
+        crate::train_state::check_dataset(dataset, st.dataset_frames)?;
         let mut trainer = ActTrainer::new(st.config.clone(), train.unwrap_or(st.train), st.normalizers, 0)?;
-        let mut model = trainer.model.take().expect("fresh trainer has a model");
-        let optim = std::mem::replace(&mut trainer.optim, AdamWConfig::new().init());
-        trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
-        trainer.model = Some(model);
+        crate::train_state::restore(dir, &mut trainer.model, &mut trainer.optim)?;
         trainer.rng = st.trainer_rng.restore()?;
         trainer.drop.rng = st.dropout_rng.as_ref().map(RngState::restore).transpose()?;
         trainer.step = st.step;

@@ -913,10 +913,6 @@ struct RunState {
     losses: Vec<f32>,
 }
 
-fn dataset_frames(dataset: &Dataset) -> usize {
-    dataset.episodes.iter().map(|e| e.action.len()).sum()
-}
-
 impl<'a> DiffusionRun<'a> {
     /// A fresh run: fits the normalisers on `dataset` and initialises the trainer with `seed`.
     pub fn new(
@@ -942,7 +938,7 @@ impl<'a> DiffusionRun<'a> {
             sampler,
             rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
             losses: Vec::new(),
-            frames: dataset_frames(dataset),
+            frames: crate::train_state::dataset_frames(dataset),
         })
     }
 
@@ -1013,13 +1009,7 @@ impl<'a> DiffusionRun<'a> {
                 st.kind
             )));
         }
-        if dataset_frames(dataset) != st.dataset_frames {
-            return Err(PolicyError::Input(format!(
-                "the dataset has {} frames, the saved run was trained on {}",
-                dataset_frames(dataset),
-                st.dataset_frames
-            )));
-        }
+        crate::train_state::check_dataset(dataset, st.dataset_frames)?;
         let mut trainer = DiffusionTrainer::new(
             st.config.clone(),
             train.unwrap_or(st.train),
@@ -1027,10 +1017,7 @@ impl<'a> DiffusionRun<'a> {
             st.action_normalizer,
             0,
         )?;
-        let mut model = trainer.model.take().expect("fresh trainer has a model");
-        let optim = std::mem::replace(&mut trainer.optim, AdamWConfig::new().init());
-        trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
-        trainer.model = Some(model);
+        crate::train_state::restore(dir, &mut trainer.model, &mut trainer.optim)?;
         trainer.ema = DiffusionPolicy::load(dir)?.unet;
         trainer.rng = st.trainer_rng.restore()?;
         trainer.step = st.step;

@@ -424,10 +424,7 @@ impl<'a> ClassifierRun<'a> {
             )));
         }
         let mut run = Self::new(base, examples, st.config, st.train, 0)?;
-        let mut model = run.trainer.model.take().expect("fresh trainer has a model");
-        let optim = std::mem::replace(&mut run.trainer.optim, AdamWConfig::new().init());
-        run.trainer.optim = crate::train_state::load(dir, &mut model, optim)?;
-        run.trainer.model = Some(model);
+        crate::train_state::restore(dir, &mut run.trainer.model, &mut run.trainer.optim)?;
         run.trainer.rng = st.trainer_rng.restore()?;
         run.rng = st.batch_rng.restore()?;
         run.step = st.step;

@@ -90,16 +90,17 @@ pub(crate) fn read_state<T: DeserializeOwned>(dir: &Path) -> Result<T, PolicyErr
     Ok(serde_json::from_str(&text)?)
 }
 
-/// Loads the raw weights into `model` (adopting the saved parameter ids) and the optimiser
-/// state into `optim`; every tensor must match.
-pub(crate) fn load<M: Module>(
+/// Restores a trainer's raw weights (adopting the saved parameter ids) and optimiser state
+/// from `dir/train_state/` in place; every tensor must match.
+pub(crate) fn restore<M: Module>(
     dir: &Path,
-    model: &mut M,
-    optim: ModuleOptimizer,
-) -> Result<ModuleOptimizer, PolicyError> {
+    model: &mut Option<M>,
+    optim: &mut ModuleOptimizer,
+) -> Result<(), PolicyError> {
     let state_dir = dir.join(TRAIN_STATE_DIR);
+    let mut m = model.take().expect("a trainer always holds its model");
     let mut store = BurnpackStore::from_file(state_dir.join(MODEL_FILE)).validate(true);
-    let result = model
+    let result = m
         .load_from(&mut store)
         .map_err(|e| PolicyError::Checkpoint(format!("{TRAIN_STATE_DIR}/{MODEL_FILE}: {e}")))?;
     if !result.errors.is_empty() || !result.missing.is_empty() || !result.unused.is_empty() {
@@ -110,7 +111,26 @@ pub(crate) fn load<M: Module>(
             result.unused.len()
         )));
     }
-    optim
+    *model = Some(m);
+    let fresh = std::mem::replace(optim, burn::optim::AdamWConfig::new().init());
+    *optim = fresh
         .load(state_dir.join(OPTIMIZER_FILE))
-        .map_err(|e| PolicyError::Checkpoint(format!("{TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))
+        .map_err(|e| PolicyError::Checkpoint(format!("{TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))?;
+    Ok(())
+}
+
+/// Frames of a dataset: what a saved run records to recognise its dataset on resume.
+pub(crate) fn dataset_frames(dataset: &crate::dataset::Dataset) -> usize {
+    dataset.episodes.iter().map(|e| e.action.len()).sum()
+}
+
+/// Refuses to resume on a dataset other than the saved run's (by frame count).
+pub(crate) fn check_dataset(dataset: &crate::dataset::Dataset, saved_frames: usize) -> Result<(), PolicyError> {
+    let frames = dataset_frames(dataset);
+    if frames != saved_frames {
+        return Err(PolicyError::Input(format!(
+            "the dataset has {frames} frames, the saved run was trained on {saved_frames}"
+        )));
+    }
+    Ok(())
 }
