@@ -1410,7 +1410,7 @@ impl<'a> ActRun<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{DatasetMeta, EpisodeData};
+    use crate::dataset::EpisodeData;
     use crate::test_util::{dev, gradcheck, gradcheck_h, rand_vec, tensor, values, weighted_sum};
     use burn::store::ModuleSnapshot;
     use std::time::Instant;
@@ -1507,16 +1507,7 @@ mod tests {
             action: (0..12).map(|i| vec![(i as f32 * 0.3).sin() + off, 0.5 * off]).collect(),
             task: "toy".into(),
         };
-        Dataset {
-            meta: DatasetMeta {
-                fps: 10.0,
-                robot_type: "toy".into(),
-                observation_names: vec!["a".into(), "b".into()],
-                action_names: vec!["a".into(), "b".into()],
-            },
-            info: serde_json::Value::Null,
-            episodes: vec![ep(0.0), ep(1.0)],
-        }
+        crate::test_util::toy_dataset_of(vec![ep(0.0), ep(1.0)])
     }
 
     #[test]
@@ -2084,16 +2075,7 @@ mod tests {
             action: (0..5).map(|i| vec![10.0 * i as f32 + off, 1.0]).collect(),
             task: "toy".into(),
         };
-        Dataset {
-            meta: DatasetMeta {
-                fps: 10.0,
-                robot_type: "toy".into(),
-                observation_names: vec!["a".into(), "b".into()],
-                action_names: vec!["a".into(), "b".into()],
-            },
-            info: serde_json::Value::Null,
-            episodes: vec![ep(0.0), ep(100.0)],
-        }
+        crate::test_util::toy_dataset_of(vec![ep(0.0), ep(100.0)])
     }
 
     #[test]

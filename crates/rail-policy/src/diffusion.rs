@@ -1034,7 +1034,7 @@ impl<'a> DiffusionRun<'a> {
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::dataset::{DatasetMeta, EpisodeData};
+    use crate::dataset::EpisodeData;
     use std::time::Instant;
 
     fn tiny_config() -> DiffusionConfig {
@@ -1248,16 +1248,7 @@ mod tests {
             action: (0..5).map(|i| vec![10.0 * i as f32 + off, 1.0]).collect(),
             task: "toy".into(),
         };
-        Dataset {
-            meta: DatasetMeta {
-                fps: 10.0,
-                robot_type: "toy".into(),
-                observation_names: vec!["a".into(), "b".into()],
-                action_names: vec!["a".into(), "b".into()],
-            },
-            info: serde_json::Value::Null,
-            episodes: vec![ep(0.0), ep(100.0)],
-        }
+        crate::test_util::toy_dataset_of(vec![ep(0.0), ep(100.0)])
     }
 
     #[test]

@@ -71,3 +71,18 @@ pub(crate) fn gradcheck_h<const D: usize>(
     assert!(norm2 > 0.0, "gradient is identically zero");
     assert!((err2 / norm2).sqrt() < 1e-2, "relative error {}", (err2 / norm2).sqrt());
 }
+
+/// A two-dimensional toy dataset (observation and action names `a`, `b`, 10 fps) of the
+/// given episodes.
+pub(crate) fn toy_dataset_of(episodes: Vec<crate::dataset::EpisodeData>) -> crate::dataset::Dataset {
+    crate::dataset::Dataset {
+        meta: crate::dataset::DatasetMeta {
+            fps: 10.0,
+            robot_type: "toy".into(),
+            observation_names: vec!["a".into(), "b".into()],
+            action_names: vec!["a".into(), "b".into()],
+        },
+        info: serde_json::Value::Null,
+        episodes,
+    }
+}
