@@ -15,22 +15,13 @@ pub fn case_to_problem(case: &Case, cfg: &CampaignConfig) -> (Scene, HeadPlan) {
     let obstacles = case
         .obstacles
         .iter()
-        .map(|o| OrientedBox {
-            center: Vector3::from(o.center),
-            rotation: Matrix3::from_columns(&[
-                Vector3::from(o.axes[0]),
-                Vector3::from(o.axes[1]),
-                Vector3::from(o.axes[2]),
-            ]),
-            half_extents: Vector3::from(o.half),
+        .map(|o| {
+            let axes = Matrix3::from_columns(&[Vector3::from(o.axes[0]), Vector3::from(o.axes[1]), Vector3::from(o.axes[2])]);
+            OrientedBox::from_rotation_matrix(Vector3::from(o.center), Vector3::from(o.half), axes)
+                .expect("the audit draws proper rotations and finite boxes")
         })
         .collect();
-    let w = cfg.base_wxyz;
-    let rot = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(w[0], w[1], w[2], w[3]));
-    let base = Pose {
-        rotation: *rot.to_rotation_matrix().matrix(),
-        translation: Vector3::from(cfg.base_pos),
-    };
+    let base = Pose::from_wxyz(cfg.base_wxyz, cfg.base_pos).expect("the campaign's base pose is a rotation");
     let scene = Scene {
         robot: panda(),
         base,
@@ -98,7 +89,10 @@ pub fn run_campaign(
                         },
                         stop_at_first: true,
                     };
-                    HeadPlanVerifier::new(&scene, vc).verify(&plan).safe
+                    HeadPlanVerifier::new(&scene, vc)
+                        .expect("partitions and refine are range-checked by the CLI")
+                        .verify(&plan)
+                        .safe
                 })
                 .collect();
             if let Some(pb) = progress {

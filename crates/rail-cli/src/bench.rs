@@ -79,7 +79,7 @@ pub fn bench_verify(seed: u64, iters: usize, configs: &[(usize, usize)], arcs: &
                 },
                 stop_at_first: false,
             };
-            let v = HeadPlanVerifier::new(&scene, cfg);
+            let v = HeadPlanVerifier::new(&scene, cfg).expect("partitions and refine are range-checked by the CLI");
             let certified = v.verify(&plan).safe;
             let mut t: Vec<f64> = (0..iters)
                 .map(|_| {

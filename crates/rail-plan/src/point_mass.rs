@@ -337,8 +337,8 @@ impl PointMassPlanner {
         for i in 0..=n {
             let h = self.reachable(s, i).interval_hull();
             for ax in 0..2 {
-                lo[ax] = lo[ax].min(h[ax].lo);
-                hi[ax] = hi[ax].max(h[ax].hi);
+                lo[ax] = lo[ax].min(h[ax].lo());
+                hi[ax] = hi[ax].max(h[ax].hi());
             }
         }
         let reach = [Interval::new(lo[0] - r, hi[0] + r), Interval::new(lo[1] - r, hi[1] + r)];

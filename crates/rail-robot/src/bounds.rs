@@ -71,7 +71,7 @@ impl Kinked {
 impl KnotInterval {
     fn vmax(&self) -> Kinked {
         let (a, t) = (self.accel, self.duration);
-        let sb = ((self.v1 - self.v0 + a * t) / (2.0 * a)).clamp(0.0, t);
+        let sb = ((self.v1 - self.v0 + a * t) / (2.0 * a)).max(0.0).min(t);
         Kinked {
             a1: self.v0,
             b1: a,
@@ -82,7 +82,7 @@ impl KnotInterval {
     }
     fn vmin(&self) -> Kinked {
         let (a, t) = (self.accel, self.duration);
-        let sb = ((self.v0 - self.v1 + a * t) / (2.0 * a)).clamp(0.0, t);
+        let sb = ((self.v0 - self.v1 + a * t) / (2.0 * a)).max(0.0).min(t);
         Kinked {
             a1: self.v0,
             b1: -a,
@@ -109,13 +109,19 @@ impl KnotInterval {
         dv.max(lo - disp).max(disp - hi).max(0.0)
     }
 
-    /// Is this knot pair connectable (up to a relative tolerance of 1e-9)?
+    /// Is this knot pair connectable (up to a relative tolerance of 1e-9)? Knots whose
+    /// arithmetic overflows are not (rule 5: nothing is certified on them).
     pub fn feasible(&self) -> bool {
-        self.infeasibility() <= 1e-9 * self.magnitude()
+        let m = self.magnitude();
+        m.is_finite() && self.infeasibility() <= 1e-9 * m
     }
 
     /// Sound bounds of `q(t)` for `t in [ta, tb]` (times from the start of the interval).
+    /// When the knots' magnitudes overflow binary64 nothing is known: the whole line (rule 5).
     pub fn position_bounds(&self, ta: f64, tb: f64) -> Interval {
+        if !self.magnitude().is_finite() || !(ta <= tb) {
+            return Interval::ENTIRE;
+        }
         let t = self.duration;
         let vmax = self.vmax();
         let vmin = self.vmin();
@@ -151,10 +157,14 @@ impl KnotInterval {
 
     /// Sound bounds of `qd(t)` for `t in [ta, tb]`.
     pub fn velocity_bounds(&self, ta: f64, tb: f64) -> Interval {
+        if !self.magnitude().is_finite() || !(ta <= tb) {
+            return Interval::ENTIRE;
+        }
         let vmax = self.vmax();
         let vmin = self.vmin();
-        let hi = vmax.at(vmax.sb.clamp(ta, tb));
-        let lo = vmin.at(vmin.sb.clamp(ta, tb));
+        // max/min rather than clamp: clamp panics on NaN bounds.
+        let hi = vmax.at(vmax.sb.max(ta).min(tb));
+        let lo = vmin.at(vmin.sb.max(ta).min(tb));
         let slack = 64.0 * EPS * (self.v0.abs() + self.v1.abs() + self.accel * self.duration + 1.0);
         Interval::hull_of(lo, hi).inflate(slack)
     }

@@ -1,14 +1,24 @@
 //! Kinematic trees of revolute and fixed joints with box link volumes.
 
 use crate::error::RobotError;
-use nalgebra::{Matrix3, Vector3};
+use nalgebra::{Matrix3, UnitQuaternion, Vector3};
 use rail_sets::OrientedBox;
 
-/// A rigid transform `x -> rotation * x + translation`.
+/// A rigid transform `x -> rotation * x + translation`: a proper rotation and a finite
+/// translation, checked at construction (a scaled or singular matrix would silently move or
+/// collapse the robot). Kept as a matrix because every kinematic product uses it so.
+///
+/// ```
+/// use nalgebra::{UnitQuaternion, Vector3};
+/// use rail_robot::Pose;
+/// let p = Pose::new(UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.0)).unwrap();
+/// assert!((p.apply(&Vector3::zeros()) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-15);
+/// assert!(Pose::from_matrix(nalgebra::Matrix3::zeros(), Vector3::zeros()).is_err());
+/// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
-    pub rotation: Matrix3<f64>,
-    pub translation: Vector3<f64>,
+    pub(crate) rotation: Matrix3<f64>,
+    pub(crate) translation: Vector3<f64>,
 }
 
 impl Pose {
@@ -18,6 +28,38 @@ impl Pose {
             translation: Vector3::zeros(),
         }
     }
+
+    /// From a unit quaternion and a finite translation.
+    pub fn new(rotation: UnitQuaternion<f64>, translation: Vector3<f64>) -> Result<Self, RobotError> {
+        Self::from_matrix(*rotation.to_rotation_matrix().matrix(), translation)
+    }
+
+    /// From a rotation matrix (proper, orthonormal to 1e-9) and a finite translation.
+    pub fn from_matrix(rotation: Matrix3<f64>, translation: Vector3<f64>) -> Result<Self, RobotError> {
+        if let Some(k) = translation.iter().position(|x| !x.is_finite()) {
+            return Err(RobotError::invalid(format!("translation[{k}]"), "must be a finite number"));
+        }
+        // The box check is the rotation check: one definition of "proper rotation".
+        rail_sets::OrientedBox::from_rotation_matrix(Vector3::zeros(), Vector3::zeros(), rotation)
+            .map_err(|e| RobotError::invalid("rotation", e.reason))?;
+        Ok(Pose { rotation, translation })
+    }
+
+    /// From `[w, x, y, z]` (normalised robustly, see [`rail_sets::unit_quaternion`]) and a
+    /// translation.
+    pub fn from_wxyz(wxyz: [f64; 4], translation: [f64; 3]) -> Result<Self, RobotError> {
+        let q = rail_sets::unit_quaternion(wxyz).map_err(|e| RobotError::invalid("rotation", e.reason))?;
+        Self::new(q, Vector3::from(translation))
+    }
+
+    pub fn rotation(&self) -> &Matrix3<f64> {
+        &self.rotation
+    }
+
+    pub fn translation(&self) -> &Vector3<f64> {
+        &self.translation
+    }
+
     pub fn compose(&self, o: &Pose) -> Pose {
         Pose {
             rotation: self.rotation * o.rotation,

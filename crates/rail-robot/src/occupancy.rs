@@ -8,6 +8,7 @@ use crate::model::{Joint, Pose, RobotModel};
 use nalgebra::Vector3;
 use rail_sets::arc::cos_sin_enclosure;
 use rail_sets::rodrigues::rotation_set;
+use rail_sets::rounding::{up, EPS};
 use rail_sets::{ArcEnclosure, Interval, MatPolyZonotope, PolyZonotope3, Zonotope};
 
 /// Accuracy/speed knobs of the enclosure.
@@ -53,8 +54,8 @@ pub fn forward_occupancy(
     let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
     let mut out = Vec::new();
     let base_frame = (
-        MatPolyZonotope::constant(base.rotation),
-        PolyZonotope3::point(base.translation),
+        MatPolyZonotope::constant(*base.rotation()),
+        PolyZonotope3::point(*base.translation()),
     );
     for (li, link) in model.links.iter().enumerate() {
         let (r_parent, p_parent) = match link.parent {
@@ -75,12 +76,13 @@ pub fn forward_occupancy(
             r.reduce(cfg.max_dep_terms);
         }
         for vol in &link.volumes {
-            let center = r.mul_const_vec(&vol.center);
+            let center = r.mul_const_vec(vol.center());
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
                 dep: Default::default(),
-                indep: (0..3).map(|k| vol.rotation.column(k) * vol.half_extents[k]).collect(),
-                rem: Vector3::zeros(),
+                indep: (0..3).map(|k| vol.rotation().column(k) * vol.half_extents()[k]).collect(),
+                // Each generator entry is one rounded product (rule 3).
+                rem: (vol.rotation().abs() * vol.half_extents()).map(|x| up(2.0 * EPS * x)),
             };
             let set = p.add(&center).add(&r.mul_pz(&gens));
             let mut z = set.to_zonotope();
@@ -114,7 +116,7 @@ mod tests {
                                                   rect in proptest::bool::ANY) {
             let m = panda();
             let joints: Vec<Interval> = (0..7).map(|i| Interval::new(center[i] - width[i], center[i] + width[i])).collect();
-            let q: Vec<f64> = (0..7).map(|i| joints[i].lo + t[i] * joints[i].width()).collect();
+            let q: Vec<f64> = (0..7).map(|i| joints[i].lo() + t[i] * joints[i].width()).collect();
             let cfg = OccupancyConfig { arc: if rect { ArcEnclosure::Rectangle } else { ArcEnclosure::Taylor }, ..Default::default() };
             let occ = forward_occupancy(&m, &Pose::identity(), &joints, &cfg);
             let poses = link_poses(&m, &Pose::identity(), &q);
@@ -122,7 +124,8 @@ mod tests {
             for vo in &occ {
                 let link = &m.links[vo.link];
                 for vol in &link.volumes {
-                    let local = vol.center + vol.rotation * Vector3::new(u[k % 30] * vol.half_extents.x, u[(k + 1) % 30] * vol.half_extents.y, u[(k + 2) % 30] * vol.half_extents.z);
+                    let (vc, vr, vh) = (vol.center(), vol.rotation(), vol.half_extents());
+                    let local = vc + vr * Vector3::new(u[k % 30] * vh.x, u[(k + 1) % 30] * vh.y, u[(k + 2) % 30] * vh.z);
                     k += 3;
                     let world = poses[vo.link].apply(&local);
                     prop_assert!(vo.zonotope.may_contain_point(&world), "link {} point {world}", link.name);
@@ -141,10 +144,10 @@ mod tests {
         let poses = link_poses(&m, &Pose::identity(), &q);
         for vo in &occ {
             let vol = &m.links[vo.link].volumes[0];
-            let c = poses[vo.link].apply(&vol.center);
+            let c = poses[vo.link].apply(vol.center());
             assert!((vo.zonotope.center - c).norm() < 1e-9);
             let r = vo.zonotope.radius();
-            let true_r = (poses[vo.link].rotation * vol.rotation).abs() * vol.half_extents;
+            let true_r = (poses[vo.link].rotation * vol.rotation()).abs() * vol.half_extents();
             assert!(
                 (r - true_r).abs().max() < 1e-9,
                 "{} {r} vs {true_r}",

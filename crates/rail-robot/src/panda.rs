@@ -53,7 +53,7 @@ fn rot_x(alpha: f64) -> Matrix3<f64> {
 fn aabb_box(min: [f64; 3], max: [f64; 3]) -> LinkBox {
     let lo = Vector3::from(min);
     let hi = Vector3::from(max);
-    LinkBox::axis_aligned((lo + hi) * 0.5, (hi - lo) * 0.5)
+    LinkBox::axis_aligned((lo + hi) * 0.5, (hi - lo) * 0.5).expect("the built-in link boxes are valid")
 }
 
 /// `RotX(alpha) TransX(a) RotZ(q) TransZ(d)` written as an origin pose followed by RotZ(q):

@@ -63,16 +63,12 @@ fn finite<const N: usize>(v: &[f64; N], field: &str) -> Result<(), RobotError> {
     }
 }
 
-/// A unit quaternion from `[w, x, y, z]`, normalised; zero or non-finite is an error.
+/// A unit quaternion from `[w, x, y, z]`, normalised robustly (scaled by its largest
+/// component first, so huge or tiny components keep their rotation); zero or non-finite is
+/// an error naming `field`.
 pub fn quaternion(q: &[f64; 4], field: &str) -> Result<UnitQuaternion<f64>, RobotError> {
     finite(q, field)?;
-    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-    if n < 1e-9 {
-        return Err(RobotError::invalid(field, "quaternion [w, x, y, z] must be non-zero"));
-    }
-    Ok(UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(
-        q[0], q[1], q[2], q[3],
-    )))
+    rail_sets::unit_quaternion(*q).map_err(|e| RobotError::invalid(field, e.reason))
 }
 
 impl SceneSpec {
@@ -98,13 +94,10 @@ impl SceneSpec {
             Some(b) => {
                 finite(&b.position, "base.position")?;
                 let rot = match &b.rotation {
-                    Some(q) => *quaternion(q, "base.rotation")?.to_rotation_matrix().matrix(),
-                    None => nalgebra::Matrix3::identity(),
+                    Some(q) => quaternion(q, "base.rotation")?,
+                    None => UnitQuaternion::identity(),
                 };
-                Pose {
-                    rotation: rot,
-                    translation: Vector3::from(b.position),
-                }
+                Pose::new(rot, Vector3::from(b.position)).map_err(|e| RobotError::invalid("base", e.to_string()))?
             }
         };
         let mut obstacles = Vec::with_capacity(self.obstacles.len());
@@ -123,11 +116,9 @@ impl SceneSpec {
                     .matrix(),
                 None => nalgebra::Matrix3::identity(),
             };
-            obstacles.push(OrientedBox {
-                center: Vector3::from(o.center),
-                rotation,
-                half_extents: Vector3::from(o.half_extents),
-            });
+            let b = OrientedBox::from_rotation_matrix(Vector3::from(o.center), Vector3::from(o.half_extents), rotation)
+                .map_err(|e| RobotError::invalid(format!("obstacles[{i}]"), e.reason))?;
+            obstacles.push(b);
         }
         Ok(Scene { robot, base, obstacles })
     }

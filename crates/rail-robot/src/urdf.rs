@@ -97,11 +97,39 @@ fn collision_box(c: roxmltree::Node, link: &str) -> Result<LinkBox, String> {
     if half.iter().any(|h| !h.is_finite() || *h < 0.0) {
         return Err(format!("{what}: sizes must be finite and >= 0"));
     }
-    Ok(LinkBox {
-        center: pose.translation,
-        rotation: pose.rotation,
-        half_extents: half,
-    })
+    LinkBox::from_rotation_matrix(pose.translation, half, pose.rotation).map_err(|e| format!("{what}: {e}"))
+}
+
+/// Deepest element nesting a URDF may have (real ones nest 4-5 deep); the XML parser
+/// recurses per level, so a hostile file would overflow the stack.
+pub const MAX_NESTING: usize = 256;
+
+/// An upper bound of the element nesting depth of `text`, stopping early past `limit`.
+/// Counts start tags (not `</`, `<!`, `<?`) and subtracts end tags and `/>`; markup inside
+/// comments can only make it larger, never hide depth.
+fn nesting_exceeds(text: &str, limit: usize) -> bool {
+    let b = text.as_bytes();
+    let (mut depth, mut i) = (0usize, 0usize);
+    while i < b.len() {
+        if b[i] == b'<' {
+            match b.get(i + 1) {
+                Some(b'/') => depth = depth.saturating_sub(1),
+                Some(b'!') | Some(b'?') | None => {}
+                Some(_) => {
+                    let end = b[i..].iter().position(|&c| c == b'>').map_or(b.len(), |k| i + k);
+                    if end > i && b[end - 1] != b'/' {
+                        depth += 1;
+                        if depth > limit {
+                            return true;
+                        }
+                    }
+                    i = end;
+                }
+            }
+        }
+        i += 1;
+    }
+    false
 }
 
 /// Parse URDF text; `path` only labels errors.
@@ -110,6 +138,9 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
         path: path.to_path_buf(),
         msg,
     };
+    if nesting_exceeds(text, MAX_NESTING) {
+        return Err(err(format!("elements nest deeper than {MAX_NESTING} levels")));
+    }
     let doc = roxmltree::Document::parse(text).map_err(|e| err(format!("not valid XML: {e}")))?;
     let robot = doc.root_element();
     if !robot.has_tag_name("robot") {
@@ -142,7 +173,9 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
     let mut n_joints = 0;
     let mut limits = Vec::new();
     for j in robot.children().filter(|n| n.has_tag_name("joint")) {
-        let name = j.attribute("name").unwrap_or("?");
+        let name = j
+            .attribute("name")
+            .ok_or_else(|| err("a <joint> has no name".into()))?;
         let what = format!("joint {name}");
         let ty = j
             .attribute("type")
@@ -157,6 +190,13 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
             if !volumes.contains_key(l) {
                 return Err(err(format!("{what}: unknown link {l}")));
             }
+        }
+        if child(j, "mimic").is_some() {
+            // A mimic follower is not an independent joint: verifying it as one would certify
+            // configurations the robot cannot take. Refused until mimic is modelled.
+            return Err(err(format!(
+                "{what}: <mimic> joints are not supported (the follower would be verified as an independent joint); make it fixed or remove the mimic"
+            )));
         }
         let origin = origin_of(child(j, "origin"), &what).map_err(err)?;
         let (joint, lim) = match ty {
@@ -297,7 +337,7 @@ mod tests {
         let m = parse_urdf(TWO_LINK, Path::new("two.urdf")).unwrap();
         assert_eq!(m.n_joints, 1);
         assert_eq!(m.links.len(), 3);
-        assert_eq!(m.links[1].volumes[0].half_extents, Vector3::new(0.05, 0.05, 0.25));
+        assert_eq!(m.links[1].volumes[0].half_extents(), &Vector3::new(0.05, 0.05, 0.25));
         // Rotating j1 by pi/2 about y sends the tool from z = 0.6 to x = 0.5.
         let p = link_poses(&m, &Pose::identity(), &[std::f64::consts::FRAC_PI_2]);
         assert!(
@@ -329,6 +369,10 @@ mod tests {
             (
                 r#"<robot><link name="a"/><joint name="j" type="fixed"><parent link="a"/><child link="zz"/></joint></robot>"#,
                 "unknown link zz",
+            ),
+            (
+                r#"<robot><link name="a"/><link name="b"/><joint name="grip2" type="revolute"><parent link="a"/><child link="b"/><limit lower="0" upper="1" velocity="1"/><mimic joint="grip1" multiplier="-1"/></joint></robot>"#,
+                "joint grip2: <mimic> joints are not supported",
             ),
         ];
         for (text, needle) in cases {

@@ -99,6 +99,31 @@ pub struct VerifierConfig {
     pub stop_at_first: bool,
 }
 
+impl VerifierConfig {
+    /// Most equal partitions per knot interval: with [`Self::MAX_REFINE`] this bounds the
+    /// work per step at `32 * 2^6` windows.
+    pub const MAX_PARTITIONS: usize = 32;
+    /// Most adaptive bisections of a window.
+    pub const MAX_REFINE: usize = 6;
+
+    /// Check the ranges above (`partitions` in `1..=32`, `refine` in `0..=6`).
+    pub fn validate(&self) -> Result<(), RobotError> {
+        if !(1..=Self::MAX_PARTITIONS).contains(&self.partitions) {
+            return Err(RobotError::invalid(
+                "partitions",
+                format!("must be in 1..={}, got {}", Self::MAX_PARTITIONS, self.partitions),
+            ));
+        }
+        if self.refine > Self::MAX_REFINE {
+            return Err(RobotError::invalid(
+                "refine",
+                format!("must be in 0..={}, got {}", Self::MAX_REFINE, self.refine),
+            ));
+        }
+        Ok(())
+    }
+}
+
 impl Default for VerifierConfig {
     fn default() -> Self {
         VerifierConfig {
@@ -127,6 +152,9 @@ pub enum ViolationKind {
     /// No trajectory with `|qdd| <= accel_bound` connects the two knots: the tracking
     /// assumption cannot hold, so nothing can be certified.
     InfeasibleKnots,
+    /// The plan fails [`HeadPlan::validate`] (a library caller skipped it): nothing is
+    /// certified.
+    InvalidPlan,
 }
 
 impl ViolationKind {
@@ -135,6 +163,7 @@ impl ViolationKind {
             ViolationKind::Position => "position",
             ViolationKind::Velocity => "velocity",
             ViolationKind::InfeasibleKnots => "infeasible_knots",
+            ViolationKind::InvalidPlan => "invalid_plan",
         }
     }
 }
@@ -163,14 +192,15 @@ pub struct HeadPlanVerifier<'a> {
 }
 
 impl<'a> HeadPlanVerifier<'a> {
-    pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Self {
-        assert!(cfg.partitions >= 1, "partitions must be >= 1");
+    /// A verifier for `scene`; the configuration must be in range ([`VerifierConfig::validate`]).
+    pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Result<Self, RobotError> {
+        cfg.validate()?;
         let obstacle_hulls = scene.obstacles.iter().map(|o| o.aabb()).collect();
-        HeadPlanVerifier {
+        Ok(HeadPlanVerifier {
             scene,
             cfg,
             obstacle_hulls,
-        }
+        })
     }
 
     pub fn config(&self) -> &VerifierConfig {
@@ -194,10 +224,11 @@ impl<'a> HeadPlanVerifier<'a> {
             let k = knot_interval(plan, step, j);
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
-            if qb.lo < lim.q_min[j] || qb.hi > lim.q_max[j] {
+            // Written as "certainly within", so a bound that overflowed cannot pass (rule 5).
+            if !(qb.lo() >= lim.q_min[j] && qb.hi() <= lim.q_max[j]) {
                 viol.push((j, ViolationKind::Position));
             }
-            if vb.mag() > lim.qd_max[j] {
+            if !(vb.mag() <= lim.qd_max[j]) {
                 viol.push((j, ViolationKind::Velocity));
             }
             out.push(qb);
@@ -227,7 +258,9 @@ impl<'a> HeadPlanVerifier<'a> {
         if !(stop_now && viol.len() > n_viol) && !self.scene.obstacles.is_empty() {
             'links: for vo in forward_occupancy(&self.scene.robot, &self.scene.base, joints, &self.cfg.occupancy) {
                 for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
-                    if !(0..3).all(|k| vo.hull[k].intersects(&oh[k])) || conf[n_conf..].contains(&(vo.link, oi)) {
+                    // Skip only pairs certainly apart (NaN-safe comparisons, rule 5).
+                    let apart = (0..3).any(|k| vo.hull[k].lo() > oh[k].hi() || vo.hull[k].hi() < oh[k].lo());
+                    if apart || conf[n_conf..].contains(&(vo.link, oi)) {
                         continue;
                     }
                     if zonotope_box_may_intersect(&vo.zonotope, obs) {
@@ -242,7 +275,8 @@ impl<'a> HeadPlanVerifier<'a> {
         if !leaf && (conf.len() > n_conf || viol.len() > n_viol) {
             conf.truncate(n_conf);
             viol.truncate(n_viol);
-            let mid = 0.5 * (window.0 + window.1);
+            // Overflow-free midpoint (a window can end at f64::MAX).
+            let mid = window.0 + 0.5 * (window.1 - window.0);
             self.check_window(plan, step, (window.0, mid), depth + 1, joints, conf, viol);
             if !(self.cfg.stop_at_first && (conf.len() > n_conf || viol.len() > n_viol)) {
                 self.check_window(plan, step, (mid, window.1), depth + 1, joints, conf, viol);
@@ -250,10 +284,20 @@ impl<'a> HeadPlanVerifier<'a> {
         }
     }
 
-    /// Verify a plan already validated against the robot (see [`HeadPlan::validate`]).
+    /// Verify a plan. One that fails [`HeadPlan::validate`] is not safe (violation
+    /// `InvalidPlan`); validate first to learn which field is wrong.
     pub fn verify(&self, plan: &HeadPlan) -> Verdict {
         let robot = &self.scene.robot;
         let mut v = Verdict::default();
+        if plan.validate(robot.n_joints).is_err() {
+            v.violations.push(LimitViolation {
+                step: 0,
+                joint: 0,
+                kind: ViolationKind::InvalidPlan,
+            });
+            v.collision_free = false;
+            return v;
+        }
         let mut joints = Vec::with_capacity(robot.n_joints);
         let (mut conf, mut viol) = (Vec::new(), Vec::new());
         let m = self.cfg.partitions as f64;
@@ -272,22 +316,17 @@ impl<'a> HeadPlanVerifier<'a> {
                 let window = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
                 self.check_window(plan, step, window, 0, &mut joints, &mut conf, &mut viol);
             }
-            for &(link, obstacle) in &conf {
-                let c = Conflict {
-                    step,
-                    link: robot.links[link].name.clone(),
-                    obstacle,
-                };
-                if !v.conflicts.contains(&c) {
-                    v.conflicts.push(c);
-                }
-            }
-            for &(joint, kind) in &viol {
-                let x = LimitViolation { step, joint, kind };
-                if !v.violations.contains(&x) {
-                    v.violations.push(x);
-                }
-            }
+            // Findings of one step are distinct from every other step's, so de-duplicating
+            // within the step keeps the cost linear in the plan length.
+            dedup_keep_order(&mut conf);
+            dedup_keep_order(&mut viol);
+            v.conflicts.extend(conf.iter().map(|&(link, obstacle)| Conflict {
+                step,
+                link: robot.links[link].name.clone(),
+                obstacle,
+            }));
+            v.violations
+                .extend(viol.iter().map(|&(joint, kind)| LimitViolation { step, joint, kind }));
             if self.cfg.stop_at_first && !(conf.is_empty() && viol.is_empty()) {
                 break;
             }
@@ -303,6 +342,18 @@ impl<'a> HeadPlanVerifier<'a> {
         }
         v
     }
+}
+
+/// Remove repeated entries, keeping the first of each (a few dozen entries at most per step).
+fn dedup_keep_order<T: PartialEq + Copy>(v: &mut Vec<T>) {
+    let mut kept = 0;
+    for i in 0..v.len() {
+        if !v[..kept].contains(&v[i]) {
+            v[kept] = v[i];
+            kept += 1;
+        }
+    }
+    v.truncate(kept);
 }
 
 fn knot_interval(plan: &HeadPlan, step: usize, j: usize) -> KnotInterval {
@@ -358,23 +409,23 @@ mod tests {
         let m = panda();
         let hand = m.link_index("hand").unwrap();
         let poses = link_poses(&m, &Pose::identity(), &q_mid);
-        let at = poses[hand].apply(&m.links[hand].volumes[0].center);
-        let far = OrientedBox::axis_aligned(Vector3::new(-0.6, 0.0, 0.3), Vector3::repeat(0.05));
-        let scene = scene_with(vec![far, OrientedBox::axis_aligned(at, Vector3::repeat(0.01))]);
-        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default()).verify(&plan);
+        let at = poses[hand].apply(m.links[hand].volumes[0].center());
+        let far = OrientedBox::axis_aligned(Vector3::new(-0.6, 0.0, 0.3), Vector3::repeat(0.05)).unwrap();
+        let scene = scene_with(vec![far, OrientedBox::axis_aligned(at, Vector3::repeat(0.01)).unwrap()]);
+        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
         assert!(!v.safe && !v.collision_free && v.limits_ok, "{v:?}");
         assert!(v.conflicts.iter().all(|c| c.obstacle == 1), "{v:?}");
         assert!(v.conflicts.iter().any(|c| c.step == 4 && c.link == "hand"), "{v:?}");
         assert!(!v.conflicts.iter().any(|c| c.step == 0), "{v:?}");
         // The same plan without the box is certified.
-        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default()).verify(&plan);
+        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default()).unwrap().verify(&plan);
         assert!(v.safe, "{v:?}");
     }
 
     #[test]
     fn flags_speed_position_and_infeasible_knots() {
         let scene = scene_with(vec![]);
-        let verifier = HeadPlanVerifier::new(&scene, VerifierConfig::default());
+        let verifier = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap();
         // Speed over qd_max (2.175 rad/s on joint 0), consistent knots.
         let mut fast = still_plan(Q0, 2);
         for i in 0..=2 {
@@ -420,17 +471,14 @@ mod tests {
         let m = panda();
         let poses = link_poses(&m, &Pose::identity(), &Q0);
         let hand = m.link_index("hand").unwrap();
-        let scene = scene_with(vec![OrientedBox::axis_aligned(
-            poses[hand].translation,
-            Vector3::repeat(0.02),
-        )]);
+        let scene = scene_with(vec![OrientedBox::axis_aligned(poses[hand].translation, Vector3::repeat(0.02)).unwrap()]);
         let plan = still_plan(Q0, 4);
-        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default()).verify(&plan);
+        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
         let cfg = VerifierConfig {
             stop_at_first: true,
             ..Default::default()
         };
-        let early = HeadPlanVerifier::new(&scene, cfg).verify(&plan);
+        let early = HeadPlanVerifier::new(&scene, cfg).unwrap().verify(&plan);
         assert_eq!(full.safe, early.safe);
         assert!(!early.safe && early.conflicts.len() == 1 && full.conflicts.len() >= 4);
     }

@@ -58,12 +58,14 @@ pub fn arc_rectangle(q: Interval, id_chord: u32, id_sagitta: u32) -> SparsePolyZ
     let (qm, h) = mid_half(q);
     let m = Vector2::new(qm.cos(), qm.sin());
     let m_perp = Vector2::new(-m.y, m.x);
-    let e = trig_err(q.mag());
-    if h >= PI {
+    // A full turn (or an unbounded or undefined span, rule 5): cos and sin lie in [-1, 1]
+    // whatever the rounding, so no trigonometry is needed.
+    if !(h < PI) {
         let mut z = SparsePolyZonotope::point(Vector2::zeros());
-        z.rem = Vector2::new(up(1.0 + e), up(1.0 + e));
+        z.rem = Vector2::new(1.0, 1.0);
         return z;
     }
+    let e = trig_err(q.mag());
     let (center, g_chord, g_sag);
     if h <= FRAC_PI_2 - 1e-9 {
         // p1, p2 the arc's ends, p3 the chord midpoint, p4 = m the apex.

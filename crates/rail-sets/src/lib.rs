@@ -18,9 +18,9 @@ pub mod rounding;
 pub mod zonotope;
 
 pub use arc::ArcEnclosure;
-pub use interval::Interval;
+pub use interval::{Interval, SetError};
 pub use matpz::MatPolyZonotope;
-pub use obb::{zonotope_box_may_intersect, OrientedBox};
+pub use obb::{unit_quaternion, zonotope_box_may_intersect, OrientedBox};
 pub use poly::Poly;
 pub use polyzonotope::{PolyZonotope3, SparsePolyZonotope};
 pub use zonotope::Zonotope;

@@ -32,6 +32,13 @@ impl<const D: usize> Zonotope<D> {
         }
     }
 
+    /// Every coordinate finite (rule 5: a set that is not may be anywhere).
+    pub fn is_finite(&self) -> bool {
+        self.center.iter().all(|x| x.is_finite())
+            && self.rem.iter().all(|x| x.is_finite())
+            && self.generators.iter().all(|g| g.iter().all(|x| x.is_finite()))
+    }
+
     /// The point `{c}`.
     pub fn point(center: SVector<f64, D>) -> Self {
         Self::new(center, Vec::new())
@@ -156,6 +163,9 @@ impl Zonotope<3> {
     /// the line are added. Returns `true` when the point may be inside (the conservative
     /// answer when unsure).
     pub fn may_contain_point(&self, p: &Vector3<f64>) -> bool {
+        if !self.is_finite() || !p.iter().all(|x| x.is_finite()) {
+            return true;
+        }
         let gens: Vec<Vector3<f64>> = self.all_generators().filter(|g| g.abs().max() > 0.0).collect();
         let d = p - self.center;
         for n in facet_normal_candidates(&gens) {
@@ -218,6 +228,9 @@ pub fn facet_normal_candidates(gens: &[Vector3<f64>]) -> Vec<Vector3<f64>> {
 impl Zonotope<2> {
     /// Exact (up to rounding slack) point containment for a zonogon; see the 3-D version.
     pub fn may_contain_point(&self, p: &nalgebra::Vector2<f64>) -> bool {
+        if !self.is_finite() || !p.iter().all(|x| x.is_finite()) {
+            return true;
+        }
         let gens: Vec<_> = self.all_generators().filter(|g| g.abs().max() > 0.0).collect();
         let d = p - self.center;
         let mut cands: Vec<nalgebra::Vector2<f64>> = gens.iter().map(|g| nalgebra::Vector2::new(-g.y, g.x)).collect();
