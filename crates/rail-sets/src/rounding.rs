@@ -21,6 +21,14 @@
 //!    exceeds [`decision_slack`] of the magnitudes involved; otherwise the answer is the
 //!    conservative one ("may intersect").
 //!
+//! 5. **Non-finite values.** A computation that overflows or is undefined (`inf - inf`,
+//!    `0 * inf`) says nothing about where the set is. Intervals turn NaN into the whole line
+//!    ([`crate::Interval::ENTIRE`]); a set with a non-finite coordinate may intersect
+//!    anything ([`crate::Zonotope::is_finite`]); every decision is written as "certainly
+//!    apart" / "certainly within" (`a > b`, never `!(a <= b)` the other way), so a NaN
+//!    comparison, which is false, lands on the conservative side. An arc of unbounded or
+//!    undefined span is the whole circle `[-1, 1]^2`, which needs no trigonometry.
+//!
 //! Rule 3 makes the remainder radii a few ulps of the set's magnitude (metres), i.e.
 //! around 1e-15 m: negligible for tightness, but it makes the containment claim exact.
 
