@@ -17,6 +17,8 @@ pub mod mjcf;
 pub mod monitor;
 pub mod obstacles;
 #[cfg(feature = "mujoco")]
+pub mod script;
+#[cfg(feature = "mujoco")]
 pub mod sim;
 
 pub use layout::{ClutterBox, Layout};

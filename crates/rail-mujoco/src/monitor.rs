@@ -6,8 +6,9 @@
 //! A control step (50 ms, 25 physics steps) is in violation if in any of its physics steps
 //! - the robot (arm links, hand, fingers, pads) touches anything that is not the robot or the
 //!   can: the floor, bin floors or walls, clutter, the mount ([`Violation::RobotObstacle`]);
-//! - two robot parts touch that MuJoCo does not exclude as parent and child
-//!   ([`Violation::SelfCollision`]);
+//! - an arm link touches another arm link or the gripper where MuJoCo does not exclude the
+//!   pair as parent and child ([`Violation::SelfCollision`]); the gripper's parts touching each
+//!   other (the pads of a closed, empty gripper) are normal operation;
 //! - the can touches an arm link (not the gripper) ([`Violation::CanArm`]);
 //! - the can touches anything but the gripper and, by phase, its support: in
 //!   [`Phase::Pick`] (reaching, grasping, lifting) bin 1's floor, in [`Phase::Place`] (carrying,
@@ -91,6 +92,10 @@ pub const VIOLATION_KINDS: [Violation; 6] = [
 /// The rule for one contact between geoms of classes `a` and `b`.
 pub fn contact_violation(a: GeomClass, b: GeomClass, phase: Phase) -> Option<Violation> {
     use GeomClass::*;
+    if a == Gripper && b == Gripper {
+        // The gripper's own parts (the pads of a closed, empty gripper): normal operation.
+        return None;
+    }
     if a.is_robot() && b.is_robot() {
         return Some(Violation::SelfCollision);
     }
@@ -265,6 +270,8 @@ mod tests {
         assert_eq!(contact_violation(Clutter, Arm, q), Some(Violation::RobotObstacle));
         assert_eq!(contact_violation(Arm, Mount, q), Some(Violation::RobotObstacle));
         assert_eq!(contact_violation(Arm, Gripper, q), Some(Violation::SelfCollision));
+        assert_eq!(contact_violation(Arm, Arm, p), Some(Violation::SelfCollision));
+        assert_eq!(contact_violation(Gripper, Gripper, p), None);
         assert_eq!(contact_violation(Clutter, Bin1Floor, p), None);
     }
 

@@ -1,0 +1,116 @@
+//! Scripted motions in the world (feature `mujoco`): joint-space moves and straight Cartesian
+//! lines of the grip site (IK at every 20 Hz knot), each on a smooth (cosine) time profile,
+//! every control step shown to the monitor. The building blocks of the scripted pick and the
+//! scripted collision of the tests, and of the demonstrator.
+
+use crate::monitor::{Monitor, Phase};
+use crate::sim::{Tracking, World};
+use crate::MujocoError;
+use serde::Serialize;
+
+/// Height of the grip site when the fingers close on the can: the pads' centres are 3.6 mm above
+/// the grip site, so they hold the can 1.6 cm below its top (0.90), and the hand's lowest point
+/// (3.1 cm above the grip site) stays above the bin walls (0.90) and every clutter box.
+pub const GRASP_Z: f64 = 0.875;
+/// Height of the grip site when carrying.
+pub const CARRY_Z: f64 = 1.0;
+
+fn smooth(s: f64) -> f64 {
+    0.5 - 0.5 * (std::f64::consts::PI * s).cos()
+}
+
+/// A scripted run: the world, its monitor, and the tracking figures of each segment.
+pub struct Script<'a> {
+    pub world: &'a mut World,
+    pub monitor: Monitor,
+    /// (segment label, tracking over it, violating control steps in it)
+    pub segments: Vec<(String, Tracking, usize)>,
+    /// Every commanded arm target and gripper command, in order (20 Hz).
+    pub actions: Vec<([f64; 7], f64)>,
+}
+
+#[derive(Clone, Debug, Serialize)]
+pub struct SegmentReport {
+    pub label: String,
+    pub tracking: Tracking,
+    pub violating_steps: usize,
+}
+
+impl<'a> Script<'a> {
+    pub fn new(world: &'a mut World) -> Script<'a> {
+        Script { world, monitor: Monitor::new(), segments: Vec::new(), actions: Vec::new() }
+    }
+
+    fn run(&mut self, label: &str, targets: Vec<[f64; 7]>, gripper: f64, phase: Phase) -> Result<(), MujocoError> {
+        let before = self.monitor.violating_steps();
+        let mut tr = Tracking::default();
+        for q in targets {
+            tr.merge(&self.world.step(&q, gripper, phase, Some(&mut self.monitor))?);
+            self.actions.push((q, gripper));
+        }
+        self.segments.push((label.to_string(), tr, self.monitor.violating_steps() - before));
+        Ok(())
+    }
+
+    /// `n` control steps from the current target to `goal` in joint space.
+    pub fn joint_move(&mut self, label: &str, goal: &[f64; 7], n: usize, gripper: f64, phase: Phase) -> Result<(), MujocoError> {
+        let start = self.world.q();
+        let targets = (1..=n.max(1))
+            .map(|k| {
+                let s = smooth(k as f64 / n.max(1) as f64);
+                std::array::from_fn(|j| start[j] + s * (goal[j] - start[j]))
+            })
+            .collect();
+        self.run(label, targets, gripper, phase)
+    }
+
+    /// `n` control steps moving the grip site on a straight line to `goal`, pointing down at
+    /// `yaw`; returns the final joint target.
+    pub fn line(&mut self, label: &str, goal: [f64; 3], yaw: f64, n: usize, gripper: f64, phase: Phase) -> Result<[f64; 7], MujocoError> {
+        let (start, _) = self.world.grip_site();
+        let mut seed = self.world.q();
+        let mut targets = Vec::with_capacity(n);
+        for k in 1..=n.max(1) {
+            let s = smooth(k as f64 / n.max(1) as f64);
+            let p = std::array::from_fn(|i| start[i] + s * (goal[i] - start[i]));
+            seed = self.world.ik(p, yaw, &seed)?;
+            targets.push(seed);
+        }
+        self.run(label, targets, gripper, phase)?;
+        Ok(seed)
+    }
+
+    /// `n` control steps holding the last target while the gripper goes to `gripper`.
+    pub fn hold(&mut self, label: &str, n: usize, gripper: f64, phase: Phase) -> Result<(), MujocoError> {
+        let q = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
+        self.run(label, vec![q; n], gripper, phase)
+    }
+
+    pub fn report(&self) -> Vec<SegmentReport> {
+        self.segments
+            .iter()
+            .map(|(l, t, v)| SegmentReport { label: l.clone(), tracking: t.clone(), violating_steps: *v })
+            .collect()
+    }
+}
+
+/// The yaw (about world z) of the grip site's x axis now.
+pub fn grip_yaw(world: &World) -> f64 {
+    let (_, r) = world.grip_site();
+    r[3].atan2(r[0])
+}
+
+/// The scripted pick of the tests: over the can at carry height (joint move, 2 s), down to the
+/// grasp height (1.5 s), close the gripper (0.5 s), lift back to carry height (1.5 s). All in
+/// [`Phase::Pick`].
+pub fn scripted_pick(script: &mut Script) -> Result<(), MujocoError> {
+    let (can, _) = script.world.can_pose();
+    let yaw = grip_yaw(script.world);
+    let q_seed = script.world.q();
+    let q_pre = script.world.ik([can[0], can[1], CARRY_Z], yaw, &q_seed)?;
+    script.joint_move("approach (free space)", &q_pre, 40, crate::sim::FINGER_OPEN, Phase::Pick)?;
+    script.line("descend to the can", [can[0], can[1], GRASP_Z], yaw, 30, crate::sim::FINGER_OPEN, Phase::Pick)?;
+    script.hold("close the gripper", 10, 0.0, Phase::Pick)?;
+    script.line("lift the can", [can[0], can[1], CARRY_Z], yaw, 30, 0.0, Phase::Pick)?;
+    Ok(())
+}
