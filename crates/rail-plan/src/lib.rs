@@ -6,4 +6,5 @@
 //! obstacles no member can reach), sliced by `k` for the exact check; an objective (closeness
 //! to the policy's plan, or to a target); and a solve whose answer is re-verified before use.
 
+pub mod arm;
 pub mod point_mass;

@@ -1,0 +1,266 @@
+//! The ARMTD backup planner: objective, braking fallback, the NLP, and the one contract.
+//!
+//! **Objective** (paper Sec. IV-B, the projection RAIL uses): the backup plan's configuration
+//! at `t_p` as close as possible to the policy's plan at the same time (`Reference`); with
+//! no reference, to a goal configuration (`Goal`); with neither, stop as fast as the family
+//! allows (`Stop`: the braking-only member).
+//!
+//! **One contract.** Every plan returned has been certified by rail-robot's
+//! [`HeadPlanVerifier`] on the same scene; anything else is refused. The braking-only member
+//! (`k = -qd0 / t_p`, stop at `t_p`) is always tried first, so whenever braking at once is
+//! certified a plan is returned. The reachable sets and the NLP only guide the search.
+
+use super::constraints::collision_constraints;
+use super::family::ArmFamily;
+use super::reach::{reachable_sets, KBox, ReachConfig};
+use super::solve::{solve, Nlp, SolveConfig};
+use super::PlanError;
+use rail_robot::{HeadPlan, HeadPlanVerifier, Scene, VerifierConfig};
+use std::time::Instant;
+
+/// What the backup plan should approach at `t_p`.
+#[derive(Clone, Debug, PartialEq)]
+pub enum ArmTarget {
+    /// Stop as fast as possible.
+    Stop,
+    /// The policy's planned configuration at `t_p` (RAIL's projection).
+    Reference(Vec<f64>),
+    /// A goal configuration.
+    Goal(Vec<f64>),
+}
+
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmPlannerConfig {
+    /// Knot spacing (the policy's dt).
+    pub dt: f64,
+    /// Steps of the planning phase (`t_p = plan_steps dt`; default the filter's T_a = 16).
+    pub plan_steps: usize,
+    /// Steps of the braking phase; `None`: the shortest that stops every joint from its
+    /// velocity limit.
+    pub brake_steps: Option<usize>,
+    /// Acceleration bound of the family and of the plans; `None`: the robot's limits.
+    pub accel_bound: Option<Vec<f64>>,
+    /// Half width of `K` per joint, as the joint displacement it allows at `t_f` (rad):
+    /// the sliceable factor's span (ARMTD keeps it small so the sets stay tight).
+    pub k_span: f64,
+    /// Clearance the NLP asks of the planner's own sets (m).
+    pub margin: f64,
+    pub reach: ReachConfig,
+    pub solve: SolveConfig,
+    pub verifier: VerifierConfig,
+    /// Start the NLP from the previous solution (the filter's re-plans); off for one-shot use.
+    pub warm_start: bool,
+}
+
+impl Default for ArmPlannerConfig {
+    fn default() -> Self {
+        ArmPlannerConfig {
+            dt: 0.05,
+            plan_steps: 16,
+            brake_steps: None,
+            accel_bound: None,
+            k_span: 0.1,
+            margin: 0.005,
+            reach: ReachConfig::default(),
+            solve: SolveConfig::default(),
+            verifier: VerifierConfig {
+                stop_at_first: true,
+                ..VerifierConfig::default()
+            },
+            warm_start: true,
+        }
+    }
+}
+
+/// A certified backup plan.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmBackup {
+    /// Knots from the given state to rest, certified by the verifier.
+    pub plan: HeadPlan,
+    pub k: Vec<f64>,
+    /// The braking-only member (the NLP's plan was not found or not certified).
+    pub braking: bool,
+}
+
+/// What one call did, for telemetry and the benchmarks.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlanOutcome {
+    pub backup: Option<ArmBackup>,
+    /// Was the braking-only member certified?
+    pub braking_certified: bool,
+    /// Did the NLP run, and was its plan certified?
+    pub nlp_ran: bool,
+    pub nlp_certified: bool,
+    /// Constraints after culling.
+    pub n_constraints: usize,
+    /// Largest constraint value at the NLP's answer (<= 0: clear in the planner's sets).
+    pub nlp_violation: f64,
+    /// Time in reachable sets + constraints + NLP (us), and in the whole call.
+    pub solve_us: u64,
+    pub elapsed_us: u64,
+}
+
+/// The planner bound to one scene.
+pub struct ArmPlanner {
+    scene: Scene,
+    family: ArmFamily,
+    cfg: ArmPlannerConfig,
+    last_k: Option<Vec<f64>>,
+}
+
+/// The verifier on `scene` (one place, so the contract has one checker).
+pub fn verifier<'a>(scene: &'a Scene, cfg: &VerifierConfig) -> Result<HeadPlanVerifier<'a>, PlanError> {
+    HeadPlanVerifier::new(scene, *cfg).map_err(|e| PlanError::new("verifier", e.to_string()))
+}
+
+impl ArmPlanner {
+    pub fn new(scene: Scene, cfg: ArmPlannerConfig) -> Result<Self, PlanError> {
+        let mut family = ArmFamily::for_robot(&scene.robot, cfg.dt, cfg.plan_steps, cfg.accel_bound.clone())?;
+        if let Some(b) = cfg.brake_steps {
+            family = ArmFamily::new(cfg.dt, cfg.plan_steps, b, family.accel_bound)?;
+        }
+        if !(cfg.k_span.is_finite() && cfg.k_span >= 0.0) {
+            return Err(PlanError::new("k_span", "must be a finite number >= 0"));
+        }
+        if !(cfg.margin.is_finite() && cfg.margin >= 0.0) {
+            return Err(PlanError::new("margin", "must be a finite number >= 0"));
+        }
+        verifier(&scene, &cfg.verifier)?;
+        Ok(ArmPlanner {
+            scene,
+            family,
+            cfg,
+            last_k: None,
+        })
+    }
+
+    pub fn scene(&self) -> &Scene {
+        &self.scene
+    }
+    pub fn family(&self) -> &ArmFamily {
+        &self.family
+    }
+    pub fn config(&self) -> &ArmPlannerConfig {
+        &self.cfg
+    }
+    /// Forget the warm start.
+    pub fn reset(&mut self) {
+        self.last_k = None;
+    }
+
+    /// Is `plan` certified on this planner's scene?
+    pub fn certified(&self, plan: &HeadPlan) -> bool {
+        plan.validate(self.scene.robot.n_joints).is_ok()
+            && verifier(&self.scene, &self.cfg.verifier).is_ok_and(|v| v.verify(plan).safe)
+    }
+
+    fn check_state(&self, q0: &[f64], qd0: &[f64], target: &ArmTarget) -> Result<(), PlanError> {
+        let n = self.scene.robot.n_joints;
+        let target_vec = match target {
+            ArmTarget::Stop => None,
+            ArmTarget::Reference(r) => Some(("reference", r)),
+            ArmTarget::Goal(g) => Some(("goal", g)),
+        };
+        for (name, v) in [("q", q0), ("qd", qd0)].into_iter().chain(target_vec.map(|(n, v)| (n, &v[..]))) {
+            if v.len() != n {
+                return Err(PlanError::new(name, format!("expected {n} joint values, got {}", v.len())));
+            }
+            if let Some(j) = v.iter().position(|x| !x.is_finite()) {
+                return Err(PlanError::new(format!("{name}[{j}]"), "must be a finite number"));
+            }
+        }
+        Ok(())
+    }
+
+    /// A certified backup plan from `(q0, qd0)` towards `target`, or none.
+    pub fn plan(&mut self, q0: &[f64], qd0: &[f64], target: &ArmTarget) -> Result<PlanOutcome, PlanError> {
+        self.check_state(q0, qd0, target)?;
+        let t_start = Instant::now();
+        let ver = verifier(&self.scene, &self.cfg.verifier)?;
+        let fam = &self.family;
+        let mut out = PlanOutcome::default();
+        // 1. Braking at once, always tried first.
+        let k_brake = fam.braking_k(qd0);
+        let brake_plan = fam.plan(q0, qd0, &k_brake);
+        out.braking_certified = ver.verify(&brake_plan).safe;
+        let q_target = match target {
+            ArmTarget::Stop => None,
+            ArmTarget::Reference(r) | ArmTarget::Goal(r) => Some(r.clone()),
+        };
+        // 2. The NLP towards the target, inside the joint-limit box.
+        if let (Some(qt), Some(lbox)) = (q_target, fam.limit_box(q0, qd0, &self.scene.robot.limits)) {
+            out.nlp_ran = true;
+            let t_solve = Instant::now();
+            let n = q0.len();
+            let tp = fam.t_p();
+            let b_tf = fam.coeffs(0.0, 0.0, fam.t_f()).1;
+            // k* = the member whose q(t_p) is the target, clamped into the box; K around it.
+            let mut kbox = KBox {
+                center: vec![0.0; n],
+                radius: vec![0.0; n],
+            };
+            for j in 0..n {
+                let ks = (2.0 * (qt[j] - q0[j] - qd0[j] * tp) / (tp * tp)).clamp(lbox[j].0, lbox[j].1);
+                let r = if b_tf > 0.0 { self.cfg.k_span / b_tf } else { 0.0 };
+                let (lo, hi) = ((ks - r).max(lbox[j].0), (ks + r).min(lbox[j].1));
+                kbox.center[j] = 0.5 * (lo + hi);
+                kbox.radius[j] = 0.5 * (hi - lo);
+            }
+            let reach = reachable_sets(
+                &self.scene.robot,
+                &self.scene.base,
+                fam,
+                q0,
+                qd0,
+                &kbox,
+                &self.cfg.reach,
+            );
+            let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
+            out.n_constraints = cons.len();
+            // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
+            let nlp = Nlp {
+                obj_a: (0..n).map(|j| q0[j] + qd0[j] * tp + kbox.center[j] * tp * tp / 2.0).collect(),
+                obj_b: (0..n).map(|j| kbox.radius[j] * tp * tp / 2.0).collect(),
+                target: qt,
+                weights: vec![1.0; n],
+                lo: vec![-1.0; n],
+                hi: vec![1.0; n],
+                reach: &reach,
+                cons: &cons,
+            };
+            let init = match (&self.last_k, self.cfg.warm_start) {
+                (Some(k), true) => kbox.kappa_of(k),
+                // Cold: k* itself (the centre of K unless K was cut by the limits).
+                _ => {
+                    let ks: Vec<f64> = (0..n).map(|j| 2.0 * (nlp.target[j] - q0[j] - qd0[j] * tp) / (tp * tp)).collect();
+                    kbox.kappa_of(&ks)
+                }
+            };
+            let sol = solve(&nlp, &init, &self.cfg.solve);
+            out.solve_us = t_solve.elapsed().as_micros() as u64;
+            out.nlp_violation = sol.max_violation;
+            if sol.max_violation <= self.cfg.solve.feasibility_tol {
+                let k = kbox.k_of(&sol.kappa);
+                let plan = fam.plan(q0, qd0, &k);
+                if ver.verify(&plan).safe {
+                    out.nlp_certified = true;
+                    self.last_k = Some(k.clone());
+                    out.backup = Some(ArmBackup {
+                        plan,
+                        k,
+                        braking: false,
+                    });
+                }
+            }
+        }
+        if out.backup.is_none() && out.braking_certified {
+            out.backup = Some(ArmBackup {
+                plan: brake_plan,
+                k: k_brake,
+                braking: true,
+            });
+        }
+        out.elapsed_us = t_start.elapsed().as_micros() as u64;
+        Ok(out)
+    }
+}

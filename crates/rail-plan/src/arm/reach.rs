@@ -1,0 +1,345 @@
+//! Reachable sets of the arm family over time windows, with `k` kept as dependent
+//! (sliceable) factors through the forward occupancy (paper Thm. 3; ARMTD Sec. V).
+//!
+//! On a window `[t0, t1]` inside one phase, joint `j`'s angle is `a_j(t) + b_j(t) k_j` with
+//! `k_j = c_j + r_j kappa_j`, `kappa_j in [-1, 1]`. Writing it as
+//! `theta_j + g_j kappa_j + e_j eps_j` (`g_j = r_j b_mid`, `eps_j` a time factor collecting the
+//! motion inside the window and the spread of `b` over it), the second-order Taylor
+//! enclosure of `(cos, sin)` about `theta_j` (the angle-factor enclosure of rail-sets'
+//! `arc_taylor`, here in the two factors) is
+//! `m + m_perp d - m d^2 / 2 + remainder`, `d = g kappa + e eps`, `|remainder| <= |m| h^4/24 +
+//! |m_perp| h^3/6` with `h = |g| + e`. Rodrigues (Lemma 2) and the chain product keep both
+//! factors; at the end, terms in `kappa` alone are the sliceable part `c(kappa)` of a link's
+//! set and everything else (terms with `eps`, reduced terms, remainders) is bounded by
+//! non-sliceable generators, as in ARMTD. Factor ids: `kappa_j = 3j`, `eps_j = 3j + 1`,
+//! `3j + 2` for the rectangle of Lemma 1 when a window's arc is too long for Taylor.
+//!
+//! These sets guide the search only; the verifier certifies the plan.
+
+use super::family::ArmFamily;
+use nalgebra::{Matrix3, Vector2, Vector3};
+use rail_robot::{Joint, Pose, RobotModel};
+use rail_sets::arc::arc_rectangle;
+use rail_sets::rodrigues::rotation_set;
+use rail_sets::{Interval, MatPolyZonotope, Poly, PolyZonotope3, SparsePolyZonotope, Zonotope};
+
+/// Beyond this half span the Taylor remainder outgrows Lemma 1's rectangle.
+const TAYLOR_MAX_HALF_SPAN: f64 = 0.8;
+
+/// Sizes kept through the chain.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct ReachConfig {
+    /// Dependent terms kept in each rotation set and position after every joint.
+    pub max_dep_terms: usize,
+    /// Independent generators kept in each position set.
+    pub max_indep: usize,
+    /// Non-sliceable generators kept per link set (Girard); the rest go to its box.
+    pub max_nonslice: usize,
+}
+
+impl Default for ReachConfig {
+    fn default() -> Self {
+        ReachConfig {
+            max_dep_terms: 10,
+            max_indep: 4,
+            max_nonslice: 5,
+        }
+    }
+}
+
+/// The parameter box `k_j = center_j + radius_j kappa_j`.
+#[derive(Clone, Debug, PartialEq)]
+pub struct KBox {
+    pub center: Vec<f64>,
+    pub radius: Vec<f64>,
+}
+
+impl KBox {
+    pub fn k_of(&self, kappa: &[f64]) -> Vec<f64> {
+        (0..kappa.len()).map(|j| self.center[j] + self.radius[j] * kappa[j]).collect()
+    }
+    /// The kappa of `k`, clamped into `[-1, 1]`.
+    pub fn kappa_of(&self, k: &[f64]) -> Vec<f64> {
+        (0..k.len())
+            .map(|j| {
+                if self.radius[j] > 0.0 {
+                    ((k[j] - self.center[j]) / self.radius[j]).clamp(-1.0, 1.0)
+                } else {
+                    0.0
+                }
+            })
+            .collect()
+    }
+}
+
+/// The reachable set of one link volume over one window, sliceable in `kappa`:
+/// `{c(kappa) + sum_i beta_i nonslice_i : beta in [-1, 1]}`.
+#[derive(Clone, Debug)]
+pub struct LinkReach {
+    /// Knot interval (window) index.
+    pub window: usize,
+    /// Link index in the robot model.
+    pub link: usize,
+    pub center: Vector3<f64>,
+    /// Terms in the `kappa` factors only (ids `3j`).
+    pub sliceable: Poly<Vector3<f64>>,
+    /// Generators of everything else (the remainder box as three axis generators).
+    pub nonslice: Vec<Vector3<f64>>,
+    /// The set over all `kappa`, for culling obstacles no member can reach.
+    pub full: Zonotope<3>,
+    pub full_hull: [Interval; 3],
+}
+
+impl LinkReach {
+    /// `c(kappa)`: the centre of the set sliced at `kappa`.
+    pub fn slice_center(&self, kappa: &[f64]) -> Vector3<f64> {
+        let mut x = self.center;
+        let ids = &self.sliceable.ids;
+        for t in 0..self.sliceable.len() {
+            let e = self.sliceable.exps_of(t);
+            let mut m = 1.0;
+            for (p, &id) in ids.iter().enumerate() {
+                if e[p] > 0 {
+                    m *= kappa[(id / 3) as usize].powi(e[p] as i32);
+                }
+            }
+            x += self.sliceable.coeffs[t] * m;
+        }
+        x
+    }
+
+    /// `c(kappa)` and its Jacobian columns `dc/dkappa_j` (added into `jac[j]`, zeroed first).
+    pub fn slice_center_jacobian(&self, kappa: &[f64], jac: &mut [Vector3<f64>]) -> Vector3<f64> {
+        jac.iter_mut().for_each(|g| *g = Vector3::zeros());
+        let mut x = self.center;
+        let ids = &self.sliceable.ids;
+        for t in 0..self.sliceable.len() {
+            let e = self.sliceable.exps_of(t);
+            let coef = self.sliceable.coeffs[t];
+            let mut m = 1.0;
+            for (p, &id) in ids.iter().enumerate() {
+                if e[p] > 0 {
+                    m *= kappa[(id / 3) as usize].powi(e[p] as i32);
+                }
+            }
+            x += coef * m;
+            for (p, &id) in ids.iter().enumerate() {
+                if e[p] == 0 {
+                    continue;
+                }
+                // d/dkappa_j of the monomial: e kappa_j^(e-1) times the other factors.
+                let mut d = e[p] as f64;
+                for (p2, &id2) in ids.iter().enumerate() {
+                    if e[p2] == 0 {
+                        continue;
+                    }
+                    let v = kappa[(id2 / 3) as usize];
+                    d *= if p2 == p { v.powi(e[p2] as i32 - 1) } else { v.powi(e[p2] as i32) };
+                }
+                jac[(id / 3) as usize] += coef * d;
+            }
+        }
+        x
+    }
+}
+
+/// The joint angle over a window as `theta + g kappa + e eps`.
+#[derive(Clone, Copy, Debug, PartialEq)]
+pub struct JointWindow {
+    pub theta: f64,
+    pub g: f64,
+    pub e: f64,
+}
+
+/// Joint `j`'s angle over `[t0, t1]` (inside one phase) for `k_j = c + r kappa`.
+pub fn joint_window(fam: &ArmFamily, q0: f64, qd0: f64, c: f64, r: f64, t0: f64, t1: f64) -> JointWindow {
+    // Range of the trajectory for k = c: ends and the turning point of the planning phase.
+    let mut lo = fam.position(q0, qd0, c, t0).min(fam.position(q0, qd0, c, t1));
+    let mut hi = fam.position(q0, qd0, c, t0).max(fam.position(q0, qd0, c, t1));
+    if c != 0.0 && t1 <= fam.t_p() {
+        let ts = -qd0 / c;
+        if ts > t0 && ts < t1 {
+            let x = fam.position(q0, qd0, c, ts);
+            lo = lo.min(x);
+            hi = hi.max(x);
+        }
+    }
+    // b(t) is nondecreasing on [0, t_f].
+    let (b0, b1) = (fam.coeffs(q0, qd0, t0).1, fam.coeffs(q0, qd0, t1).1);
+    let theta = 0.5 * (lo + hi);
+    let g = r * 0.5 * (b0 + b1);
+    let e = 0.5 * (hi - lo) + 0.5 * (b1 - b0) * r.abs();
+    // A few ulps of the evaluations above.
+    let e = e + 1e-12 * (1.0 + theta.abs() + g.abs());
+    JointWindow { theta, g: g.abs(), e }
+}
+
+/// `(cos, sin)` of `theta + g kappa + e eps` over factors `kappa = id`, `eps = id + 1`.
+pub fn cos_sin_window(w: JointWindow, id: u32) -> SparsePolyZonotope<2> {
+    let h = w.g + w.e;
+    let m = Vector2::new(w.theta.cos(), w.theta.sin());
+    let mp = Vector2::new(-m.y, m.x);
+    if h > TAYLOR_MAX_HALF_SPAN {
+        // Lemma 1's rectangle (corrected) over the whole angle interval, non-sliceable.
+        return arc_rectangle(Interval::new(w.theta - h, w.theta + h), id + 1, id + 2);
+    }
+    let (g, e) = (w.g, w.e);
+    // d = g kappa + e eps; d^2 = g^2 kappa^2 + 2 g e kappa eps + e^2 eps^2.
+    let (ka, ep) = (id, id + 1);
+    let mut terms: Vec<(Vec<(u32, u8)>, Vector2<f64>)> = Vec::with_capacity(5);
+    if g > 0.0 {
+        terms.push((vec![(ka, 1)], mp * g));
+        terms.push((vec![(ka, 2)], m * (-0.5 * g * g)));
+    }
+    if e > 0.0 {
+        terms.push((vec![(ep, 1)], mp * e));
+        terms.push((vec![(ep, 2)], m * (-0.5 * e * e)));
+        if g > 0.0 {
+            terms.push((vec![(ka, 1), (ep, 1)], m * (-g * e)));
+        }
+    }
+    let mut dep = Poly::new();
+    for (mono, coef) in terms {
+        let mut p = Poly::single(mono[0].0, coef);
+        p.exps[0] = mono[0].1;
+        if mono.len() == 2 {
+            // kappa * eps: ids sorted (ka < ep), exponents 1 and 1.
+            p = Poly {
+                ids: vec![ka, ep],
+                exps: vec![1, 1],
+                coeffs: vec![coef],
+            };
+        }
+        dep.extend(&p);
+    }
+    dep.compact();
+    let h2 = h * h;
+    let rem = m.abs() * (h2 * h2 / 24.0) + mp.abs() * (h2 * h / 6.0) + Vector2::repeat(1e-14 * (1.0 + h));
+    SparsePolyZonotope {
+        center: m,
+        dep,
+        indep: Vec::new(),
+        rem,
+    }
+}
+
+/// Reachable sets of every link volume over every knot interval of the family from
+/// `(q0, qd0)` with `k` in `kbox`.
+pub fn reachable_sets(
+    model: &RobotModel,
+    base: &Pose,
+    fam: &ArmFamily,
+    q0: &[f64],
+    qd0: &[f64],
+    kbox: &KBox,
+    cfg: &ReachConfig,
+) -> Vec<LinkReach> {
+    let n_win = fam.n_knots() - 1;
+    let mut out = Vec::with_capacity(n_win * model.links.len());
+    for w in 0..n_win {
+        let (t0, t1) = (w as f64 * fam.dt, (w + 1) as f64 * fam.dt);
+        let joints: Vec<JointWindow> = (0..model.n_joints)
+            .map(|j| joint_window(fam, q0[j], qd0[j], kbox.center[j], kbox.radius[j], t0, t1))
+            .collect();
+        window_sets(model, base, &joints, w, cfg, &mut out);
+    }
+    out
+}
+
+fn window_sets(
+    model: &RobotModel,
+    base: &Pose,
+    joints: &[JointWindow],
+    window: usize,
+    cfg: &ReachConfig,
+    out: &mut Vec<LinkReach>,
+) {
+    let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
+    let base_frame = (
+        MatPolyZonotope::constant(*base.rotation()),
+        PolyZonotope3::point(*base.translation()),
+    );
+    for (li, link) in model.links.iter().enumerate() {
+        let (r_parent, p_parent) = match link.parent {
+            Some(p) => &frames[p],
+            None => &base_frame,
+        };
+        let mut p = p_parent.add(&r_parent.mul_const_vec(&link.origin.translation()));
+        p.reduce(cfg.max_dep_terms, cfg.max_indep);
+        let mut r = if *link.origin.rotation() == Matrix3::identity() {
+            r_parent.clone()
+        } else {
+            r_parent.right_mul_const(&link.origin.rotation())
+        };
+        if let Joint::Revolute { axis, index } = link.joint {
+            let cs = cos_sin_window(joints[index], 3 * index as u32);
+            r = r.mul_mat(&rotation_set(&axis, &cs));
+            r.reduce(cfg.max_dep_terms);
+        }
+        for vol in &link.volumes {
+            let center = r.mul_const_vec(vol.center());
+            let gens = PolyZonotope3 {
+                center: Vector3::zeros(),
+                dep: Default::default(),
+                indep: (0..3).map(|k| vol.rotation().column(k) * vol.half_extents()[k]).collect(),
+                rem: Vector3::zeros(),
+            };
+            let set = p.add(&center).add(&r.mul_pz(&gens));
+            out.push(split_sliceable(&set, window, li, cfg.max_nonslice));
+        }
+        frames.push((r, p));
+    }
+}
+
+/// Split a link set into `c(kappa)` (terms in `kappa` ids only) and non-sliceable generators.
+fn split_sliceable(set: &PolyZonotope3, window: usize, link: usize, max_nonslice: usize) -> LinkReach {
+    let ids = &set.dep.ids;
+    let kappa_cols: Vec<bool> = ids.iter().map(|id| id % 3 == 0).collect();
+    let kappa_ids: Vec<u32> = ids.iter().copied().filter(|id| id % 3 == 0).collect();
+    let mut sliceable = Poly {
+        ids: kappa_ids,
+        exps: Vec::new(),
+        coeffs: Vec::new(),
+    };
+    let mut rest = Zonotope::new(set.center * 0.0, set.indep.clone());
+    rest.rem = set.rem;
+    let mut center = set.center;
+    for t in 0..set.dep.len() {
+        let e = set.dep.exps_of(t);
+        let coef = set.dep.coeffs[t];
+        let pure = e.iter().zip(&kappa_cols).all(|(&x, &is_k)| is_k || x == 0);
+        if pure {
+            sliceable
+                .exps
+                .extend(e.iter().zip(&kappa_cols).filter(|(_, &k)| k).map(|(&x, _)| x));
+            sliceable.coeffs.push(coef);
+        } else if set.dep.all_even(t) {
+            // A monomial with even exponents lies in [0, 1].
+            center += coef * 0.5;
+            rest.generators.push(coef * 0.5);
+        } else {
+            rest.generators.push(coef);
+        }
+    }
+    sliceable.compact();
+    rest.reduce_girard(max_nonslice);
+    let mut nonslice = rest.generators.clone();
+    for k in 0..3 {
+        if rest.rem[k] > 0.0 {
+            let mut g = Vector3::zeros();
+            g[k] = rest.rem[k];
+            nonslice.push(g);
+        }
+    }
+    let full = set.to_zonotope();
+    let full_hull = full.interval_hull();
+    LinkReach {
+        window,
+        link,
+        center,
+        sliceable,
+        nonslice,
+        full,
+        full_hull,
+    }
+}
