@@ -193,6 +193,12 @@ impl World {
         &self.data
     }
 
+    /// The raw simulator state, for measurements and experiments (stepping it directly bypasses
+    /// the controller and the monitor).
+    pub fn data_mut(&mut self) -> &mut MjData<Arc<MjModel>> {
+        &mut self.data
+    }
+
     pub fn gains_mut(&mut self) -> &mut Gains {
         &mut self.gains
     }
