@@ -50,6 +50,18 @@ pub fn forward_occupancy(
     joints: &[Interval],
     cfg: &OccupancyConfig,
 ) -> Vec<VolumeOccupancy> {
+    forward_occupancy_upto(model, base, joints, cfg, model.links.len())
+}
+
+/// As [`forward_occupancy`], for the links before `end` only (links are in topological
+/// order, so their sets need nothing after them).
+pub fn forward_occupancy_upto(
+    model: &RobotModel,
+    base: &Pose,
+    joints: &[Interval],
+    cfg: &OccupancyConfig,
+    end: usize,
+) -> Vec<VolumeOccupancy> {
     assert_eq!(joints.len(), model.n_joints);
     let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
     let mut out = Vec::new();
@@ -57,7 +69,7 @@ pub fn forward_occupancy(
         MatPolyZonotope::constant(*base.rotation()),
         PolyZonotope3::point(*base.translation()),
     );
-    for (li, link) in model.links.iter().enumerate() {
+    for (li, link) in model.links.iter().enumerate().take(end) {
         let (r_parent, p_parent) = match link.parent {
             Some(p) => &frames[p],
             None => &base_frame,

@@ -10,7 +10,8 @@
 use crate::bounds::KnotInterval;
 use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
-use crate::occupancy::{forward_occupancy, OccupancyConfig};
+use crate::cull::{Cull, CullScratch};
+use crate::occupancy::{forward_occupancy_upto, OccupancyConfig};
 use rail_sets::{zonotope_box_may_intersect, Interval, OrientedBox};
 
 /// A robot in a world of box obstacles.
@@ -184,11 +185,20 @@ pub struct Verdict {
     pub violations: Vec<LimitViolation>,
 }
 
-/// A verifier bound to one scene (obstacle hulls computed once).
+/// A verifier bound to one scene (obstacle hulls and the cull's robot bounds computed once).
 pub struct HeadPlanVerifier<'a> {
     scene: &'a Scene,
     cfg: VerifierConfig,
     obstacle_hulls: Vec<[Interval; 3]>,
+    cull: Cull,
+}
+
+/// Buffers reused by every window of one verification.
+#[derive(Default)]
+struct Scratch {
+    joints: Vec<Interval>,
+    cull: CullScratch,
+    pairs: Vec<(usize, usize)>,
 }
 
 impl<'a> HeadPlanVerifier<'a> {
@@ -200,6 +210,7 @@ impl<'a> HeadPlanVerifier<'a> {
             scene,
             cfg,
             obstacle_hulls,
+            cull: Cull::new(&scene.robot, &scene.base),
         })
     }
 
@@ -239,34 +250,49 @@ impl<'a> HeadPlanVerifier<'a> {
     /// obstacle. A window with a possible conflict is bisected while `depth < refine`
     /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
     /// stands for it). Findings go to `conf` (link, obstacle) and `viol` (joint, kind).
-    #[allow(clippy::too_many_arguments)]
     fn check_window(
         &self,
         plan: &HeadPlan,
         step: usize,
         window: (f64, f64),
         depth: usize,
-        joints: &mut Vec<Interval>,
+        scratch: &mut Scratch,
         conf: &mut Vec<(usize, usize)>,
         viol: &mut Vec<(usize, ViolationKind)>,
     ) {
         let (n_conf, n_viol) = (conf.len(), viol.len());
-        self.joint_bounds(plan, step, window, joints, viol);
+        self.joint_bounds(plan, step, window, &mut scratch.joints, viol);
         // Above the leaves any finding triggers a bisection, so the first one is enough.
         let leaf = depth >= self.cfg.refine;
         let stop_now = !leaf || self.cfg.stop_at_first;
         if !(stop_now && viol.len() > n_viol) && !self.scene.obstacles.is_empty() {
-            'links: for vo in forward_occupancy(&self.scene.robot, &self.scene.base, joints, &self.cfg.occupancy) {
-                for (oi, (obs, oh)) in self.scene.obstacles.iter().zip(&self.obstacle_hulls).enumerate() {
-                    // Skip only pairs certainly apart (NaN-safe comparisons, rule 5).
-                    let apart = (0..3).any(|k| vo.hull[k].lo() > oh[k].hi() || vo.hull[k].hi() < oh[k].lo());
-                    if apart || conf[n_conf..].contains(&(vo.link, oi)) {
-                        continue;
-                    }
-                    if zonotope_box_may_intersect(&vo.zonotope, obs) {
-                        conf.push((vo.link, oi));
-                        if stop_now {
-                            break 'links;
+            let (robot, base, obstacles) = (&self.scene.robot, &self.scene.base, &self.scene.obstacles);
+            // Only the pairs the cull cannot clear get polynomial zonotopes (issue 10).
+            self.cull.flagged_pairs(
+                robot,
+                base,
+                obstacles,
+                &self.obstacle_hulls,
+                &scratch.joints,
+                &mut scratch.cull,
+                &mut scratch.pairs,
+            );
+            // Pairs already confirmed at this step (by an earlier window) are reported once.
+            scratch.pairs.retain(|p| !conf.contains(p));
+            if let Some(end) = scratch.pairs.iter().map(|p| p.0 + 1).max() {
+                'links: for vo in forward_occupancy_upto(robot, base, &scratch.joints, &self.cfg.occupancy, end) {
+                    for &(link, oi) in scratch.pairs.iter().filter(|p| p.0 == vo.link) {
+                        let (obs, oh) = (&obstacles[oi], &self.obstacle_hulls[oi]);
+                        // Skip only pairs certainly apart (NaN-safe comparisons, rule 5).
+                        let apart = (0..3).any(|k| vo.hull[k].lo() > oh[k].hi() || vo.hull[k].hi() < oh[k].lo());
+                        if apart {
+                            continue;
+                        }
+                        if zonotope_box_may_intersect(&vo.zonotope, obs) {
+                            conf.push((link, oi));
+                            if stop_now {
+                                break 'links;
+                            }
                         }
                     }
                 }
@@ -277,9 +303,9 @@ impl<'a> HeadPlanVerifier<'a> {
             viol.truncate(n_viol);
             // Overflow-free midpoint (a window can end at f64::MAX).
             let mid = window.0 + 0.5 * (window.1 - window.0);
-            self.check_window(plan, step, (window.0, mid), depth + 1, joints, conf, viol);
+            self.check_window(plan, step, (window.0, mid), depth + 1, scratch, conf, viol);
             if !(self.cfg.stop_at_first && (conf.len() > n_conf || viol.len() > n_viol)) {
-                self.check_window(plan, step, (mid, window.1), depth + 1, joints, conf, viol);
+                self.check_window(plan, step, (mid, window.1), depth + 1, scratch, conf, viol);
             }
         }
     }
@@ -298,7 +324,7 @@ impl<'a> HeadPlanVerifier<'a> {
             v.collision_free = false;
             return v;
         }
-        let mut joints = Vec::with_capacity(robot.n_joints);
+        let mut scratch = Scratch::default();
         let (mut conf, mut viol) = (Vec::new(), Vec::new());
         let m = self.cfg.partitions as f64;
         for step in 0..plan.n_steps() {
@@ -314,7 +340,7 @@ impl<'a> HeadPlanVerifier<'a> {
                     break;
                 }
                 let window = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
-                self.check_window(plan, step, window, 0, &mut joints, &mut conf, &mut viol);
+                self.check_window(plan, step, window, 0, &mut scratch, &mut conf, &mut viol);
             }
             // Findings of one step are distinct from every other step's, so de-duplicating
             // within the step keeps the cost linear in the plan length.

@@ -1,0 +1,320 @@
+//! A cheap sound cull before any polynomial zonotope (issue 10): which link-obstacle pairs
+//! may meet during a window of joint intervals `q_j in [m_j - h_j, m_j + h_j]`?
+//!
+//! **The bound.** Move the joints from the mid configuration `m` to any `q` of the box one
+//! at a time, root first. Turning joint `j` by `|q_j - m_j| <= h_j` moves every point by at
+//! most `h_j` times its distance to joint `j`'s axis, and that distance is fixed by the
+//! joints after `j`, which are still at `m` (the joints before `j` move axis and point
+//! rigidly). So every point of link `L`'s box over the window lies within
+//! `G_L = sum_{j ancestor of L} h_j r_{jL}` of the box at `m`, with `r_{jL}` the largest
+//! distance from axis `j` to the box at `m` (centre distance plus the box's half diagonal).
+//! The swept link is inside `box_L(m) + ball(G_L)`, tested against each obstacle along
+//! the 15 separating-axis candidates (support of the ball: `|n| G_L`), after an AABB check.
+//!
+//! **Rounding** (the crate's rule, applied to the point forward kinematics). With `u` the
+//! unit roundoff and `gamma_3 <= 2 EPS`, a rotation product `fl(R~ M~)` is within
+//! `delta_p |M~|_2 + rho |M~ - M|_2 + gamma_3 |R~|_F |M~|_F` of `R M` in the 2-norm, and a
+//! translation `fl(t~ + fl(R~ s))` within `eps_p + delta_p |s| + gamma_3 |R~|_F |s| +
+//! 2u |t|` of `t + R s`. The model's rotations are orthonormal to `1e-9` (checked here, else
+//! the cull is off), so every 2-norm above is at most `1 + 1e-8` over a chain of fewer than
+//! 100 links, and a libm rotation `rot(axis, q)` is within `3 * 64 EPS` (Frobenius) of the
+//! exact one. Per link this gives constant bounds `delta_L` (orientation) and `eps_L`
+//! (position), computed once per robot and doubled; the box corners, the axes and the
+//! distances carry them, and every final decision keeps the slack of rule 4. A robot the
+//! bounds do not cover (rotations off orthonormal, a chain of 100 links or more, a
+//! non-finite window) is not culled: everything goes on to the exact test.
+
+use crate::model::{Joint, Pose, RobotModel};
+use nalgebra::{Matrix3, Vector3};
+use rail_sets::rodrigues::rotation;
+use rail_sets::rounding::{decision_slack, EPS};
+use rail_sets::{Interval, OrientedBox};
+
+/// Longest chain the constant error bounds are derived for.
+const MAX_CHAIN: usize = 100;
+/// Tolerated orthonormality defect of the model's constant rotations.
+const ORTHONORMAL_TOL: f64 = 1e-9;
+/// Relative growth covering every operator norm `<= (1 + 1e-9)^100`.
+const NORM_GROWTH: f64 = 1e-7;
+
+/// Per-link data fixed by the robot.
+#[derive(Clone, Debug)]
+struct LinkInfo {
+    /// Joint variables moving this link (its ancestors' and its own revolute joints).
+    joints: Vec<usize>,
+    /// Position and orientation error bounds of the point FK at this link's frame.
+    eps: f64,
+    delta: f64,
+}
+
+/// The robot-dependent part of the cull, built once per verifier.
+#[derive(Clone, Debug)]
+pub struct Cull {
+    links: Vec<LinkInfo>,
+    enabled: bool,
+}
+
+/// Scratch of one window (reused, so the cull allocates nothing per window).
+#[derive(Clone, Debug, Default)]
+pub struct CullScratch {
+    rot: Vec<Matrix3<f64>>,
+    pos: Vec<Vector3<f64>>,
+    /// World origin and direction of each joint axis at the mid configuration.
+    axis_world: Vec<(Vector3<f64>, Vector3<f64>)>,
+    /// `(m_j, h_j)` of each joint interval.
+    mid_half: Vec<(f64, f64)>,
+}
+
+fn orthonormal(m: &Matrix3<f64>) -> bool {
+    m.iter().all(|x| x.is_finite()) && (m.transpose() * m - Matrix3::identity()).norm() <= ORTHONORMAL_TOL
+}
+
+impl Cull {
+    pub fn new(model: &RobotModel, base: &Pose) -> Self {
+        let n = model.links.len();
+        let mut enabled = n < MAX_CHAIN && orthonormal(base.rotation()) && base.translation().iter().all(|x| x.is_finite());
+        // Largest norm any computed frame position can have: the base offset plus every
+        // link offset (rotations do not lengthen vectors, up to NORM_GROWTH).
+        let mut t_max = base.translation().norm();
+        for l in &model.links {
+            enabled &= orthonormal(&l.origin.rotation) && l.origin.translation.iter().all(|x| x.is_finite());
+            t_max += l.origin.translation.norm();
+            for v in &l.volumes {
+                enabled &= orthonormal(v.rotation());
+            }
+        }
+        let t_max = t_max * (1.0 + NORM_GROWTH);
+        let gamma3 = 2.0 * EPS;
+        let frob = 3f64.sqrt() * (1.0 + NORM_GROWTH);
+        let rot_err = 3.0 * 64.0 * EPS;
+        let mut links: Vec<LinkInfo> = Vec::with_capacity(n);
+        for l in &model.links {
+            let (mut joints, eps_p, delta_p) = match l.parent {
+                Some(p) => (links[p].joints.clone(), links[p].eps, links[p].delta),
+                None => (Vec::new(), 0.0, 0.0),
+            };
+            // Compose the origin (exact constants): rotation and translation rounding.
+            let s = l.origin.translation.norm();
+            let mut delta = delta_p * (1.0 + NORM_GROWTH) + gamma3 * frob * frob;
+            let eps = eps_p + delta_p * s + gamma3 * frob * s + EPS * t_max;
+            if let Joint::Revolute { index, .. } = l.joint {
+                // Then the libm joint rotation.
+                delta = delta * (1.0 + NORM_GROWTH) + (1.0 + NORM_GROWTH) * rot_err + gamma3 * frob * frob;
+                joints.push(index);
+            }
+            links.push(LinkInfo {
+                joints,
+                eps: 2.0 * eps,
+                delta: 2.0 * delta,
+            });
+        }
+        Cull { links, enabled }
+    }
+
+    /// Link-obstacle pairs `(link, obstacle)` that may meet over the window `joints`, into
+    /// `out` (cleared first). Pairs not listed are certainly apart for every configuration
+    /// in the window.
+    pub fn flagged_pairs(
+        &self,
+        model: &RobotModel,
+        base: &Pose,
+        obstacles: &[OrientedBox],
+        obstacle_hulls: &[[Interval; 3]],
+        joints: &[Interval],
+        scratch: &mut CullScratch,
+        out: &mut Vec<(usize, usize)>,
+    ) {
+        out.clear();
+        let all = |out: &mut Vec<(usize, usize)>| {
+            for (li, l) in model.links.iter().enumerate() {
+                if !l.volumes.is_empty() {
+                    out.extend((0..obstacles.len()).map(|o| (li, o)));
+                }
+            }
+        };
+        scratch.mid_half.clear();
+        scratch.mid_half.extend(joints.iter().map(|q| rail_sets::arc::mid_half(*q)));
+        let mid_half = &scratch.mid_half;
+        if !self.enabled || mid_half.iter().any(|(m, h)| !(m.is_finite() && h.is_finite())) {
+            return all(out);
+        }
+        // Point forward kinematics at the mid configuration, with the axes in the world.
+        let n = model.links.len();
+        scratch.rot.clear();
+        scratch.pos.clear();
+        scratch.axis_world.clear();
+        scratch.axis_world.resize(joints.len(), (Vector3::zeros(), Vector3::zeros()));
+        for l in &model.links {
+            let (rp, tp) = match l.parent {
+                Some(p) => (scratch.rot[p], scratch.pos[p]),
+                None => (*base.rotation(), *base.translation()),
+            };
+            let mut r = rp * l.origin.rotation;
+            let t = tp + rp * l.origin.translation;
+            if let Joint::Revolute { axis, index } = l.joint {
+                scratch.axis_world[index] = (t, r * axis);
+                r *= rotation(&axis, mid_half[index].0);
+            }
+            scratch.rot.push(r);
+            scratch.pos.push(t);
+        }
+        debug_assert_eq!(scratch.rot.len(), n);
+        for (li, l) in model.links.iter().enumerate() {
+            let info = &self.links[li];
+            for vol in &l.volumes {
+                let (r, t) = (scratch.rot[li], scratch.pos[li]);
+                let c = t + r * vol.center();
+                let axes = r * vol.rotation();
+                let h = vol.half_extents();
+                let half_diag = h.norm();
+                // Rounding of the box at m: frame error, plus the products placing the box.
+                let lever = vol.center().norm() + half_diag;
+                let slack = info.eps + info.delta * lever + 4.0 * EPS * (lever + c.norm());
+                let mut grow = slack;
+                for &j in &info.joints {
+                    let (o, w) = &scratch.axis_world[j];
+                    let d = c - o;
+                    let len = d.norm() + half_diag;
+                    // Distance of the box to the axis (|w| = 1 up to the frame error), and
+                    // the error of computing it.
+                    let err = 2.0 * (info.eps + slack) + (info.delta + NORM_GROWTH + 16.0 * EPS) * len;
+                    let reach = d.cross(w).norm() + half_diag + err;
+                    grow += mid_half[j].1 * reach;
+                }
+                let grow = grow * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE;
+                if !grow.is_finite() {
+                    out.extend((0..obstacles.len()).map(|o| (li, o)));
+                    continue;
+                }
+                let ext = axes.abs() * h + Vector3::repeat(grow);
+                for (oi, (obs, hull)) in obstacles.iter().zip(obstacle_hulls).enumerate() {
+                    let apart_aabb = (0..3).any(|k| {
+                        let s = decision_slack(4, c[k].abs() + ext[k] + hull[k].mag());
+                        c[k] - ext[k] - s > hull[k].hi() || c[k] + ext[k] + s < hull[k].lo()
+                    });
+                    if apart_aabb || separated(&c, &axes, h, grow, obs) {
+                        continue;
+                    }
+                    out.push((li, oi));
+                }
+            }
+        }
+    }
+}
+
+/// Is `box(c, axes, h) + ball(g)` certainly apart from `obs` along one of the 15 axes?
+fn separated(c: &Vector3<f64>, axes: &Matrix3<f64>, h: &Vector3<f64>, g: f64, obs: &OrientedBox) -> bool {
+    let ro = obs.rotation();
+    let ho = obs.half_extents();
+    let d = c - obs.center();
+    let test = |n: Vector3<f64>| -> bool {
+        let nn = n.norm();
+        if !(nn > 1e-9) {
+            return false;
+        }
+        let lhs = n.dot(&d).abs();
+        let mut rhs = nn * g;
+        for k in 0..3 {
+            rhs += n.dot(&axes.column(k)).abs() * h[k] + n.dot(&ro.column(k)).abs() * ho[k];
+        }
+        let mag = n.abs().dot(&(c.abs() + obs.center().abs())) + rhs;
+        lhs > rhs + decision_slack(16, mag)
+    };
+    for k in 0..3 {
+        if test(ro.column(k).into_owned()) || test(axes.column(k).into_owned()) {
+            return true;
+        }
+    }
+    for i in 0..3 {
+        for k in 0..3 {
+            if test(axes.column(i).cross(&ro.column(k))) {
+                return true;
+            }
+        }
+    }
+    false
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::fk::link_poses;
+    use crate::panda::panda;
+    use proptest::prelude::*;
+
+    fn point_in_obb(p: &Vector3<f64>, b: &OrientedBox) -> bool {
+        let l = b.rotation().transpose() * (p - b.center());
+        (0..3).all(|k| l[k].abs() <= b.half_extents()[k])
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(256))]
+        /// Soundness: a point of a link box, at a configuration inside the window, that lies in
+        /// an obstacle forces that pair to be flagged. Obstacles are small boxes placed at a
+        /// sampled link point (so every case has real contacts) plus random ones.
+        #[test]
+        fn sampled_contacts_are_always_flagged(center in proptest::array::uniform7(-2.5f64..2.5),
+                                               width in proptest::array::uniform7(0.0f64..0.5),
+                                               t in proptest::collection::vec(0.0f64..=1.0, 7),
+                                               u in proptest::array::uniform3(-1.0f64..=1.0),
+                                               link in 0usize..10,
+                                               jitter in proptest::array::uniform3(-0.05f64..0.05),
+                                               size in 0.0f64..0.05) {
+            let m = panda();
+            let base = Pose::identity();
+            let joints: Vec<Interval> = (0..7).map(|i| Interval::new(center[i] - width[i], center[i] + width[i])).collect();
+            let q: Vec<f64> = (0..7).map(|i| joints[i].lo() + t[i] * joints[i].width()).collect();
+            let poses = link_poses(&m, &base, &q);
+            let li = (0..m.links.len()).filter(|&i| !m.links[i].volumes.is_empty()).nth(link % 9).unwrap();
+            let vol = &m.links[li].volumes[0];
+            let local = vol.center() + vol.rotation() * Vector3::new(u[0] * vol.half_extents().x, u[1] * vol.half_extents().y, u[2] * vol.half_extents().z);
+            let p = poses[li].apply(&local);
+            let obstacles = vec![
+                OrientedBox::axis_aligned(p + Vector3::from(jitter), Vector3::repeat(size)).unwrap(),
+                OrientedBox::from_quaternion(p, Vector3::new(size, 0.0, 2.0 * size), [0.3, 0.1, -0.7, 0.2]).unwrap(),
+            ];
+            let hulls: Vec<_> = obstacles.iter().map(|o| o.aabb()).collect();
+            let cull = Cull::new(&m, &base);
+            let mut out = Vec::new();
+            cull.flagged_pairs(&m, &base, &obstacles, &hulls, &joints, &mut CullScratch::default(), &mut out);
+            for (oi, o) in obstacles.iter().enumerate() {
+                if point_in_obb(&p, o) {
+                    prop_assert!(out.contains(&(li, oi)), "link {} obstacle {oi} missed", m.links[li].name);
+                }
+            }
+        }
+    }
+
+    #[test]
+    fn far_obstacles_are_culled_and_non_finite_windows_are_not() {
+        let m = panda();
+        let base = Pose::identity();
+        let q = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        let joints: Vec<Interval> = q.iter().map(|&x| Interval::centered(x, 0.01)).collect();
+        let far = vec![OrientedBox::axis_aligned(Vector3::new(3.0, 3.0, 3.0), Vector3::repeat(0.1)).unwrap()];
+        let hulls: Vec<_> = far.iter().map(|o| o.aabb()).collect();
+        let cull = Cull::new(&m, &base);
+        let mut out = Vec::new();
+        let mut s = CullScratch::default();
+        cull.flagged_pairs(&m, &base, &far, &hulls, &joints, &mut s, &mut out);
+        assert!(out.is_empty(), "{out:?}");
+        let mut wide = joints.clone();
+        wide[0] = Interval::ENTIRE;
+        cull.flagged_pairs(&m, &base, &far, &hulls, &wide, &mut s, &mut out);
+        assert_eq!(out.len(), 9, "every link with a volume is flagged: {out:?}");
+        // The growth is real: a box 0.3 m beyond the hand is culled at rest, not when joint 1
+        // may turn by 0.5 rad.
+        let poses = link_poses(&m, &base, &q);
+        let hand = m.link_index("hand").unwrap();
+        let near = poses[hand].apply(&Vector3::new(0.0, 0.0, 0.0)) + Vector3::new(0.0, 0.3, 0.0);
+        let obs = vec![OrientedBox::axis_aligned(near, Vector3::repeat(0.02)).unwrap()];
+        let hulls: Vec<_> = obs.iter().map(|o| o.aabb()).collect();
+        let still: Vec<Interval> = q.iter().map(|&x| Interval::point(x)).collect();
+        cull.flagged_pairs(&m, &base, &obs, &hulls, &still, &mut s, &mut out);
+        assert!(!out.contains(&(hand, 0)), "{out:?}");
+        let mut turning = still.clone();
+        turning[0] = Interval::centered(q[0], 0.5);
+        cull.flagged_pairs(&m, &base, &obs, &hulls, &turning, &mut s, &mut out);
+        assert!(out.contains(&(hand, 0)), "{out:?}");
+    }
+}
