@@ -11,6 +11,11 @@ use std::path::Path;
 
 pub const TASK: &str = "reach the goal";
 
+/// Memory one frame costs while a dataset is generated and written (estimate: the simulated
+/// state and action, the episode's observation and action vectors, the parquet columns and
+/// their encoded buffer).
+pub const BYTES_PER_FRAME: f64 = 320.0;
+
 /// Generate `steps` steps of demonstrations and write them; returns (episodes, frames).
 pub fn write_maze_dataset(
     layout: &MazeLayout,

@@ -1,8 +1,9 @@
 //! `rail`: make learned robot policies safe to execute. See the README.
 
-use rail_cli::{audit_run, bench, maze, verify_cmd};
+use rail_cli::limits::{f64_above, f64_in, usize_in};
+use rail_cli::{audit_run, bench, maze, output, verify_cmd};
 
-use clap::{Parser, Subcommand, ValueEnum};
+use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use rail_robot::{OccupancyConfig, VerifierConfig};
 use rail_sets::ArcEnclosure;
 use std::path::PathBuf;
@@ -29,11 +30,11 @@ enum Arc {
 
 #[derive(clap::Args, Clone, Copy)]
 struct VerifierArgs {
-    /// Time partitions per knot interval (Cor. 4)
-    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=64))]
+    /// Time partitions per knot interval (Cor. 4), 1..=32
+    #[arg(long, default_value_t = 1, value_parser = clap::value_parser!(u32).range(1..=MAX_PARTITIONS))]
     partitions: u32,
-    /// Bisections of a partition in possible conflict (adaptive, up to partitions * 2^refine)
-    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=8))]
+    /// Bisections of a partition in possible conflict (adaptive, up to partitions * 2^refine), 0..=6
+    #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=MAX_REFINE))]
     refine: u32,
     /// Enclosure of (cos q, sin q) over an arc
     #[arg(long, value_enum, default_value_t = Arc::Taylor)]
@@ -63,19 +64,26 @@ impl From<Arc> for ArcEnclosure {
     }
 }
 
+/// Upper ends of the verifier options: 32 partitions x 2^6 bisections bound the windows per step
+/// at 2048 (the 64 x 2^8 took 133 s on 16 steps).
+const MAX_PARTITIONS: i64 = 32;
+const MAX_REFINE: i64 = 6;
+
 #[derive(Subcommand)]
 enum BenchWhat {
     /// Head-plan verification time (target: under 1 ms)
     Verify {
-        #[arg(long, default_value_t = 200)]
+        /// Timed verifications per configuration, 1..=1000000
+        #[arg(long, default_value_t = 200, value_parser = usize_in(1, 1_000_000))]
         iters: usize,
+        /// Seed of the benchmark problem (any u64)
         #[arg(long, default_value_t = 1)]
         seed: u64,
-        /// Uniform partition counts to time (no refinement), comma separated
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4")]
+        /// Uniform partition counts to time (no refinement), comma separated, each 1..=32
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4", value_parser = usize_in(1, MAX_PARTITIONS as u64))]
         partitions: Vec<usize>,
-        /// Also time 1 partition with this many adaptive bisections (the default verifier)
-        #[arg(long, default_value_t = 3)]
+        /// Also time 1 partition with this many adaptive bisections (the default verifier), 0..=6
+        #[arg(long, default_value_t = 3, value_parser = usize_in(0, MAX_REFINE as u64))]
         refine: usize,
     },
     /// Inference time of a learned policy: one plan (action chunk) per DDIM step count
@@ -83,10 +91,11 @@ enum BenchWhat {
         /// Checkpoint directory (`rail train --out`)
         #[arg(long)]
         checkpoint: PathBuf,
-        /// DDIM step counts to time, comma separated
-        #[arg(long, value_delimiter = ',', default_value = "10,100")]
+        /// DDIM step counts to time, comma separated, each 1..=num_train_timesteps (100)
+        #[arg(long, value_delimiter = ',', default_value = "10,100", value_parser = usize_in(1, 1000))]
         steps: Vec<usize>,
-        #[arg(long, default_value_t = 20)]
+        /// Timed plans per step count, 1..=100000
+        #[arg(long, default_value_t = 20, value_parser = usize_in(1, 100_000))]
         iters: usize,
     },
 }
@@ -103,6 +112,27 @@ enum PolicyArg {
     Guided,
     /// ACT (trained with `rail train --policy act`; `--checkpoint DIR`)
     Act,
+}
+
+/// The policies `rail train` can train.
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum TrainPolicy {
+    /// Diffusion Policy (ConditionalUnet1D, DDPM training, DDIM sampling)
+    Diffusion,
+    /// Classifier-guided diffusion: a safety classifier over a trained Diffusion Policy (`--base DIR`)
+    Guided,
+    /// ACT (state-only CVAE transformer)
+    Act,
+}
+
+impl TrainPolicy {
+    fn name(self) -> &'static str {
+        match self {
+            TrainPolicy::Diffusion => "diffusion",
+            TrainPolicy::Guided => "guided",
+            TrainPolicy::Act => "act",
+        }
+    }
 }
 
 #[derive(Clone, Copy, ValueEnum, PartialEq)]
@@ -122,15 +152,17 @@ enum MazeCmd {
         policy: PolicyArg,
         #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
         filter: FilterArg,
+        /// Seed of the episodes (any u64)
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Which episode to draw
-        #[arg(long, default_value_t = 0)]
+        /// Which episode to draw, 0..=1000000
+        #[arg(long, default_value_t = 0, value_parser = usize_in(0, 1_000_000))]
         episode: usize,
-        /// Episodes for the intervention heatmap (0: no heatmap)
-        #[arg(long, default_value_t = 100)]
+        /// Episodes for the intervention heatmap (0: no heatmap), 0..=100000
+        #[arg(long, default_value_t = 100, value_parser = usize_in(0, 100_000))]
         heatmap_episodes: usize,
-        #[arg(long, default_value_t = 0.5)]
+        /// Gaussian action noise of the expert (--policy expert only), 0..=100
+        #[arg(long, default_value_t = 0.5, value_parser = f64_in(0.0, 100.0))]
         noise: f64,
         /// Output directory (created if missing)
         #[arg(long, default_value = "figures")]
@@ -148,36 +180,41 @@ enum MazeCmd {
         policy: PolicyArg,
         #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
         filter: FilterArg,
-        #[arg(long, default_value_t = 100)]
+        /// Episodes, 1..=1000000
+        #[arg(long, default_value_t = 100, value_parser = usize_in(1, 1_000_000))]
         episodes: usize,
+        /// Seed of the episodes (any u64)
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Gaussian action noise of the expert (D4RL: 0.5)
-        #[arg(long, default_value_t = 0.5)]
+        /// Gaussian action noise of the expert (D4RL: 0.5; --policy expert only), 0..=100
+        #[arg(long, default_value_t = 0.5, value_parser = f64_in(0.0, 100.0))]
         noise: f64,
-        /// Step limit per episode (default: the maze's, U 300, medium 600, large 800)
-        #[arg(long)]
+        /// Step limit per episode, 1..=1000000 [default: the maze's, U 300, medium 600, large 800]
+        #[arg(long, value_parser = usize_in(1, 1_000_000))]
         max_steps: Option<usize>,
-        /// Success within this distance of the goal (m; the paper's evaluation: 0.2)
-        #[arg(long, default_value_t = 0.2)]
+        /// Success within this distance of the goal (m; the paper's evaluation: 0.2), in (0, 100]
+        #[arg(long, default_value_t = 0.2, value_parser = f64_above(0.0, 100.0))]
         success_radius: f64,
-        /// Runtime wall margin (m) of the safety specification
-        #[arg(long)]
+        /// Runtime wall margin (m) of the safety specification, 0..=10 [default: 0.1]
+        #[arg(long, value_parser = f64_in(0.0, 10.0))]
         wall_margin: Option<f64>,
-        /// Runtime speed limit (m/s) of the safety specification
-        #[arg(long)]
+        /// Runtime speed limit (m/s) of the safety specification, in (0, 1000] [default: 5]
+        #[arg(long, value_parser = f64_above(0.0, 1000.0))]
         speed_limit: Option<f64>,
-        /// Write the JSON report (with per-episode records) here
+        /// Write the JSON report (with per-episode records) here; an existing file needs --force
         #[arg(long)]
         out: Option<PathBuf>,
-        /// Checkpoint directory of a learned policy (`rail train --out`)
+        /// Replace an existing --out file
+        #[arg(long)]
+        force: bool,
+        /// Checkpoint directory of a learned policy (`rail train --out`; diffusion, guided, act only)
         #[arg(long)]
         checkpoint: Option<PathBuf>,
-        /// DDIM steps for the learned policy (default: the checkpoint's)
-        #[arg(long)]
+        /// DDIM steps of a diffusion or guided policy, 1..=num_train_timesteps [default: the checkpoint's]
+        #[arg(long, value_parser = usize_in(1, 1000))]
         inference_steps: Option<usize>,
-        /// Guidance scale s of a guided policy (default: the checkpoint's)
-        #[arg(long)]
+        /// Guidance scale s of a guided policy, 0..=1000 [default: the checkpoint's]
+        #[arg(long, value_parser = f64_in(0.0, 1000.0))]
         guidance_scale: Option<f64>,
     },
 }
@@ -189,13 +226,15 @@ enum DataCmd {
         /// u | medium | large | a layout file
         #[arg(long, default_value = "medium")]
         maze: String,
-        /// Simulation steps of the long run (100 Hz)
-        #[arg(long, default_value_t = 100_000)]
+        /// Simulation steps of the long run (100 Hz; one frame each), 1..=1000000000 and what
+        /// memory holds (about 320 bytes a frame)
+        #[arg(long, default_value_t = 100_000, value_parser = usize_in(1, 1_000_000_000))]
         steps: usize,
+        /// Seed of the demonstrations (any u64)
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Gaussian action noise of the expert (D4RL: 0.5)
-        #[arg(long, default_value_t = 0.5)]
+        /// Gaussian action noise of the expert (D4RL: 0.5), 0..=100
+        #[arg(long, default_value_t = 0.5, value_parser = f64_in(0.0, 100.0))]
         noise: f64,
         /// Output directory (must not exist, or be empty)
         #[arg(long)]
@@ -207,8 +246,9 @@ enum DataCmd {
 enum Cmd {
     /// Train a policy on a LeRobotDataset (as written by `rail data`)
     Train {
-        #[arg(long, value_enum, default_value_t = PolicyArg::Diffusion)]
-        policy: PolicyArg,
+        /// The policy to train
+        #[arg(long, value_enum, default_value_t = TrainPolicy::Diffusion)]
+        policy: TrainPolicy,
         #[command(flatten)]
         args: rail_cli::train::TrainArgs,
         #[command(flatten)]
@@ -227,21 +267,27 @@ enum Cmd {
     /// Audit the verifier: random acceleration-bounded trajectories and boxes, judged by
     /// dense-time exact geometry; reports unsound certificates (must be 0) and tightness
     Audit {
-        #[arg(long, default_value_t = 2000)]
+        /// Random cases, 1..=10000000
+        #[arg(long, default_value_t = 2000, value_parser = usize_in(1, 10_000_000))]
         cases: usize,
+        /// Seed of the campaign (any u64)
         #[arg(long, default_value_t = 0)]
         seed: u64,
-        /// Uniform partition counts to compare (no refinement), comma separated
-        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8")]
+        /// Uniform partition counts to compare (no refinement), comma separated, each 1..=32
+        #[arg(long, value_delimiter = ',', default_value = "1,2,4,8", value_parser = usize_in(1, MAX_PARTITIONS as u64))]
         partitions: Vec<usize>,
-        /// Also run 1 partition with this many adaptive bisections (the default verifier)
-        #[arg(long, default_value_t = 3)]
+        /// Also run 1 partition with this many adaptive bisections (the default verifier), 0..=6
+        #[arg(long, default_value_t = 3, value_parser = usize_in(0, MAX_REFINE as u64))]
         refine: usize,
+        /// Enclosure of (cos q, sin q) over an arc
         #[arg(long, value_enum, default_value_t = Arc::Taylor)]
         arc: Arc,
-        /// Write the JSON report here
+        /// Write the JSON report here; an existing file needs --force
         #[arg(long)]
         out: Option<PathBuf>,
+        /// Replace an existing --out file
+        #[arg(long)]
+        force: bool,
     },
     /// Benchmarks (medians; never part of the tests)
     Bench {
@@ -343,7 +389,11 @@ fn load_maze_policy(
 }
 
 fn main() -> ExitCode {
-    match run(Cli::parse().cmd) {
+    rail_cli::output::quiet_on_closed_pipe();
+    let matches = Cli::command().get_matches();
+    let cli = Cli::from_arg_matches(&matches).unwrap_or_else(|e| e.exit());
+    let given = rail_cli::train::Given::from_matches(&matches);
+    match run(cli.cmd, &given) {
         Ok(code) => code,
         Err(e) => {
             eprintln!("error: {e}");
@@ -352,12 +402,28 @@ fn main() -> ExitCode {
     }
 }
 
-fn check_noise(noise: f64) -> Result<(), String> {
-    if noise.is_finite() && noise >= 0.0 {
-        Ok(())
-    } else {
-        Err("--noise must be a finite number >= 0".into())
+/// Refuses the options in `names` (given on the command line) that `--policy {policy}` does not
+/// use.
+fn refuse_unused(given: &rail_cli::train::Given, policy: &str, names: &[&str]) -> Result<(), String> {
+    match names.iter().find(|n| given.has(n)) {
+        Some(n) => Err(format!(
+            "--{} does not apply to --policy {policy}",
+            n.replace('_', "-")
+        )),
+        None => Ok(()),
     }
+}
+
+/// The options of `maze eval`/`maze plot` that only some policies use.
+fn refuse_unused_maze(given: &rail_cli::train::Given, policy: PolicyArg) -> Result<(), String> {
+    let (name, unused): (&str, &[&str]) = match policy {
+        PolicyArg::Expert => ("expert", &["checkpoint", "inference_steps", "guidance_scale"]),
+        PolicyArg::Backup => ("backup", &["checkpoint", "inference_steps", "guidance_scale", "noise"]),
+        PolicyArg::Diffusion => ("diffusion", &["noise", "guidance_scale"]),
+        PolicyArg::Guided => ("guided", &["noise"]),
+        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale"]),
+    };
+    refuse_unused(given, name, unused)
 }
 
 /// Nothing is overwritten: an output directory must be new or empty.
@@ -372,7 +438,7 @@ fn check_empty_out(out: &std::path::Path) -> Result<(), String> {
 }
 
 /// Run one command; an `Err` is bad input (exit code 2).
-fn run(cmd: Cmd) -> Result<ExitCode, String> {
+fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
     match cmd {
         Cmd::Audit {
             cases,
@@ -381,9 +447,18 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             refine,
             arc,
             out,
+            force,
         } => {
+            if let Some(out) = &out {
+                output::check_out_file("out", out, force)?;
+            }
             let mut configs: Vec<(usize, usize)> = partitions.iter().map(|&p| (p, 0)).collect();
             configs.push((1, refine));
+            // One row of verdicts per case, plus the unsound indices the report keeps.
+            rail_cli::limits::check_memory(
+                &format!("--cases {cases}"),
+                cases as f64 * (64.0 + 16.0 * configs.len() as f64),
+            )?;
             let cfg = rail_audit::CampaignConfig::default();
             let pb = indicatif::ProgressBar::new(cases as u64);
             pb.set_style(
@@ -405,8 +480,8 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             }
             let json = serde_json::to_string_pretty(&report).expect("report serialises");
             if let Some(out) = out {
-                if let Err(e) = std::fs::write(&out, json) {
-                    return Err(format!("cannot write {}: {e}", out.display()));
+                if let Err(e) = output::write_atomic(&out, json.as_bytes()) {
+                    return Err(format!("--out {}: {e}", out.display()));
                 }
             }
             if report.per_partition.iter().any(|r| r.unsound > 0) {
@@ -448,7 +523,7 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 }
                 // One untimed plan first: the first call of a process pays for allocations.
                 p.predict_chunk(&history, u64::MAX).expect("shapes from the checkpoint");
-                let mut t: Vec<f64> = (0..iters.max(1))
+                let mut t: Vec<f64> = (0..iters)
                     .map(|i| {
                         let t0 = std::time::Instant::now();
                         std::hint::black_box(p.predict_chunk(&history, i as u64).expect("shapes from the checkpoint"));
@@ -493,26 +568,34 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Train { policy, args, guided } => {
-            if !matches!(policy, PolicyArg::Diffusion | PolicyArg::Guided | PolicyArg::Act) {
-                return Err("--policy: trainable policies are diffusion, guided and act".into());
-            }
-            if args.steps == 0 || args.batch == 0 || !(args.lr.is_finite() && args.lr > 0.0) {
-                return Err("--steps and --batch must be > 0 and --lr a finite number > 0".into());
-            }
+            // Each policy's own options; the others would be silently ignored.
+            let unused: &[&str] = match policy {
+                TrainPolicy::Diffusion => &["dim_model", "act_layers", "base", "plans", "scale", "maze", "classifier_lr"],
+                TrainPolicy::Act => &["n_obs_steps", "inference_steps", "down_dims", "base", "plans", "scale", "maze", "classifier_lr"],
+                // The guided checkpoint takes its architecture from --base; --lr is the classifier's --classifier-lr.
+                TrainPolicy::Guided => &["horizon", "n_obs_steps", "inference_steps", "down_dims", "dim_model", "act_layers", "lr", "save_every"],
+            };
+            refuse_unused(given, policy.name(), unused)?;
             if !args.resume {
                 check_empty_out(&args.out)?;
             }
+            output::check_out_dir("out", &args.out)?;
             let result = match policy {
-                PolicyArg::Guided => rail_cli::train_guided::train_guided(&args, &guided),
-                PolicyArg::Act => rail_cli::train_act::train_act_cmd(&args),
-                _ => rail_cli::train::train_diffusion(&args),
+                TrainPolicy::Guided => rail_cli::train_guided::train_guided(&args, &guided, given),
+                TrainPolicy::Act => rail_cli::train_act::train_act_cmd(&args, given),
+                TrainPolicy::Diffusion => rail_cli::train::train_diffusion(&args, given),
             };
             match result {
                 Ok(msg) => {
                     println!("{msg}");
                     Ok(ExitCode::SUCCESS)
                 }
-                Err(e) => Err(e.to_string()),
+                // The run itself failed (diverged): not bad input.
+                Err(e) if e.starts_with("training diverged") => {
+                    eprintln!("error: {e}");
+                    Ok(ExitCode::from(1))
+                }
+                Err(e) => Err(e),
             }
         }
         Cmd::Data {
@@ -526,11 +609,12 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 },
         } => {
             let layout = load_layout(&name)?;
-            check_noise(noise)?;
-            if steps == 0 {
-                return Err("--steps must be > 0".into());
-            }
+            rail_cli::limits::check_memory(
+                &format!("--steps {steps}"),
+                steps as f64 * rail_cli::data::BYTES_PER_FRAME,
+            )?;
             check_empty_out(&out)?;
+            output::check_out_dir("out", &out)?;
             match rail_cli::data::write_maze_dataset(&layout, &name, steps, noise, seed, &out) {
                 Ok((episodes, frames)) => {
                     println!(
@@ -557,11 +641,9 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                 },
         } => {
             let layout = load_layout(&name)?;
+            refuse_unused_maze(given, policy)?;
             let (policy, model) = maze_policy(policy, checkpoint.as_ref(), None, None)?;
-            check_noise(noise)?;
-            if let Err(e) = std::fs::create_dir_all(&out_dir) {
-                return Err(format!("--out-dir {}: {e}", out_dir.display()));
-            }
+            output::check_out_dir("out-dir", &out_dir)?;
             let spec = rail_env::default_safety_spec();
             let rail_on = filter == FilterArg::Rail;
             let cfg = maze::EvalConfig {
@@ -612,28 +694,30 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     wall_margin,
                     speed_limit,
                     out,
+                    force,
                     checkpoint,
                     inference_steps,
                     guidance_scale,
                 },
         } => {
             let layout = load_layout(&name)?;
-            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale)?;
-            check_noise(noise)?;
-            if !(success_radius.is_finite() && success_radius > 0.0) {
-                return Err("--success-radius must be a finite number > 0".into());
+            refuse_unused_maze(given, policy)?;
+            if let Some(out) = &out {
+                output::check_out_file("out", out, force)?;
             }
+            // Per episode: its record and, per re-plan (every 16 steps), a step time and
+            // possibly an intervention point.
+            let steps = max_steps.unwrap_or(layout.default_max_steps()) as f64;
+            rail_cli::limits::check_memory(
+                &format!("--episodes {episodes}"),
+                episodes as f64 * (160.0 + 24.0 * steps / maze::ACTION_HORIZON as f64),
+            )?;
+            let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale)?;
             let mut spec = rail_env::default_safety_spec();
             if let Some(m) = wall_margin {
-                if !(m.is_finite() && m >= 0.0) {
-                    return Err("--wall-margin must be a finite number >= 0".into());
-                }
                 spec.wall_margin = m;
             }
             if let Some(v) = speed_limit {
-                if !(v.is_finite() && v > 0.0) {
-                    return Err("--speed-limit must be a finite number > 0".into());
-                }
                 spec.speed_limit = Some(v);
             }
             let pb = indicatif::ProgressBar::new(episodes as u64);
@@ -653,9 +737,20 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
             };
             let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&pb));
             pb.finish_and_clear();
+            // The report first: a reader that closes stdout early must not cost the file.
+            if let Some(out) = &out {
+                let json = serde_json::to_string_pretty(&r).expect("report serialises");
+                if let Err(e) = output::write_atomic(out, json.as_bytes()) {
+                    return Err(format!("--out {}: {e}", out.display()));
+                }
+            }
             println!(
-                "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {:?} m/s",
-                r.maze, episodes, seed, spec.wall_margin, spec.speed_limit
+                "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {}",
+                r.maze,
+                episodes,
+                seed,
+                spec.wall_margin,
+                spec.speed_limit.map_or("none".to_string(), |v| format!("{v} m/s"))
             );
             println!(
                 "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
@@ -675,11 +770,6 @@ fn run(cmd: Cmd) -> Result<ExitCode, String> {
                     "filter step (head verification + backup plan), median: {t:.0} us over {} re-plans",
                     r.replans
                 );
-            }
-            if let Some(out) = out {
-                if let Err(e) = std::fs::write(&out, serde_json::to_string_pretty(&r).expect("report serialises")) {
-                    return Err(format!("cannot write {}: {e}", out.display()));
-                }
             }
             Ok(ExitCode::SUCCESS)
         }

@@ -270,13 +270,26 @@ pub fn plot_episode(
     title: &str,
     path: &Path,
 ) -> Result<(), PlotError> {
+    let mut svg = String::new();
+    render_episode(layout, margin, trace, title, &mut svg)?;
+    write_svg(path, &svg)
+}
+
+/// [`plot_episode`]'s figure as SVG text.
+fn render_episode(
+    layout: &MazeLayout,
+    margin: f64,
+    trace: &EpisodeTrace,
+    title: &str,
+    svg: &mut String,
+) -> Result<(), PlotError> {
     if !margin.is_finite() || margin < 0.0 {
         return Err(PlotError::InvalidInput(format!(
             "wall margin {margin} is not a finite non-negative length"
         )));
     }
     let frame = Frame::new(layout, 300);
-    let root = SVGBackend::new(path, frame.size()).into_drawing_area();
+    let root = SVGBackend::with_string(svg, frame.size()).into_drawing_area();
     root.fill(&WHITE)?;
     let (title_area, chart_area, side) = frame.split(&root);
     draw_title(&title_area, title)?;
@@ -497,6 +510,19 @@ pub fn plot_intervention_heatmap(
     title: &str,
     path: &Path,
 ) -> Result<(), PlotError> {
+    let mut svg = String::new();
+    render_heatmap(layout, points, bins_per_cell, title, &mut svg)?;
+    write_svg(path, &svg)
+}
+
+/// [`plot_intervention_heatmap`]'s figure as SVG text.
+fn render_heatmap(
+    layout: &MazeLayout,
+    points: &[[f64; 2]],
+    bins_per_cell: usize,
+    title: &str,
+    svg: &mut String,
+) -> Result<(), PlotError> {
     if bins_per_cell == 0 {
         return Err(PlotError::InvalidInput("bins_per_cell must be at least 1".into()));
     }
@@ -518,7 +544,7 @@ pub fn plot_intervention_heatmap(
     let max = counts.iter().copied().max().unwrap_or(0);
 
     let frame = Frame::new(layout, 170);
-    let root = SVGBackend::new(path, frame.size()).into_drawing_area();
+    let root = SVGBackend::with_string(svg, frame.size()).into_drawing_area();
     root.fill(&WHITE)?;
     let (title_area, chart_area, side) = frame.split(&root);
     let full_title = if ignored == 0 {
@@ -617,6 +643,19 @@ pub fn plot_intervention_heatmap(
 /// The training loss curve: the raw per-step loss (faint) and its running mean over
 /// `window` steps, on a log scale.
 pub fn plot_loss_curve(losses: &[f32], window: usize, title: &str, path: &Path) -> Result<(), PlotError> {
+    let mut svg = String::new();
+    render_loss_curve(losses, window, title, &mut svg)?;
+    write_svg(path, &svg)
+}
+
+/// Writes a rendered figure whole or not at all (temporary file, then rename).
+fn write_svg(path: &Path, svg: &str) -> Result<(), PlotError> {
+    crate::output::write_atomic(path, svg.as_bytes())
+        .map_err(|e| PlotError::Drawing(format!("writing {}: {e}", path.display())))
+}
+
+/// [`plot_loss_curve`]'s figure as SVG text.
+fn render_loss_curve(losses: &[f32], window: usize, title: &str, svg: &mut String) -> Result<(), PlotError> {
     if losses.is_empty() || losses.iter().any(|l| !l.is_finite() || *l <= 0.0) {
         return Err(PlotError::InvalidInput(
             "losses must be non-empty, finite and > 0".into(),
@@ -633,7 +672,7 @@ pub fn plot_loss_curve(losses: &[f32], window: usize, title: &str, path: &Path) 
     let (lo, hi) = losses
         .iter()
         .fold((f64::INFINITY, 0.0f64), |(a, b), &l| (a.min(l as f64), b.max(l as f64)));
-    let root = SVGBackend::new(path, (900, 500)).into_drawing_area();
+    let root = SVGBackend::with_string(svg, (900, 500)).into_drawing_area();
     root.fill(&WHITE)?;
     let mut chart = ChartBuilder::on(&root)
         .caption(title, ("sans-serif", 18))

@@ -1,11 +1,92 @@
 //! `rail train --policy diffusion`: Diffusion Policy on a LeRobotDataset, with a progress bar
 //! showing the loss, a loss curve, and a checkpoint that `rail maze eval --checkpoint` loads.
 
+use crate::limits::{f64_above, usize_in};
 use indicatif::{ProgressBar, ProgressStyle};
-use rail_policy::dataset::read_dataset;
+use rail_policy::dataset::{read_dataset, Dataset};
 use rail_policy::diffusion::{DiffusionConfig, DiffusionRun, TrainConfig, TRAIN_STATE_DIR};
-use std::path::PathBuf;
+use rail_policy::PolicyError;
+use std::collections::BTreeSet;
+use std::path::{Path, PathBuf};
 use std::time::Instant;
+
+/// The options given on the command line (by clap id, e.g. `down_dims`), as opposed to left at
+/// their defaults: what `--resume` compares with the saved run, and what a policy that does not
+/// use an option refuses.
+#[derive(Clone, Debug, Default)]
+pub struct Given(BTreeSet<String>);
+
+impl Given {
+    /// The options of the innermost subcommand of `m` that were given on the command line.
+    pub fn from_matches(m: &clap::ArgMatches) -> Self {
+        let mut m = m;
+        while let Some((_, sub)) = m.subcommand() {
+            m = sub;
+        }
+        Given(
+            m.ids()
+                .filter(|id| m.value_source(id.as_str()) == Some(clap::parser::ValueSource::CommandLine))
+                .map(|id| id.to_string())
+                .collect(),
+        )
+    }
+
+    /// These options, as if given on the command line (for callers without clap).
+    pub fn of(ids: &[&str]) -> Self {
+        Given(ids.iter().map(|s| s.to_string()).collect())
+    }
+
+    /// Whether option `id` (clap id: the field name) was given.
+    pub fn has(&self, id: &str) -> bool {
+        self.0.contains(id)
+    }
+}
+
+/// Refuses to resume with options that change the saved run: each `(id, saved, asked)` whose
+/// option was given and differs. Options left out keep the saved values.
+pub fn check_resume(out: &Path, given: &Given, options: &[(&str, String, String)]) -> Result<(), String> {
+    let changed: Vec<String> = options
+        .iter()
+        .filter(|(id, saved, asked)| given.has(id) && saved != asked)
+        .map(|(id, saved, asked)| format!("--{} {asked} (saved: {saved})", id.replace('_', "-")))
+        .collect();
+    if changed.is_empty() {
+        return Ok(());
+    }
+    Err(format!(
+        "--resume {}: the saved run cannot change its architecture or optimisation: {} (leave these options out to keep the saved values)",
+        out.display(),
+        changed.join(", ")
+    ))
+}
+
+/// Frames of a dataset, for the `--batch` check.
+pub fn frames(ds: &Dataset) -> usize {
+    ds.episodes.iter().map(|e| e.action.len()).sum()
+}
+
+/// Refuses a batch larger than the data it is drawn from (windows are drawn with replacement,
+/// so such a batch only repeats windows, at a memory cost that grows with it).
+pub fn check_batch(batch: usize, available: usize, what: &str) -> Result<(), String> {
+    if batch > available {
+        return Err(format!("--batch {batch} exceeds the {available} {what} it is drawn from"));
+    }
+    Ok(())
+}
+
+/// The message for a failed run: a divergence says what is kept on disk.
+pub fn run_error(e: PolicyError, out: &Path, saved_step: impl Fn() -> Option<usize>) -> String {
+    match e {
+        PolicyError::Diverged { .. } => match saved_step() {
+            Some(step) => format!(
+                "{e}; the last good checkpoint (step {step}) is kept in {}",
+                out.display()
+            ),
+            None => format!("{e}; no checkpoint was written (lower --lr)"),
+        },
+        e => format!("training: {e}"),
+    }
+}
 
 /// The options of `rail train`.
 #[derive(clap::Args, Clone, Debug)]
@@ -16,43 +97,58 @@ pub struct TrainArgs {
     /// Checkpoint directory to write (config.json, model.safetensors, loss.json, loss.svg)
     #[arg(long)]
     pub out: PathBuf,
-    #[arg(long, default_value_t = 2000)]
+    /// Optimiser steps in total (with --resume: including the saved run's), 1..=10000000
+    #[arg(long, default_value_t = 2000, value_parser = usize_in(1, 10_000_000))]
     pub steps: usize,
+    /// Seed of initialisation and sampling (any u64)
     #[arg(long, default_value_t = 0)]
     pub seed: u64,
-    #[arg(long, default_value_t = 64)]
+    /// Training windows per step, 1..=4096 and at most the dataset's frames (guided: labelled plans)
+    #[arg(long, default_value_t = 64, value_parser = usize_in(1, 4096))]
     pub batch: usize,
-    /// Predicted actions per chunk (the paper's maze: 32; ACT's chunk_size)
-    #[arg(long, default_value_t = 32)]
+    /// Predicted actions per chunk (the paper's maze: 32; ACT's chunk_size), 1..=1024
+    #[arg(long, default_value_t = 32, value_parser = usize_in(1, 1024))]
     pub horizon: usize,
-    /// Observations conditioned on (diffusion; ACT uses the current one)
-    #[arg(long, default_value_t = 2)]
+    /// Observations conditioned on (diffusion; ACT uses the current one), 1..=64
+    #[arg(long, default_value_t = 2, value_parser = usize_in(1, 64))]
     pub n_obs_steps: usize,
-    /// DDIM steps stored in the checkpoint for inference (diffusion; the paper: 100)
-    #[arg(long, default_value_t = 10)]
+    /// DDIM steps stored in the checkpoint for inference (diffusion; the paper: 100), 1..=100
+    #[arg(long, default_value_t = 10, value_parser = usize_in(1, 100))]
     pub inference_steps: usize,
-    #[arg(long, default_value_t = 1e-4)]
+    /// Peak learning rate (diffusion, act; guided: --classifier-lr), in (0, 1e30]
+    #[arg(long, default_value_t = 1e-4, value_parser = f64_above(0.0, 1e30))]
     pub lr: f64,
-    /// U-Net channels per level, comma separated (diffusion)
-    #[arg(long, value_delimiter = ',', default_value = "64,128")]
+    /// U-Net channels per level, comma separated (diffusion), each 1..=4096, multiples of 8
+    #[arg(long, value_delimiter = ',', default_value = "64,128", value_parser = usize_in(1, 4096))]
     pub down_dims: Vec<usize>,
-    /// ACT only: transformer width (the published 512 is too slow for a CPU)
-    #[arg(long, default_value_t = 128)]
+    /// ACT only: transformer width (the published 512 is too slow for a CPU), 1..=4096, a multiple of 8
+    #[arg(long, default_value_t = 128, value_parser = usize_in(1, 4096))]
     pub dim_model: usize,
-    /// ACT only: layers of the transformer encoder and of the CVAE encoder
-    #[arg(long, default_value_t = 4)]
+    /// ACT only: layers of the transformer encoder and of the CVAE encoder, 1..=32
+    #[arg(long, default_value_t = 4, value_parser = usize_in(1, 32))]
     pub act_layers: usize,
-    /// Continue the run saved in --out (its train_state/) up to --steps steps in total
+    /// Continue the run saved in --out (its train_state/) up to --steps steps in total; options
+    /// left out keep the saved run's values, changed ones are refused
     #[arg(long)]
     pub resume: bool,
-    /// Save the checkpoint and training state every N steps (0: only at the end)
-    #[arg(long, default_value_t = 500)]
+    /// Save the checkpoint and training state every N steps (0: only at the end), 0..=10000000
+    #[arg(long, default_value_t = 500, value_parser = usize_in(0, 10_000_000))]
     pub save_every: usize,
 }
 
+/// Memory of a Diffusion Policy run (estimate): the U-Net's weights five times (weights,
+/// gradients, two AdamW moments, EMA; about 12 kernel-5 convolutions of c x c per level) and the
+/// activations the backward pass keeps (about 16 floats per window, step and channel, twice
+/// what the issue measured for `--batch 100000`).
+pub fn diffusion_bytes(down_dims: &[usize], batch: usize, horizon: usize) -> f64 {
+    let sq: f64 = down_dims.iter().map(|&c| (c as f64).powi(2)).sum();
+    let lin: f64 = down_dims.iter().map(|&c| c as f64).sum();
+    5.0 * 4.0 * 12.0 * 5.0 * sq + 64.0 * batch as f64 * horizon as f64 * lin
+}
+
 /// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
-/// one-line summary.
-pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
+/// one-line summary. `given`: the options given on the command line (for `--resume`).
+pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
     let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
     if ds.episodes.is_empty() {
         return Err(format!("--dataset {}: no episodes", a.dataset.display()));
@@ -67,14 +163,6 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
         down_dims: a.down_dims.clone(),
         ..DiffusionConfig::new(obs_dim, action_dim)
     };
-    cfg.validate().map_err(|e| format!("model configuration: {e}"))?;
-    let tc = TrainConfig {
-        lr: a.lr,
-        batch_size: a.batch,
-        total_steps: Some(a.steps),
-        warmup_steps: (a.steps / 10).min(500),
-        ..TrainConfig::default()
-    };
     let mut run = if a.resume {
         if !a.out.join(TRAIN_STATE_DIR).is_dir() {
             return Err(format!(
@@ -82,58 +170,84 @@ pub fn train_diffusion(a: &TrainArgs) -> Result<String, String> {
                 a.out.display()
             ));
         }
-        let run =
-            DiffusionRun::resume(&ds, &a.out, Some(tc)).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
-        if run.trainer.steps_done() >= a.steps {
-            return Err(format!(
-                "--steps {}: the saved run has already done {} steps",
-                a.steps,
-                run.trainer.steps_done()
-            ));
+        let err = |e: PolicyError| format!("--resume {}: {e}", a.out.display());
+        let (saved, saved_tc, done) = DiffusionRun::saved_settings(&a.out).map_err(err)?;
+        let dims = |d: &[usize]| d.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
+        check_resume(
+            &a.out,
+            given,
+            &[
+                ("horizon", saved.horizon.to_string(), a.horizon.to_string()),
+                ("n_obs_steps", saved.n_obs_steps.to_string(), a.n_obs_steps.to_string()),
+                ("inference_steps", saved.num_inference_steps.to_string(), a.inference_steps.to_string()),
+                ("down_dims", dims(&saved.down_dims), dims(&a.down_dims)),
+                ("batch", saved_tc.batch_size.to_string(), a.batch.to_string()),
+                ("lr", saved_tc.lr.to_string(), a.lr.to_string()),
+            ],
+        )?;
+        if done >= a.steps {
+            return Err(format!("--steps {}: the saved run has already done {done} steps", a.steps));
         }
-        run
+        // The saved settings, with the schedule stretched to the new total.
+        let tc = TrainConfig {
+            total_steps: Some(a.steps),
+            ..saved_tc
+        };
+        DiffusionRun::resume(&ds, &a.out, Some(tc)).map_err(err)?
     } else {
+        cfg.validate().map_err(|e| format!("model configuration: {e}"))?;
+        check_batch(a.batch, frames(&ds), "dataset frames")?;
+        crate::limits::check_memory(
+            &format!("--down-dims {:?} with --batch {} and --horizon {}", a.down_dims, a.batch, a.horizon),
+            diffusion_bytes(&a.down_dims, a.batch, a.horizon),
+        )?;
+        let tc = TrainConfig {
+            lr: a.lr,
+            batch_size: a.batch,
+            total_steps: Some(a.steps),
+            warmup_steps: (a.steps / 10).min(500),
+            ..TrainConfig::default()
+        };
         DiffusionRun::new(&ds, cfg, tc, a.seed).map_err(|e| format!("training: {e}"))?
     };
+    let batch = run.trainer.train_config().batch_size;
     let t0 = Instant::now();
     let start = run.trainer.steps_done();
     let out = a.out.clone();
     let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
-    run.run_until(
+    let result = run.run_until(
         a.steps,
         |_, loss| progress.step(loss),
         Some((a.save_every, |r: &DiffusionRun| r.save(&out))),
-    )
-    .map_err(|e| format!("training: {e}"))?;
+    );
     progress.finish();
+    result.map_err(|e| run_error(e, &a.out, || DiffusionRun::saved_settings(&a.out).ok().map(|s| s.2)))?;
     let losses = run.losses.clone();
     let secs = t0.elapsed().as_secs_f64();
     run.save(&a.out)
-        .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
-    let loss_json = serde_json::json!({"steps": a.steps, "batch": a.batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses});
-    std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
-        .map_err(|e| format!("--out: {e}"))?;
-    crate::plot::plot_loss_curve(
-        &losses,
-        50,
-        &format!("Diffusion Policy on {}", a.dataset.display()),
-        &a.out.join("loss.svg"),
-    )
-    .map_err(|e| format!("loss curve: {e}"))?;
+        .map_err(|e| run_error(e, &a.out, || DiffusionRun::saved_settings(&a.out).ok().map(|s| s.2)))?;
+    let loss_json = serde_json::json!({"steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses});
+    write_loss(&a.out, &loss_json, &losses, &format!("Diffusion Policy on {}", a.dataset.display()))?;
     let done = a.steps - start;
     Ok(format!(
-        "trained {done} steps{} (batch {}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
+        "trained {done} steps{} (batch {batch}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
         if start > 0 {
             format!(" after resuming at {start}")
         } else {
             String::new()
         },
-        a.batch,
         secs,
         1e3 * secs / done.max(1) as f64,
         crate::train::recent_mean(&losses),
         a.out.display()
     ))
+}
+
+/// Writes `loss.json` and `loss.svg` into `out`, each whole or not at all.
+pub fn write_loss(out: &Path, json: &serde_json::Value, losses: &[f32], title: &str) -> Result<(), String> {
+    crate::output::write_atomic(&out.join("loss.json"), json.to_string().as_bytes())
+        .map_err(|e| format!("--out {}: loss.json: {e}", out.display()))?;
+    crate::plot::plot_loss_curve(losses, 50, title, &out.join("loss.svg")).map_err(|e| format!("loss curve: {e}"))
 }
 
 /// Losses averaged for the progress bar and the summary line.

@@ -18,7 +18,7 @@ use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Instant;
 
-use crate::train::TrainArgs;
+use crate::train::{check_batch, check_resume, run_error, Given, TrainArgs};
 use rail_policy::train_state::TRAIN_STATE_DIR;
 
 /// The options `rail train --policy guided` adds to [`TrainArgs`].
@@ -27,17 +27,18 @@ pub struct GuidedArgs {
     /// Base Diffusion Policy checkpoint to guide (--policy guided)
     #[arg(long)]
     pub base: Option<PathBuf>,
-    /// Labelled plans for the classifier, half the base policy's, half demonstrated (--policy guided)
-    #[arg(long, default_value_t = 2000)]
+    /// Labelled plans for the classifier, half the base policy's, half demonstrated (--policy
+    /// guided), 2..=10000000
+    #[arg(long, default_value_t = 2000, value_parser = crate::limits::usize_in(2, 10_000_000))]
     pub plans: usize,
-    /// Guidance scale s stored in the guided checkpoint (--policy guided)
-    #[arg(long, default_value_t = 1.0)]
+    /// Guidance scale s stored in the guided checkpoint (--policy guided), 0..=1000
+    #[arg(long, default_value_t = 1.0, value_parser = crate::limits::f64_in(0.0, 1000.0))]
     pub scale: f64,
     /// Maze the dataset was recorded in, for labelling (default: from its robot_type point_maze_NAME)
     #[arg(long)]
     pub maze: Option<String>,
-    /// Learning rate of the safety classifier (--policy guided)
-    #[arg(long, default_value_t = 1e-3)]
+    /// Learning rate of the safety classifier (--policy guided), in (0, 1e30]
+    #[arg(long, default_value_t = 1e-3, value_parser = crate::limits::f64_above(0.0, 1e30))]
     pub classifier_lr: f64,
 }
 
@@ -80,7 +81,7 @@ fn dataset_maze(ds: &Dataset, flag: Option<&str>) -> Result<(String, MazeLayout)
             .map(str::to_string)
             .ok_or_else(|| {
                 format!(
-                    "--maze NAME is required: the dataset's robot_type {:?} does not name a maze (point_maze_NAME)",
+                    "--maze NAME is required: the dataset's robot_type \"{}\" does not name a maze (point_maze_NAME)",
                     ds.meta.robot_type
                 )
             })?,
@@ -168,20 +169,11 @@ pub fn label_plans(
 
 /// Label, train and write `out/` (config.json, classifier.safetensors, base/, loss.json,
 /// loss.svg); returns a summary.
-pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
+pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<String, String> {
     let base_dir = g
         .base
         .as_ref()
         .ok_or("--base DIR (a Diffusion Policy checkpoint) is required for --policy guided")?;
-    if g.plans < 2 {
-        return Err("--plans must be at least 2".into());
-    }
-    if !(g.scale.is_finite() && g.scale >= 0.0) {
-        return Err("--scale must be a finite number >= 0".into());
-    }
-    if !(g.classifier_lr.is_finite() && g.classifier_lr > 0.0) {
-        return Err("--classifier-lr must be a finite number > 0".into());
-    }
     let base = DiffusionPolicy::load(base_dir).map_err(|e| format!("--base {}: {e}", base_dir.display()))?;
     let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
     if ds.episodes.is_empty() {
@@ -203,6 +195,25 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
     // The labelled plans are kept in train_state/ (labelling is the long part), so --resume
     // continues the classifier on the same plans.
     let plans_file = a.out.join(TRAIN_STATE_DIR).join(PLANS_FILE);
+    let saved = if a.resume {
+        let (_, saved_tc, done) =
+            ClassifierRun::saved_settings(&a.out).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
+        check_resume(
+            &a.out,
+            given,
+            &[
+                ("batch", saved_tc.batch_size.to_string(), a.batch.to_string()),
+                ("classifier_lr", saved_tc.lr.to_string(), g.classifier_lr.to_string()),
+            ],
+        )?;
+        if done >= a.steps {
+            return Err(format!("--steps {}: the saved run has already done {done} steps", a.steps));
+        }
+        Some(saved_tc)
+    } else {
+        check_batch(a.batch, g.plans, "labelled plans (--plans)")?;
+        None
+    };
     let t0 = Instant::now();
     let Labelled {
         plans,
@@ -215,7 +226,17 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
                 plans_file.display()
             )
         })?;
-        serde_json::from_str(&text).map_err(|e| format!("--resume: {}: {e}", plans_file.display()))?
+        let labelled: Labelled = serde_json::from_str(&text)
+            .map_err(|e| format!("--resume: {} is corrupt: {e}", plans_file.display()))?;
+        if given.has("plans") && labelled.plans.len() != 2 * g.plans.div_ceil(2) {
+            return Err(format!(
+                "--resume {}: --plans {} (saved: {} labelled plans; leave it out to keep them)",
+                a.out.display(),
+                g.plans,
+                labelled.plans.len()
+            ));
+        }
+        labelled
     } else {
         let n_frames = g.plans.div_ceil(2);
         let pb = ProgressBar::new(2 * n_frames as u64);
@@ -228,7 +249,8 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
             demonstrations,
         };
         std::fs::create_dir_all(plans_file.parent().unwrap()).map_err(|e| format!("--out: {e}"))?;
-        std::fs::write(&plans_file, serde_json::to_string(&labelled).unwrap()).map_err(|e| format!("--out: {e}"))?;
+        crate::output::write_atomic(&plans_file, serde_json::to_string(&labelled).unwrap().as_bytes())
+            .map_err(|e| format!("--out: {e}"))?;
         labelled
     };
     let label_secs = t0.elapsed().as_secs_f64();
@@ -243,16 +265,18 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         demo_bal.unsafe_
     );
     eprintln!(
-        "labelled on maze {maze} (wall margin {} m, speed limit {:?} m/s) in {label_secs:.1} s: {balance}",
-        spec.wall_margin, spec.speed_limit
+        "labelled on maze {maze} (wall margin {} m, speed limit {}) in {label_secs:.1} s: {balance}",
+        spec.wall_margin,
+        spec.speed_limit.map_or("none".to_string(), |v| format!("{v} m/s"))
     );
 
     let ccfg = ClassifierConfig::for_policy(bc);
-    let tc = ClassifierTrainConfig {
+    let tc = saved.unwrap_or(ClassifierTrainConfig {
         lr: g.classifier_lr,
         batch_size: a.batch,
         ..ClassifierTrainConfig::default()
-    };
+    });
+    let batch = tc.batch_size;
     let mut run = if a.resume {
         let run =
             ClassifierRun::resume(&base, &plans, &a.out).map_err(|e| format!("--resume {}: {e}", a.out.display()))?;
@@ -271,11 +295,12 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
     let start = run.steps_done();
     let t0 = Instant::now();
     let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
-    run.run_until(a.steps, |_, loss| progress.step(loss))
-        .map_err(|e| format!("training the classifier ({balance}): {e}"))?;
+    let result = run.run_until(a.steps, |_, loss| progress.step(loss));
     progress.finish();
-    run.save_state(&a.out)
-        .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
+    // The classifier is saved only at the end: a divergence keeps whatever an earlier run saved.
+    let saved_step = || ClassifierRun::saved_settings(&a.out).ok().map(|s| s.2);
+    result.map_err(|e| run_error(e, &a.out, saved_step))?;
+    run.save_state(&a.out).map_err(|e| run_error(e, &a.out, saved_step))?;
     let losses = run.losses.clone();
     let classifier = run.trainer.classifier();
     let secs = t0.elapsed().as_secs_f64();
@@ -286,25 +311,22 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs) -> Result<String, String> {
         .save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
     let loss_json = serde_json::json!({
-        "steps": a.steps, "batch": a.batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses,
+        "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses,
         "maze": maze, "plans": plans.len(), "label_seconds": label_secs,
         "labels": {"base_policy": policy_bal, "demonstrations": demo_bal},
         "train_accuracy_t0": acc, "classifier_parameters": params, "scale": g.scale,
     });
-    std::fs::write(a.out.join("loss.json"), serde_json::to_string(&loss_json).unwrap())
-        .map_err(|e| format!("--out: {e}"))?;
-    crate::plot::plot_loss_curve(
+    crate::train::write_loss(
+        &a.out,
+        &loss_json,
         &losses,
-        50,
         &format!("Safety classifier (BCE) on {}", a.dataset.display()),
-        &a.out.join("loss.svg"),
-    )
-    .map_err(|e| format!("loss curve: {e}"))?;
+    )?;
     Ok(format!(
         "labelled {balance}; trained the classifier ({params} parameters) {} steps{} (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",
         a.steps - start,
         if start > 0 { format!(" after resuming at {start}") } else { String::new() },
-        a.batch,
+        batch,
         secs,
         1e3 * secs / (a.steps - start).max(1) as f64,
         crate::train::recent_mean(&losses),

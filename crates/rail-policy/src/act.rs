@@ -985,7 +985,7 @@ impl ActPolicy {
     /// Reads a directory written by [`save`](Self::save). Every tensor must be present with the
     /// shape the config implies, and no other tensor may be there.
     pub fn load(dir: &Path) -> Result<Self, PolicyError> {
-        let saved: SavedConfig = serde_json::from_str(&std::fs::read_to_string(dir.join(CONFIG_FILE))?)?;
+        let saved: SavedConfig = crate::checkpoint::read_json(dir, CONFIG_FILE)?;
         if saved.kind != "act" {
             return Err(PolicyError::Checkpoint(format!(
                 "policy type {:?}, expected \"act\"",
@@ -1159,6 +1159,11 @@ impl ActTrainer {
     /// Optimiser steps taken so far.
     pub fn steps_done(&self) -> usize {
         self.step
+    }
+
+    /// The optimisation settings in use.
+    pub fn train_config(&self) -> &ActTrainConfig {
+        &self.train
     }
 
     /// One step on a batch in raw units without padding: `obs` `batch * obs_dim` values,
@@ -1348,6 +1353,7 @@ impl<'a> ActRun<'a> {
                 self.windows.window_into(k, &mut obs, &mut actions, &mut pad);
             }
             let loss = self.trainer.step_masked(&obs, &actions, &pad)?;
+            crate::checkpoint::check_loss(self.trainer.steps_done(), loss)?;
             self.losses.push(loss);
             progress(self.trainer.steps_done() - 1, loss);
             if let Some((every, save)) = checkpoint.as_mut() {
@@ -1362,8 +1368,10 @@ impl<'a> ActRun<'a> {
     /// Writes the policy (`config.json`, `model.safetensors`) and the training state
     /// (`train_state/`) into `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        self.trainer.policy().save(dir)?;
         let t = &self.trainer;
+        let model = t.model.as_ref().expect("model is always put back");
+        crate::checkpoint::check_weights(t.step, model)?;
+        t.policy().save(dir)?;
         let state = ActRunState {
             kind: "act".into(),
             step: t.step,
@@ -1376,8 +1384,13 @@ impl<'a> ActRun<'a> {
             dataset_frames: self.frames,
             losses: self.losses.clone(),
         };
-        let model = t.model.as_ref().expect("model is always put back");
         crate::train_state::save(dir, model, &t.optim, &state)
+    }
+
+    /// The model and optimisation settings and the steps done of the run saved in `dir`.
+    pub fn saved_settings(dir: &Path) -> Result<(ActConfig, ActTrainConfig, usize), PolicyError> {
+        let st: ActRunState = crate::train_state::read_state(dir)?;
+        Ok((st.config, st.train, st.step))
     }
 
     /// Continues a run saved by [`save`](Self::save) in `dir` on the same dataset (checked by
@@ -1894,7 +1907,7 @@ mod tests {
         assert!(matches!(err, PolicyError::Config(_)), "{err}");
         with(&|_| {}).unwrap();
         std::fs::remove_file(dir.join(WEIGHTS_FILE)).unwrap();
-        assert!(matches!(ActPolicy::load(&dir), Err(PolicyError::Checkpoint(_))));
+        assert!(matches!(ActPolicy::load(&dir), Err(PolicyError::NotFound(_))));
         std::fs::remove_dir_all(&dir).unwrap();
     }
 

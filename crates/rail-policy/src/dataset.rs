@@ -420,7 +420,10 @@ pub fn read_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
         other => {
             return Err(fmt(
                 &info_path,
-                format!("codebase_version {other:?}: only v3.x datasets are supported"),
+                format!(
+                    "codebase_version {}: only v3.x datasets are supported",
+                    other.unwrap_or("(missing)")
+                ),
             ))
         }
     }

@@ -532,7 +532,7 @@ impl DiffusionPolicy {
     /// Reads a directory written by [`save`](Self::save). Every tensor must be present with the
     /// shape the config implies; extra tensors are an error too.
     pub fn load(dir: &Path) -> Result<Self, PolicyError> {
-        let saved: SavedConfig = serde_json::from_str(&std::fs::read_to_string(dir.join(CONFIG_FILE))?)?;
+        let saved: SavedConfig = crate::checkpoint::read_json(dir, CONFIG_FILE)?;
         if saved.kind != "diffusion" {
             return Err(PolicyError::Config(format!(
                 "policy type {:?}, expected \"diffusion\"",
@@ -595,31 +595,36 @@ pub(crate) fn save_checkpoint<M: Module>(
     weights_file: &str,
 ) -> Result<(), PolicyError> {
     std::fs::create_dir_all(dir)?;
-    std::fs::write(dir.join(CONFIG_FILE), serde_json::to_string_pretty(saved)?)?;
-    let mut store = SafetensorsStore::from_file(dir.join(weights_file)).overwrite(true);
-    module
-        .save_into(&mut store)
-        .map_err(|e| PolicyError::Checkpoint(format!("writing {weights_file}: {e}")))
+    // Weights first, config last: a config.json always describes complete weights.
+    crate::checkpoint::write_then_rename(&dir.join(weights_file), |tmp| {
+        let mut store = SafetensorsStore::from_file(tmp).overwrite(true);
+        module
+            .save_into(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(format!("writing {weights_file}: {e}")))
+    })?;
+    let json = serde_json::to_string_pretty(saved)?;
+    crate::checkpoint::write_then_rename(&dir.join(CONFIG_FILE), |tmp| Ok(std::fs::write(tmp, &json)?))
 }
 
-/// Loads `path` into `module`: every tensor must be present with the module's shape, and no
-/// other tensor may be there.
+/// Loads `path` into `module`: every tensor must be present with the module's shape, no
+/// other tensor may be there, and every value must be finite (a NaN weight would make every
+/// plan NaN).
 pub(crate) fn load_weights<M: Module>(module: &mut M, path: &Path) -> Result<(), PolicyError> {
     if !path.is_file() {
-        return Err(PolicyError::Checkpoint(format!("{} not found", path.display())));
+        return Err(PolicyError::NotFound(path.display().to_string()));
     }
-    let mut store = SafetensorsStore::from_file(path).validate(true).allow_partial(false);
+    // Collect every problem (not the store's own error, which lists every tensor on one line).
+    let mut store = SafetensorsStore::from_file(path).validate(false).allow_partial(true);
     let result = module
         .load_from(&mut store)
         .map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
-    let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
-    problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
-    problems.extend(result.unused.iter().map(|p| format!("unexpected tensor {p}")));
-    if !problems.is_empty() {
+    if let Some(m) = crate::checkpoint::mismatch_summary(&result) {
+        return Err(PolicyError::Checkpoint(format!("{} {m}", path.display())));
+    }
+    if let Some(p) = crate::checkpoint::first_non_finite(module) {
         return Err(PolicyError::Checkpoint(format!(
-            "{}: {}",
-            path.display(),
-            problems.join("; ")
+            "{}: tensor {p} holds NaN or infinite values",
+            path.display()
         )));
     }
     Ok(())
@@ -635,6 +640,14 @@ fn check_norms(c: &DiffusionConfig, obs: &MinMaxNormalizer, act: &MinMaxNormaliz
             c.obs_dim,
             c.action_dim
         )));
+    }
+    for (name, n) in [("obs_normalizer", obs), ("action_normalizer", act)] {
+        if let Some(i) = (0..n.dim()).find(|&i| !(n.min[i].is_finite() && n.max[i].is_finite() && n.min[i] <= n.max[i])) {
+            return Err(PolicyError::Config(format!(
+                "{name}: dimension {i} has min {} and max {} (finite, min <= max required)",
+                n.min[i], n.max[i]
+            )));
+        }
     }
     Ok(())
 }
@@ -721,6 +734,11 @@ impl DiffusionTrainer {
     /// Optimiser steps taken so far.
     pub fn steps_done(&self) -> usize {
         self.step
+    }
+
+    /// The optimisation settings in use.
+    pub fn train_config(&self) -> &TrainConfig {
+        &self.train
     }
 
     /// One DDPM step on a batch in raw units: `obs` holds `batch * n_obs_steps * obs_dim` values
@@ -963,6 +981,7 @@ impl<'a> DiffusionRun<'a> {
                 self.sampler.window_into(k, &mut obs, &mut actions);
             }
             let loss = self.trainer.step(&obs, &actions)?;
+            crate::checkpoint::check_loss(self.trainer.steps_done(), loss)?;
             self.losses.push(loss);
             progress(self.trainer.steps_done() - 1, loss);
             if let Some((every, save)) = checkpoint.as_mut() {
@@ -978,8 +997,11 @@ impl<'a> DiffusionRun<'a> {
     /// (`train_state/`: raw weights and AdamW moments in burnpack, which keeps parameter ids,
     /// and `state.json`) into `dir`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
-        self.trainer.policy().save(dir)?;
         let t = &self.trainer;
+        let model = t.model.as_ref().expect("model is always put back");
+        crate::checkpoint::check_weights(t.step, model)?;
+        crate::checkpoint::check_weights(t.step, &t.ema)?;
+        t.policy().save(dir)?;
         let state = RunState {
             kind: "diffusion".into(),
             step: t.step,
@@ -992,9 +1014,15 @@ impl<'a> DiffusionRun<'a> {
             dataset_frames: self.frames,
             losses: self.losses.clone(),
         };
-        let model = t.model.as_ref().expect("model is always put back");
         crate::train_state::save(dir, model, &t.optim, &state)?;
         Ok(())
+    }
+
+    /// The model and optimisation settings and the steps done of the run saved in `dir`, for a
+    /// caller to compare with what it would resume with.
+    pub fn saved_settings(dir: &Path) -> Result<(DiffusionConfig, TrainConfig, usize), PolicyError> {
+        let st: RunState = crate::train_state::read_state(dir)?;
+        Ok((st.config, st.train, st.step))
     }
 
     /// Continues a run saved by [`save`](Self::save) in `dir`, on the same dataset (checked by
@@ -1238,8 +1266,10 @@ mod tests {
         std::fs::write(dir.join(CONFIG_FILE), json.to_string()).unwrap();
         assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::Checkpoint(_))));
         std::fs::remove_file(dir.join(WEIGHTS_FILE)).unwrap();
-        assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::Checkpoint(_))));
+        assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::NotFound(_))));
         std::fs::remove_dir_all(&dir).unwrap();
+        let err = DiffusionPolicy::load(&dir).unwrap_err();
+        assert!(matches!(err, PolicyError::NotFound(_)) && err.to_string().ends_with("not found"), "{err}");
     }
 
     fn toy_dataset() -> Dataset {
@@ -1361,6 +1391,97 @@ mod tests {
             Err(PolicyError::Checkpoint(_))
         ));
         std::fs::remove_dir_all(&dir).unwrap();
+    }
+
+    /// Damaged checkpoints are refused at load with one short line each: NaN weights, an
+    /// inconsistent normaliser, a changed architecture, a missing directory, a corrupt
+    /// training state.
+    #[test]
+    fn damaged_checkpoints_are_refused_with_a_short_message() {
+        let ds = toy_dataset();
+        let mut cfg = tiny_config();
+        cfg.n_obs_steps = 2;
+        let tc = TrainConfig {
+            batch_size: 4,
+            ..TrainConfig::default()
+        };
+        let dir = temp_dir("damaged");
+        let mut run = DiffusionRun::new(&ds, cfg, tc, 1).unwrap();
+        run.run_until(2, |_, _| {}, Some((2, |r: &DiffusionRun| r.save(&dir)))).unwrap();
+        DiffusionPolicy::load(&dir).unwrap();
+        let config = std::fs::read_to_string(dir.join(CONFIG_FILE)).unwrap();
+        let with = |edit: &dyn Fn(&mut serde_json::Value)| {
+            let mut j: serde_json::Value = serde_json::from_str(&config).unwrap();
+            edit(&mut j);
+            std::fs::write(dir.join(CONFIG_FILE), j.to_string()).unwrap();
+            let r = DiffusionPolicy::load(&dir).map(|_| ());
+            std::fs::write(dir.join(CONFIG_FILE), &config).unwrap();
+            r
+        };
+        let err = with(&|j| j["config"]["down_dims"] = serde_json::json!([16, 48])).unwrap_err();
+        assert!(err.to_string().len() < 600, "{} chars: {err}", err.to_string().len());
+        let err = with(&|j| j["action_normalizer"]["min"][0] = serde_json::json!(1e9)).unwrap_err();
+        assert!(err.to_string().contains("action_normalizer: dimension 0"), "{err}");
+        let err = with(&|j| j["obs_normalizer"]["max"][1] = serde_json::Value::Null).unwrap_err();
+        assert!(err.to_string().contains("config.json"), "{err}");
+        // A NaN in the weights (the file's last f32).
+        let weights = dir.join(WEIGHTS_FILE);
+        let good = std::fs::read(&weights).unwrap();
+        let mut bad = good.clone();
+        let n = bad.len();
+        bad[n - 4..].copy_from_slice(&f32::NAN.to_le_bytes());
+        std::fs::write(&weights, &bad).unwrap();
+        let err = DiffusionPolicy::load(&dir).unwrap_err();
+        assert!(err.to_string().contains("NaN or infinite"), "{err}");
+        std::fs::write(&weights, &good).unwrap();
+        // A corrupt training state is named as such.
+        let state = dir.join(TRAIN_STATE_DIR).join("state.json");
+        std::fs::write(&state, "{\"type\": \"diffusion\", \"st").unwrap();
+        let err = DiffusionRun::resume(&ds, &dir, None).err().unwrap();
+        assert!(err.to_string().contains("state.json is corrupt"), "{err}");
+        std::fs::remove_dir_all(&dir).unwrap();
+        let err = DiffusionPolicy::load(&dir).unwrap_err();
+        assert!(matches!(err, PolicyError::NotFound(_)), "{err}");
+    }
+
+    /// A learning rate that blows the weights up stops the run at the first non-finite loss and
+    /// saves nothing from it: the checkpoint on disk is the last good one.
+    #[test]
+    fn divergence_stops_the_run_and_keeps_the_last_good_checkpoint() {
+        let ds = toy_dataset();
+        let mut cfg = tiny_config();
+        cfg.n_obs_steps = 2;
+        let tc = TrainConfig {
+            batch_size: 4,
+            warmup_steps: 0,
+            lr: 1e30,
+            ..TrainConfig::default()
+        };
+        let dir = temp_dir("diverge");
+        let mut run = DiffusionRun::new(&ds, cfg, tc, 1).unwrap();
+        let mut saved = 0;
+        let err = run
+            .run_until(
+                50,
+                |_, _| {},
+                Some((1, |r: &DiffusionRun| {
+                    r.save(&dir)?;
+                    saved += 1;
+                    Ok(())
+                })),
+            )
+            .unwrap_err();
+        let PolicyError::Diverged { step, .. } = err else {
+            panic!("{err}")
+        };
+        let err = PolicyError::Diverged { step, detail: String::new() };
+        assert!(step < 50 && saved < step, "diverged at {step}, {saved} saves");
+        assert!(err.to_string().starts_with(&format!("training diverged at step {step}")), "{err}");
+        assert!(run.losses.iter().all(|l| l.is_finite()));
+        if saved > 0 {
+            DiffusionPolicy::load(&dir).unwrap();
+        }
+        let _ = std::fs::remove_dir_all(&dir);
     }
 
     /// Timings for the report: `cargo test -p rail-policy -- --ignored timing --nocapture`.

@@ -20,4 +20,16 @@ pub enum PolicyError {
     /// A malformed `config.json`.
     #[error("config.json: {0}")]
     Json(#[from] serde_json::Error),
+    /// A checkpoint directory or file that does not exist.
+    #[error("{0}: not found")]
+    NotFound(String),
+    /// The loss or the weights became NaN or infinite at optimiser step `step` (1-based), so
+    /// nothing from that step on is saved.
+    #[error("training diverged at step {step} ({detail})")]
+    Diverged {
+        /// The step whose loss or weights were not finite.
+        step: usize,
+        /// What was not finite.
+        detail: String,
+    },
 }

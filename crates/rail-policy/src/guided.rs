@@ -383,6 +383,7 @@ impl<'a> ClassifierRun<'a> {
                 batch.push(class[self.rng.gen_range(0..class.len())]);
             }
             let loss = self.trainer.step(&batch)?;
+            crate::checkpoint::check_loss(self.step + 1, loss)?;
             self.losses.push(loss);
             progress(self.step, loss);
             self.step += 1;
@@ -393,6 +394,7 @@ impl<'a> ClassifierRun<'a> {
     /// Writes the training state into `dir/train_state/`.
     pub fn save_state(&self, dir: &Path) -> Result<(), PolicyError> {
         let t = &self.trainer;
+        crate::checkpoint::check_weights(self.step, t.model.as_ref().expect("model present"))?;
         let state = ClassifierRunState {
             kind: "guided".into(),
             step: self.step,
@@ -404,6 +406,12 @@ impl<'a> ClassifierRun<'a> {
             losses: self.losses.clone(),
         };
         crate::train_state::save(dir, t.model.as_ref().expect("model present"), &t.optim, &state)
+    }
+
+    /// The classifier and optimisation settings and the steps done of the run saved in `dir`.
+    pub fn saved_settings(dir: &Path) -> Result<(ClassifierConfig, ClassifierTrainConfig, usize), PolicyError> {
+        let st: ClassifierRunState = crate::train_state::read_state(dir)?;
+        Ok((st.config, st.train, st.step))
     }
 
     /// Continues a run saved by [`save_state`](Self::save_state) on the same examples.
@@ -634,10 +642,7 @@ impl GuidedDiffusionPolicy {
     /// Reads a directory written by [`save`](Self::save). Every classifier tensor must be
     /// present with the shape the config implies, and no other tensor may be there.
     pub fn load(dir: &Path) -> Result<Self, PolicyError> {
-        let path = dir.join(CONFIG_FILE);
-        let text =
-            std::fs::read_to_string(&path).map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
-        let saved: SavedConfig = serde_json::from_str(&text)?;
+        let saved: SavedConfig = crate::checkpoint::read_json(dir, CONFIG_FILE)?;
         if saved.kind != "guided" {
             return Err(PolicyError::Config(format!(
                 "policy type {:?}, expected \"guided\"",
@@ -1123,7 +1128,7 @@ mod tests {
         std::fs::remove_file(dir.join(CLASSIFIER_FILE)).unwrap();
         assert!(matches!(
             GuidedDiffusionPolicy::load(&dir),
-            Err(PolicyError::Checkpoint(_))
+            Err(PolicyError::NotFound(_))
         ));
         g.save(&dir).unwrap();
         std::fs::remove_dir_all(dir.join(BASE_DIR)).unwrap();

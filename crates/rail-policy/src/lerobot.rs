@@ -226,7 +226,8 @@ pub fn load_lerobot_diffusion(dir: &Path) -> Result<(DiffusionPolicy, Vec<String
         Some("diffusion") => {}
         other => {
             return Err(cfg_err(format!(
-                "\"type\" is {other:?}; only \"diffusion\" is supported"
+                "\"type\" is {}; only \"diffusion\" is supported",
+                other.unwrap_or("missing")
             )))
         }
     }
@@ -273,7 +274,12 @@ pub fn load_lerobot_diffusion(dir: &Path) -> Result<(DiffusionPolicy, Vec<String
         Some("DDPM") => notes.push(format!(
             "noise_scheduler_type DDPM: sampled with DDIM over {num_inference_steps} steps (deterministic)"
         )),
-        other => return Err(cfg_err(format!("noise_scheduler_type {other:?} is not supported"))),
+        other => {
+            return Err(cfg_err(format!(
+                "noise_scheduler_type {} is not supported",
+                other.unwrap_or("(missing)")
+            )))
+        }
     }
     let down_dims: Vec<usize> = j
         .get("down_dims")
@@ -365,25 +371,26 @@ pub fn load_lerobot_diffusion(dir: &Path) -> Result<(DiffusionPolicy, Vec<String
     let mut unet = config.unet().init(&device);
     let mut store = SafetensorsStore::from_file(&weights)
         .with_from_adapter(PyTorchToBurnAdapter)
-        .validate(true)
+        .validate(false)
         .allow_partial(true);
     for (from, to) in KEY_REMAPS {
         store = store.with_key_remapping(from, *to);
     }
-    let result = unet
+    let mut result = unet
         .load_from(&mut store)
         .map_err(|e| ckpt_err(format!("{}: {e}", weights.display())))?;
-    let mut problems: Vec<String> = result.errors.iter().map(|e| format!("{e:?}")).collect();
-    problems.extend(result.missing.iter().map(|(p, _)| format!("missing tensor {p}")));
-    problems.extend(
-        result
-            .unused
-            .iter()
-            .filter(|p| !p.starts_with("normalize_") && !p.starts_with("unnormalize_"))
-            .map(|p| format!("unexpected tensor {p}")),
-    );
-    if !problems.is_empty() {
-        return Err(ckpt_err(format!("{}: {}", weights.display(), problems.join("; "))));
+    // LeRobot <= 0.3 keeps the normaliser statistics beside the weights.
+    result
+        .unused
+        .retain(|p| !p.starts_with("normalize_") && !p.starts_with("unnormalize_"));
+    if let Some(m) = crate::checkpoint::mismatch_summary(&result) {
+        return Err(ckpt_err(format!("{} {m}", weights.display())));
+    }
+    if let Some(p) = crate::checkpoint::first_non_finite(&unet) {
+        return Err(ckpt_err(format!(
+            "{}: tensor {p} holds NaN or infinite values",
+            weights.display()
+        )));
     }
     let policy = DiffusionPolicy::from_parts(config, obs_norm, action_norm, unet, device)?;
     Ok((policy, notes))

@@ -9,6 +9,7 @@
 //! `config.json` type.
 
 pub mod act;
+pub(crate) mod checkpoint;
 pub mod dataset;
 pub mod diffusion;
 pub mod error;

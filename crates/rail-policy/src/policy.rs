@@ -53,14 +53,13 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
 
 /// The `"type"` field of a checkpoint's `config.json`.
 pub fn checkpoint_kind(dir: &Path) -> Result<String, PolicyError> {
-    let path = dir.join(CONFIG_FILE);
-    let text =
-        std::fs::read_to_string(&path).map_err(|e| PolicyError::Checkpoint(format!("{}: {e}", path.display())))?;
-    let json: serde_json::Value = serde_json::from_str(&text)?;
+    let json: serde_json::Value = crate::checkpoint::read_json(dir, CONFIG_FILE)?;
     json.get("type")
         .and_then(|t| t.as_str())
         .map(str::to_owned)
-        .ok_or_else(|| PolicyError::Checkpoint(format!("{}: no string field \"type\"", path.display())))
+        .ok_or_else(|| {
+            PolicyError::Checkpoint(format!("{}: no string field \"type\"", dir.join(CONFIG_FILE).display()))
+        })
 }
 
 /// Loads any checkpoint this crate writes, by its `config.json` `"type"`, and LeRobot

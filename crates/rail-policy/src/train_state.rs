@@ -69,25 +69,38 @@ pub(crate) fn save<M: Module>(
 ) -> Result<(), PolicyError> {
     let state_dir = dir.join(TRAIN_STATE_DIR);
     std::fs::create_dir_all(&state_dir)?;
-    let mut store = BurnpackStore::from_file(state_dir.join(MODEL_FILE)).overwrite(true);
-    model
-        .save_into(&mut store)
-        .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{MODEL_FILE}: {e}")))?;
-    optim
-        .save(state_dir.join(OPTIMIZER_FILE))
-        .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))?;
-    let tmp = state_dir.join("state.json.tmp");
-    std::fs::write(&tmp, serde_json::to_string(state)?)?;
-    std::fs::rename(tmp, state_dir.join(STATE_FILE))?;
-    Ok(())
+    use crate::checkpoint::write_then_rename;
+    write_then_rename(&state_dir.join(MODEL_FILE), |tmp| {
+        let mut store = BurnpackStore::from_file(tmp).overwrite(true);
+        model
+            .save_into(&mut store)
+            .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{MODEL_FILE}: {e}")))
+    })?;
+    write_then_rename(&state_dir.join(OPTIMIZER_FILE), |tmp| {
+        optim
+            .save(tmp)
+            .map_err(|e| PolicyError::Checkpoint(format!("writing {TRAIN_STATE_DIR}/{OPTIMIZER_FILE}: {e}")))
+    })?;
+    let json = serde_json::to_string(state)?;
+    write_then_rename(&state_dir.join(STATE_FILE), |tmp| Ok(std::fs::write(tmp, &json)?))
 }
 
-/// Reads `dir/train_state/state.json`.
+/// Reads `dir/train_state/state.json`: a missing file is [`PolicyError::NotFound`], one that
+/// does not parse (or is not a state this crate wrote) is named as corrupt.
 pub(crate) fn read_state<T: DeserializeOwned>(dir: &Path) -> Result<T, PolicyError> {
     let path = dir.join(TRAIN_STATE_DIR).join(STATE_FILE);
-    let text = std::fs::read_to_string(&path)
-        .map_err(|e| PolicyError::Checkpoint(format!("{}: {e} (was the run saved by rail train?)", path.display())))?;
-    Ok(serde_json::from_str(&text)?)
+    let text = match std::fs::read_to_string(&path) {
+        Ok(t) => t,
+        Err(e) if e.kind() == std::io::ErrorKind::NotFound => {
+            return Err(PolicyError::NotFound(format!(
+                "{} (was the run saved by rail train?)",
+                path.display()
+            )))
+        }
+        Err(e) => return Err(PolicyError::Checkpoint(format!("{}: {e}", path.display()))),
+    };
+    serde_json::from_str(&text)
+        .map_err(|e| PolicyError::Checkpoint(format!("{} is corrupt: {e}", path.display())))
 }
 
 /// Restores a trainer's raw weights (adopting the saved parameter ids) and optimiser state
