@@ -38,16 +38,27 @@ pub const LIBM_ULPS: f64 = 4.0;
 /// Machine epsilon (2u).
 pub const EPS: f64 = f64::EPSILON;
 
-/// Round a lower bound down by one ulp (rule 1).
+/// Round a lower bound down by one ulp (rule 1). Below the normal range the bound drops to
+/// `-f64::MIN_POSITIVE` instead: as sound, and it keeps subnormal numbers (which slow the
+/// arithmetic severalfold) out of every set.
 #[inline]
 pub fn down(x: f64) -> f64 {
-    x.next_down()
+    if x.abs() < f64::MIN_POSITIVE {
+        -f64::MIN_POSITIVE
+    } else {
+        x.next_down()
+    }
 }
 
-/// Round an upper bound up by one ulp (rule 1).
+/// Round an upper bound up by one ulp (rule 1); below the normal range, `f64::MIN_POSITIVE`
+/// (see [`down`]).
 #[inline]
 pub fn up(x: f64) -> f64 {
-    x.next_up()
+    if x.abs() < f64::MIN_POSITIVE {
+        f64::MIN_POSITIVE
+    } else {
+        x.next_up()
+    }
 }
 
 /// Absolute slack for a libm trigonometric result (rule 2), values of magnitude <= 1.
@@ -78,6 +89,11 @@ mod tests {
         assert!(down(1.0) < 1.0);
         assert!(up(1.0) > 1.0);
         assert!(down(0.0) < 0.0 && up(0.0) > 0.0);
+        // No subnormal results; still outward.
+        for x in [0.0, -0.0, 5e-324, -5e-324, 1e-310, -1e-310] {
+            assert!(up(x) > x && up(x).is_normal(), "{x}");
+            assert!(down(x) < x && down(x).is_normal(), "{x}");
+        }
     }
 
     #[test]
