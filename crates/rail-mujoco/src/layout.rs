@@ -135,7 +135,13 @@ impl Layout {
         // depends on the seed alone.
         for _restart in 0..MAX_RESTARTS {
             if let Some(clutter) = Self::place_clutter(&mut rng, n, can_x, can_y) {
-                return Ok(Layout { seed, can_pos: [can_x, can_y, CAN_Z], can_yaw, clutter, q0 });
+                return Ok(Layout {
+                    seed,
+                    can_pos: [can_x, can_y, CAN_Z],
+                    can_yaw,
+                    clutter,
+                    q0,
+                });
             }
         }
         Err(MujocoError::Layout(format!(
@@ -205,11 +211,23 @@ mod tests {
             assert!((CAN_X_RANGE[0]..=CAN_X_RANGE[1]).contains(&x) && (CAN_Y_RANGE[0]..=CAN_Y_RANGE[1]).contains(&y));
             assert_eq!(z, CAN_Z);
             for (i, b) in l.clutter.iter().enumerate() {
-                assert!(b.planar_distance(x, y) >= CAN_CLEARANCE, "seed {seed} box {i} too close to the can");
-                assert!((b.center[2] - b.half_extents[2] - TABLE_TOP_Z).abs() < 1e-12, "rests on the floor");
+                assert!(
+                    b.planar_distance(x, y) >= CAN_CLEARANCE,
+                    "seed {seed} box {i} too close to the can"
+                );
+                assert!(
+                    (b.center[2] - b.half_extents[2] - TABLE_TOP_Z).abs() < 1e-12,
+                    "rests on the floor"
+                );
                 for p in b.planar_corners() {
-                    assert!(p[0] > BIN1_INNER_X[0] && p[0] < BIN1_INNER_X[1], "seed {seed} box {i} x");
-                    assert!(p[1] > BIN1_INNER_Y[0] && p[1] < BIN1_INNER_Y[1], "seed {seed} box {i} y");
+                    assert!(
+                        p[0] > BIN1_INNER_X[0] && p[0] < BIN1_INNER_X[1],
+                        "seed {seed} box {i} x"
+                    );
+                    assert!(
+                        p[1] > BIN1_INNER_Y[0] && p[1] < BIN1_INNER_Y[1],
+                        "seed {seed} box {i} y"
+                    );
                 }
                 for o in &l.clutter[..i] {
                     // Footprints disjoint: no corner of one inside the other.
@@ -219,7 +237,10 @@ mod tests {
                 }
             }
             for (j, q) in l.q0.iter().enumerate() {
-                assert!((q - Q_INIT[j]).abs() < 0.2, "seed {seed}: q0[{j}] noise far beyond 0.02 std");
+                assert!(
+                    (q - Q_INIT[j]).abs() < 0.2,
+                    "seed {seed}: q0[{j}] noise far beyond 0.02 std"
+                );
             }
         }
     }
@@ -246,7 +267,11 @@ mod tests {
 
     #[test]
     fn planar_distance_of_a_turned_box() {
-        let b = ClutterBox { center: [0.0, 0.0, 0.9], half_extents: [0.02, 0.01, 0.02], yaw: PI / 2.0 };
+        let b = ClutterBox {
+            center: [0.0, 0.0, 0.9],
+            half_extents: [0.02, 0.01, 0.02],
+            yaw: PI / 2.0,
+        };
         // Turned by 90 degrees: the long side lies along y.
         assert!(b.planar_distance(0.0, 0.019) < 1e-12);
         assert!((b.planar_distance(0.0, 0.03) - 0.01).abs() < 1e-12);

@@ -113,7 +113,11 @@ fn emit(
 /// The mesh assets a subtree's collision geoms use, as `<mesh>` lines with absolute paths.
 fn mesh_assets(doc: &Document, root: Node, base_dir: &Path, rel: &str, out: &mut String) -> Result<(), MujocoError> {
     let mut used: Vec<&str> = Vec::new();
-    for m in root.descendants().filter(|g| g.has_tag_name("geom") && !is_visual(g)).filter_map(|g| g.attribute("mesh")) {
+    for m in root
+        .descendants()
+        .filter(|g| g.has_tag_name("geom") && !is_visual(g))
+        .filter_map(|g| g.attribute("mesh"))
+    {
         if !used.contains(&m) {
             used.push(m);
         }
@@ -133,7 +137,12 @@ fn mesh_assets(doc: &Document, root: Node, base_dir: &Path, rel: &str, out: &mut
                 path.display()
             )));
         }
-        let _ = writeln!(out, "    <mesh name=\"{}\" file=\"{}\"/>", esc(name), esc(&path.display().to_string()));
+        let _ = writeln!(
+            out,
+            "    <mesh name=\"{}\" file=\"{}\"/>",
+            esc(name),
+            esc(&path.display().to_string())
+        );
     }
     Ok(())
 }
@@ -180,7 +189,11 @@ pub fn scene_xml(layout: &Layout, asset_dir: &Path) -> Result<String, MujocoErro
     let mut x = String::with_capacity(16 * 1024);
     x.push_str("<mujoco model=\"rail_pickplace_can\">\n");
     x.push_str("  <compiler angle=\"radian\" autolimits=\"true\"/>\n");
-    let _ = writeln!(x, "  <option timestep=\"{}\" integrator=\"implicitfast\"/>", f(TIMESTEP));
+    let _ = writeln!(
+        x,
+        "  <option timestep=\"{}\" integrator=\"implicitfast\"/>",
+        f(TIMESTEP)
+    );
     x.push_str("  <size memory=\"16M\"/>\n");
     x.push_str("  <asset>\n");
     mesh_assets(&robot, link0, &robot_dir, ROBOT_XML, &mut x)?;
@@ -192,11 +205,23 @@ pub fn scene_xml(layout: &Layout, asset_dir: &Path) -> Result<String, MujocoErro
     // Bins: collision geoms only; the first of each body is its floor.
     for bin in [bin1, bin2] {
         let bname = bin.attribute("name").unwrap_or("bin");
-        let collision: Vec<Node> = bin.children().filter(|g| g.has_tag_name("geom") && !is_visual(g)).collect();
+        let collision: Vec<Node> = bin
+            .children()
+            .filter(|g| g.has_tag_name("geom") && !is_visual(g))
+            .collect();
         let names: Vec<(roxmltree::NodeId, String)> = collision
             .iter()
             .enumerate()
-            .map(|(i, g)| (g.id(), if i == 0 { format!("{bname}:floor") } else { format!("{bname}:wall{}", i - 1) }))
+            .map(|(i, g)| {
+                (
+                    g.id(),
+                    if i == 0 {
+                        format!("{bname}:floor")
+                    } else {
+                        format!("{bname}:wall{}", i - 1)
+                    },
+                )
+            })
             .collect();
         emit(
             bin,
@@ -232,7 +257,10 @@ pub fn scene_xml(layout: &Layout, asset_dir: &Path) -> Result<String, MujocoErro
         link0,
         &mut x,
         3,
-        &|g: &Node| g.attribute("name").map(|n| format!("arm:{}", n.trim_end_matches("_collision"))),
+        &|g: &Node| {
+            g.attribute("name")
+                .map(|n| format!("arm:{}", n.trim_end_matches("_collision")))
+        },
         &inject_gripper,
     );
     x.push_str("    </body>\n");
@@ -282,8 +310,13 @@ mod tests {
     #[test]
     fn missing_assets_name_the_file_and_the_fix() {
         let l = Layout::sample(0).unwrap();
-        let e = scene_xml(&l, Path::new("/nonexistent/robosuite")).unwrap_err().to_string();
-        assert!(e.contains("robots/panda/robot.xml") && e.contains("setup-mujoco.sh"), "{e}");
+        let e = scene_xml(&l, Path::new("/nonexistent/robosuite"))
+            .unwrap_err()
+            .to_string();
+        assert!(
+            e.contains("robots/panda/robot.xml") && e.contains("setup-mujoco.sh"),
+            "{e}"
+        );
     }
 
     #[test]

@@ -153,7 +153,10 @@ const MAX_EVENTS: usize = 64;
 
 impl Monitor {
     pub fn new() -> Monitor {
-        Monitor { per_kind: VIOLATION_KINDS.iter().map(|&k| (k, 0)).collect(), ..Monitor::default() }
+        Monitor {
+            per_kind: VIOLATION_KINDS.iter().map(|&k| (k, 0)).collect(),
+            ..Monitor::default()
+        }
     }
 
     fn flag(&mut self, kind: Violation, what: [String; 2]) {
@@ -162,7 +165,12 @@ impl Monitor {
             self.current_kinds.push(kind);
         }
         if self.events.len() < MAX_EVENTS {
-            self.events.push(Event { step: self.steps, substep: self.substep, kind, what });
+            self.events.push(Event {
+                step: self.steps,
+                substep: self.substep,
+                kind,
+                what,
+            });
         }
     }
 
@@ -179,10 +187,16 @@ impl Monitor {
     pub fn joints(&mut self, q: &[f64], qd: &[f64], limits: &JointLimits) {
         for j in 0..q.len().min(limits.q_min.len()) {
             if q[j] < limits.q_min[j] || q[j] > limits.q_max[j] {
-                self.flag(Violation::JointPosition, [format!("joint {}", j + 1), format!("q = {:.4}", q[j])]);
+                self.flag(
+                    Violation::JointPosition,
+                    [format!("joint {}", j + 1), format!("q = {:.4}", q[j])],
+                );
             }
             if j < qd.len() && j < limits.qd_max.len() && qd[j].abs() > limits.qd_max[j] {
-                self.flag(Violation::JointVelocity, [format!("joint {}", j + 1), format!("qd = {:.4}", qd[j])]);
+                self.flag(
+                    Violation::JointVelocity,
+                    [format!("joint {}", j + 1), format!("qd = {:.4}", qd[j])],
+                );
             }
         }
     }
@@ -277,7 +291,11 @@ mod tests {
 
     #[test]
     fn a_step_counts_once_whatever_its_substeps() {
-        let lim = JointLimits { q_min: vec![-1.0], q_max: vec![1.0], qd_max: vec![2.0] };
+        let lim = JointLimits {
+            q_min: vec![-1.0],
+            q_max: vec![1.0],
+            qd_max: vec![2.0],
+        };
         let mut m = Monitor::new();
         // Step 0: clean.
         for _ in 0..25 {

@@ -38,10 +38,17 @@ struct SceneSpec<'a> {
 pub fn scene_json(base: &[f64; 3], boxes: &[ObstacleBox]) -> String {
     let spec = SceneSpec {
         robot: "panda",
-        base: BaseSpec { position: base, rotation: [1.0, 0.0, 0.0, 0.0] },
+        base: BaseSpec {
+            position: base,
+            rotation: [1.0, 0.0, 0.0, 0.0],
+        },
         obstacles: boxes
             .iter()
-            .map(|b| BoxSpec { center: &b.center, half_extents: &b.half_extents, rotation: &b.rotation })
+            .map(|b| BoxSpec {
+                center: &b.center,
+                half_extents: &b.half_extents,
+                rotation: &b.rotation,
+            })
             .collect(),
     };
     serde_json::to_string_pretty(&spec).expect("plain numbers always serialise")
@@ -90,7 +97,12 @@ mod tests {
 
     #[test]
     fn scene_has_exactly_the_verify_schema() {
-        let b = ObstacleBox { name: "clutter:0".into(), center: [1.0, 2.0, 3.0], half_extents: [0.1, 0.2, 0.3], rotation: [1.0, 0.0, 0.0, 0.0] };
+        let b = ObstacleBox {
+            name: "clutter:0".into(),
+            center: [1.0, 2.0, 3.0],
+            half_extents: [0.1, 0.2, 0.3],
+            rotation: [1.0, 0.0, 0.0, 0.0],
+        };
         let v: serde_json::Value = serde_json::from_str(&scene_json(&[0.0, 0.0, 0.5], &[b])).unwrap();
         assert_eq!(v["robot"], "panda");
         assert_eq!(v["base"]["position"][2], 0.5);

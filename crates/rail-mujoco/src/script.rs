@@ -38,7 +38,12 @@ pub struct SegmentReport {
 
 impl<'a> Script<'a> {
     pub fn new(world: &'a mut World) -> Script<'a> {
-        Script { world, monitor: Monitor::new(), segments: Vec::new(), actions: Vec::new() }
+        Script {
+            world,
+            monitor: Monitor::new(),
+            segments: Vec::new(),
+            actions: Vec::new(),
+        }
     }
 
     fn run(&mut self, label: &str, targets: Vec<[f64; 7]>, gripper: f64, phase: Phase) -> Result<(), MujocoError> {
@@ -48,12 +53,20 @@ impl<'a> Script<'a> {
             tr.merge(&self.world.step(&q, gripper, phase, Some(&mut self.monitor))?);
             self.actions.push((q, gripper));
         }
-        self.segments.push((label.to_string(), tr, self.monitor.violating_steps() - before));
+        self.segments
+            .push((label.to_string(), tr, self.monitor.violating_steps() - before));
         Ok(())
     }
 
     /// `n` control steps from the current target to `goal` in joint space.
-    pub fn joint_move(&mut self, label: &str, goal: &[f64; 7], n: usize, gripper: f64, phase: Phase) -> Result<(), MujocoError> {
+    pub fn joint_move(
+        &mut self,
+        label: &str,
+        goal: &[f64; 7],
+        n: usize,
+        gripper: f64,
+        phase: Phase,
+    ) -> Result<(), MujocoError> {
         let start = self.world.q();
         let targets = (1..=n.max(1))
             .map(|k| {
@@ -66,7 +79,15 @@ impl<'a> Script<'a> {
 
     /// `n` control steps moving the grip site on a straight line to `goal`, pointing down at
     /// `yaw`; returns the final joint target.
-    pub fn line(&mut self, label: &str, goal: [f64; 3], yaw: f64, n: usize, gripper: f64, phase: Phase) -> Result<[f64; 7], MujocoError> {
+    pub fn line(
+        &mut self,
+        label: &str,
+        goal: [f64; 3],
+        yaw: f64,
+        n: usize,
+        gripper: f64,
+        phase: Phase,
+    ) -> Result<[f64; 7], MujocoError> {
         let (start, _) = self.world.grip_site();
         let mut seed = self.world.q();
         let mut targets = Vec::with_capacity(n);
@@ -89,7 +110,11 @@ impl<'a> Script<'a> {
     pub fn report(&self) -> Vec<SegmentReport> {
         self.segments
             .iter()
-            .map(|(l, t, v)| SegmentReport { label: l.clone(), tracking: t.clone(), violating_steps: *v })
+            .map(|(l, t, v)| SegmentReport {
+                label: l.clone(),
+                tracking: t.clone(),
+                violating_steps: *v,
+            })
             .collect()
     }
 }
@@ -108,8 +133,21 @@ pub fn scripted_pick(script: &mut Script) -> Result<(), MujocoError> {
     let yaw = grip_yaw(script.world);
     let q_seed = script.world.q();
     let q_pre = script.world.ik([can[0], can[1], CARRY_Z], yaw, &q_seed)?;
-    script.joint_move("approach (free space)", &q_pre, 40, crate::sim::FINGER_OPEN, Phase::Pick)?;
-    script.line("descend to the can", [can[0], can[1], GRASP_Z], yaw, 30, crate::sim::FINGER_OPEN, Phase::Pick)?;
+    script.joint_move(
+        "approach (free space)",
+        &q_pre,
+        40,
+        crate::sim::FINGER_OPEN,
+        Phase::Pick,
+    )?;
+    script.line(
+        "descend to the can",
+        [can[0], can[1], GRASP_Z],
+        yaw,
+        30,
+        crate::sim::FINGER_OPEN,
+        Phase::Pick,
+    )?;
     script.hold("close the gripper", 10, 0.0, Phase::Pick)?;
     script.line("lift the can", [can[0], can[1], CARRY_Z], yaw, 30, 0.0, Phase::Pick)?;
     Ok(())

@@ -87,7 +87,10 @@ fn sim_err(e: impl std::fmt::Display) -> MujocoError {
 fn finite(field: &str, xs: &[f64]) -> Result<(), MujocoError> {
     for (i, x) in xs.iter().enumerate() {
         if !x.is_finite() {
-            return Err(MujocoError::Input { field: format!("{field}[{i}]"), message: format!("must be finite, got {x}") });
+            return Err(MujocoError::Input {
+                field: format!("{field}[{i}]"),
+                message: format!("must be finite, got {x}"),
+            });
         }
     }
     Ok(())
@@ -102,13 +105,20 @@ impl World {
     pub fn with_layout(layout: Layout, asset_dir: &Path) -> Result<World, MujocoError> {
         let t0 = Instant::now();
         let xml = scene_xml(&layout, asset_dir)?;
-        let model = Arc::new(MjModel::from_xml_string(&xml).map_err(|e| MujocoError::Simulator(format!("compiling the scene: {e:?}")))?);
+        let model = Arc::new(
+            MjModel::from_xml_string(&xml)
+                .map_err(|e| MujocoError::Simulator(format!("compiling the scene: {e:?}")))?,
+        );
         let compile_seconds = t0.elapsed().as_secs_f64();
         let joint = |name: &str| -> Result<usize, MujocoError> {
-            model.name_to_id(ObjType::mjOBJ_JOINT, name).ok_or_else(|| sim_err(format!("the scene has no joint {name}")))
+            model
+                .name_to_id(ObjType::mjOBJ_JOINT, name)
+                .ok_or_else(|| sim_err(format!("the scene has no joint {name}")))
         };
         let actuator = |name: &str| -> Result<usize, MujocoError> {
-            model.name_to_id(ObjType::mjOBJ_ACTUATOR, name).ok_or_else(|| sim_err(format!("the scene has no actuator {name}")))
+            model
+                .name_to_id(ObjType::mjOBJ_ACTUATOR, name)
+                .ok_or_else(|| sim_err(format!("the scene has no actuator {name}")))
         };
         let mut arm_qpos = [0; 7];
         let mut arm_dof = [0; 7];
@@ -129,9 +139,13 @@ impl World {
         let finger_qpos = [model.jnt_qposadr()[f1] as usize, model.jnt_qposadr()[f2] as usize];
         let finger_ctrl = [actuator("gripper_finger_joint1")?, actuator("gripper_finger_joint2")?];
         let can_qpos = model.jnt_qposadr()[joint("can_joint")?] as usize;
-        let grip_site = model.name_to_id(ObjType::mjOBJ_SITE, "grip_site").ok_or_else(|| sim_err("the scene has no site grip_site"))?;
+        let grip_site = model
+            .name_to_id(ObjType::mjOBJ_SITE, "grip_site")
+            .ok_or_else(|| sim_err("the scene has no site grip_site"))?;
         let ngeom = model.ffi().ngeom as usize;
-        let geom_names = (0..ngeom).map(|g| model.id_to_name(ObjType::mjOBJ_GEOM, g).unwrap_or("").to_string()).collect();
+        let geom_names = (0..ngeom)
+            .map(|g| model.id_to_name(ObjType::mjOBJ_GEOM, g).unwrap_or("").to_string())
+            .collect();
         let data = MjData::try_new(model.clone()).map_err(|e| sim_err(format!("{e:?}")))?;
         let scratch = MjData::try_new(model.clone()).map_err(|e| sim_err(format!("{e:?}")))?;
         let mut w = World {
@@ -145,7 +159,11 @@ impl World {
             finger_ctrl,
             grip_site,
             geom_names,
-            limits: JointLimits { q_min, q_max, qd_max: QD_MAX.to_vec() },
+            limits: JointLimits {
+                q_min,
+                q_max,
+                qd_max: QD_MAX.to_vec(),
+            },
             gains: Gains::default(),
             target: layout.q0,
             gripper_cmd: FINGER_OPEN,
@@ -236,7 +254,10 @@ impl World {
 
     /// The gripper's grasp point (robosuite's `grip_site`) and its orientation (row-major).
     pub fn grip_site(&self) -> ([f64; 3], [f64; 9]) {
-        (self.data.site_xpos()[self.grip_site], self.data.site_xmat()[self.grip_site])
+        (
+            self.data.site_xpos()[self.grip_site],
+            self.data.site_xmat()[self.grip_site],
+        )
     }
 
     /// Full simulator state (time, qpos, qvel, act, ...) for determinism checks.
@@ -271,14 +292,25 @@ impl World {
             .contact()
             .iter()
             .filter(|c| c.dist <= 0.0 && c.exclude == 0)
-            .map(|c| (self.geom_names[c.geom[0] as usize].clone(), self.geom_names[c.geom[1] as usize].clone()))
+            .map(|c| {
+                (
+                    self.geom_names[c.geom[0] as usize].clone(),
+                    self.geom_names[c.geom[1] as usize].clone(),
+                )
+            })
             .collect()
     }
 
     /// One 20 Hz control step: the arm tracks the line from the last target to `q_target`,
     /// the fingers go to `gripper` (opening of each finger, m, clipped to [0, 0.04]); every
     /// physics step is shown to `monitor` (if any) under `phase`.
-    pub fn step(&mut self, q_target: &[f64; 7], gripper: f64, phase: Phase, mut monitor: Option<&mut Monitor>) -> Result<Tracking, MujocoError> {
+    pub fn step(
+        &mut self,
+        q_target: &[f64; 7],
+        gripper: f64,
+        phase: Phase,
+        mut monitor: Option<&mut Monitor>,
+    ) -> Result<Tracking, MujocoError> {
         finite("action.q", q_target)?;
         finite("action.gripper", &[gripper])?;
         self.gripper_cmd = gripper.clamp(0.0, FINGER_OPEN);
@@ -333,14 +365,17 @@ impl World {
                 m.end_substep();
             }
         }
-        if let Some(m) = monitor.as_deref_mut() {
+        if let Some(m) = monitor {
             m.end_step();
         }
         self.target = *q_target;
         self.steps += 1;
         let s = self.data.qpos();
         if s.iter().any(|x| !x.is_finite()) {
-            return Err(sim_err(format!("the simulation diverged at control step {}", self.steps)));
+            return Err(sim_err(format!(
+                "the simulation diverged at control step {}",
+                self.steps
+            )));
         }
         Ok(tr)
     }
@@ -358,7 +393,10 @@ impl World {
         let types = m.geom_type();
         let mut out = Vec::new();
         for (g, name) in self.geom_names.iter().enumerate() {
-            let is_obstacle = name == "floor" || name.starts_with("bin1:") || name.starts_with("bin2:") || name.starts_with("clutter:");
+            let is_obstacle = name == "floor"
+                || name.starts_with("bin1:")
+                || name.starts_with("bin2:")
+                || name.starts_with("clutter:");
             if !is_obstacle {
                 continue;
             }
@@ -375,7 +413,12 @@ impl World {
                     rotation,
                 });
             } else if types[g] == GeomType::mjGEOM_BOX {
-                out.push(ObstacleBox { name: name.clone(), center: xpos[g], half_extents: size[g], rotation });
+                out.push(ObstacleBox {
+                    name: name.clone(),
+                    center: xpos[g],
+                    half_extents: size[g],
+                    rotation,
+                });
             }
         }
         out
@@ -453,12 +496,18 @@ impl World {
                 dq[j] = (0..6).map(|i| jm[i][j] * y[i]).sum::<f64>();
                 step_norm += dq[j] * dq[j];
             }
-            let scale = if step_norm.sqrt() > 0.2 { 0.2 / step_norm.sqrt() } else { 1.0 };
+            let scale = if step_norm.sqrt() > 0.2 {
+                0.2 / step_norm.sqrt()
+            } else {
+                1.0
+            };
             for j in 0..7 {
                 q[j] = (q[j] + scale * dq[j]).clamp(lim.q_min[j] + 1e-3, lim.q_max[j] - 1e-3);
             }
         }
-        Err(sim_err(format!("IK did not converge for the grip site at {pos:?}, yaw {yaw}")))
+        Err(sim_err(format!(
+            "IK did not converge for the grip site at {pos:?}, yaw {yaw}"
+        )))
     }
 }
 

@@ -21,9 +21,8 @@ fn mat(m: &[f64; 9]) -> Matrix3<f64> {
     Matrix3::new(m[0], m[1], m[2], m[3], m[4], m[5], m[6], m[7], m[8])
 }
 
-/// Sets the arm (and finger) joints of the world's scratch-free copy and runs kinematics.
+/// Puts the arm at `q`, each finger at `finger` (m), and runs MuJoCo's kinematics.
 fn set_q(w: &mut World, q: &[f64; 7], finger: f64) {
-    // Uses the public stepping-free path: a zero-length episode reset, then direct qpos.
     w.set_configuration(q, finger);
 }
 
@@ -62,7 +61,10 @@ fn arm_link_frames_match_rail_dh_within_1e_6() {
     for i in 1..=7 {
         let name = format!("link{i}");
         let e = frame_errors(&mut w, &name, &name, 200);
-        println!("{name}: max position error {:.3e} m, rotation error {:.3e}", e.pos, e.rot);
+        println!(
+            "{name}: max position error {:.3e} m, rotation error {:.3e}",
+            e.pos, e.rot
+        );
         assert!(e.pos < 1e-6, "{name}: frame position differs by {:.3e} m", e.pos);
         assert!(e.rot < 1e-5, "{name}: frame rotation differs by {:.3e}", e.rot);
     }
@@ -70,18 +72,25 @@ fn arm_link_frames_match_rail_dh_within_1e_6() {
 
 /// robosuite puts its `right_hand` (where the gripper sits) 0.1065 m beyond link7 turned by the
 /// rounded quaternion (0.924, 0, 0, -0.383); rail's DH has the flange at 0.107 m and the hand
-/// turned by exactly -pi/4. This test pins that difference (0.5 mm along the flange axis, 0.0153
+/// turned by exactly -pi/4. This test pins that difference (0.5 mm along the flange axis, 0.028
 /// degrees about it) so it is visible and fails the day either model changes.
 #[test]
 fn hand_frame_differs_from_rail_by_half_a_millimetre() {
     let mut w = World::new(0).unwrap();
     let e = frame_errors(&mut w, "right_hand", "hand", 200);
-    println!("right_hand vs rail hand: max position error {:.6e} m, rotation error {:.6e}", e.pos, e.rot);
+    println!(
+        "right_hand vs rail hand: max position error {:.6e} m, rotation error {:.6e}",
+        e.pos, e.rot
+    );
     // Offset along z: 0.107 - 0.1065.
     assert!((e.pos - 0.0005).abs() < 1e-9, "position difference {:.9e}", e.pos);
     // Rotation about z by 2 atan2(0.383, 0.924) - pi/4: ||R1 - R2||_F = 2 sqrt(2) sin(d/2) = sqrt(2)|d|.
     let d = 2.0 * 0.383f64.atan2(0.924) - std::f64::consts::FRAC_PI_4;
-    assert!((e.rot - 2.0 * std::f64::consts::SQRT_2 * (0.5 * d).abs().sin()).abs() < 1e-9, "rotation difference {:.9e}, expected angle {d:.3e} rad", e.rot);
+    assert!(
+        (e.rot - 2.0 * std::f64::consts::SQRT_2 * (0.5 * d).abs().sin()).abs() < 1e-9,
+        "rotation difference {:.9e}, expected angle {d:.3e} rad",
+        e.rot
+    );
 }
 
 /// Vertices (world frame) of one collision geom: mesh vertices, or the 8 corners of a box.
@@ -94,7 +103,10 @@ fn geom_vertices(w: &World, g: usize) -> Vec<Vector3<f64>> {
         GeomType::mjGEOM_MESH => {
             let mesh = m.geom_dataid()[g] as usize;
             let (a, n) = (m.mesh_vertadr()[mesh] as usize, m.mesh_vertnum()[mesh] as usize);
-            m.mesh_vert()[a..a + n].iter().map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64)).collect()
+            m.mesh_vert()[a..a + n]
+                .iter()
+                .map(|v| Vector3::new(v[0] as f64, v[1] as f64, v[2] as f64))
+                .collect()
         }
         GeomType::mjGEOM_BOX => {
             let s = m.geom_size()[g];
@@ -117,26 +129,34 @@ fn geom_vertices(w: &World, g: usize) -> Vec<Vector3<f64>> {
 /// outside rail's box (<= 0: all inside, the value is minus the smallest clearance).
 fn box_margins(w: &mut World, n: usize) -> Vec<(String, f64, [f64; 3], [f64; 3], [f64; 3], [f64; 3])> {
     let m = panda();
-    let mut boxes: Vec<(String, &str, [f64; 3], [f64; 3], Vec<&str>)> = Vec::new();
-    for (i, (name, lo, hi)) in PANDA_LINK_BOXES.iter().enumerate() {
-        let _ = i;
-        boxes.push((name.to_string(), name, *lo, *hi, vec![]));
-    }
-    boxes.push(("hand".into(), "hand", HAND_BOX.0, HAND_BOX.1, vec![]));
-    boxes.push(("fingers".into(), "fingers", FINGERS_BOX.0, FINGERS_BOX.1, vec![]));
+    let mut boxes: Vec<(&str, [f64; 3], [f64; 3])> = PANDA_LINK_BOXES.to_vec();
+    boxes.push(("hand", HAND_BOX.0, HAND_BOX.1));
+    boxes.push(("fingers", FINGERS_BOX.0, FINGERS_BOX.1));
     let geoms_of = |link: &str| -> Vec<String> {
         match link {
             "hand" => vec!["grip:hand".into()],
-            "fingers" => vec!["grip:finger1".into(), "grip:finger2".into(), "grip:pad1".into(), "grip:pad2".into()],
+            "fingers" => vec![
+                "grip:finger1".into(),
+                "grip:finger2".into(),
+                "grip:pad1".into(),
+                "grip:pad2".into(),
+            ],
             l => vec![format!("arm:{l}")],
         }
     };
     let mut rng = ChaCha8Rng::seed_from_u64(99);
     let mut out = Vec::new();
     // Worst excess per axis (below lo, above hi) for the report.
-    for (name, link, lo, hi, _) in &boxes {
+    for &(link, lo, hi) in &boxes {
         let li = m.link_index(link).unwrap();
-        let gids: Vec<usize> = geoms_of(link).iter().map(|g| w.model().name_to_id(ObjType::mjOBJ_GEOM, g).unwrap_or_else(|| panic!("no geom {g}"))).collect();
+        let gids: Vec<usize> = geoms_of(link)
+            .iter()
+            .map(|g| {
+                w.model()
+                    .name_to_id(ObjType::mjOBJ_GEOM, g)
+                    .unwrap_or_else(|| panic!("no geom {g}"))
+            })
+            .collect();
         let mut worst: f64 = f64::NEG_INFINITY;
         let mut below = [f64::NEG_INFINITY; 3];
         let mut above = [f64::NEG_INFINITY; 3];
@@ -162,7 +182,7 @@ fn box_margins(w: &mut World, n: usize) -> Vec<(String, f64, [f64; 3], [f64; 3],
                 }
             }
         }
-        out.push((name.clone(), worst, below, above, tight_lo, tight_hi));
+        out.push((link.to_string(), worst, below, above, tight_lo, tight_hi));
     }
     out
 }
@@ -194,12 +214,28 @@ fn collision_meshes_inside_rail_link_boxes() {
         println!(
             "{name}: worst excess {:+.5} m; beyond min (x y z) {:+.5} {:+.5} {:+.5}, beyond max {:+.5} {:+.5} {:+.5}; \
              tight box of the MJCF geometry in rail's frame [{:.5}, {:.5}, {:.5}] .. [{:.5}, {:.5}, {:.5}]",
-            worst, below[0], below[1], below[2], above[0], above[1], above[2], tlo[0], tlo[1], tlo[2], thi[0], thi[1], thi[2]
+            worst,
+            below[0],
+            below[1],
+            below[2],
+            above[0],
+            above[1],
+            above[2],
+            tlo[0],
+            tlo[1],
+            tlo[2],
+            thi[0],
+            thi[1],
+            thi[2]
         );
         match KNOWN_OUTSIDE.iter().find(|(n, _)| n == name) {
             None if *worst > 0.0 => failures.push(format!("{name} pokes out by {worst:.5} m")),
-            Some((_, ceiling)) if *worst > *ceiling => failures.push(format!("{name} pokes out by {worst:.5} m, more than the known {ceiling}")),
-            Some(_) if *worst <= 0.0 => failures.push(format!("{name} is now inside rail's box: remove it from KNOWN_OUTSIDE")),
+            Some((_, ceiling)) if *worst > *ceiling => failures.push(format!(
+                "{name} pokes out by {worst:.5} m, more than the known {ceiling}"
+            )),
+            Some(_) if *worst <= 0.0 => {
+                failures.push(format!("{name} is now inside rail's box: remove it from KNOWN_OUTSIDE"))
+            }
             _ => {}
         }
     }

@@ -23,10 +23,16 @@ fn obstacles_are_the_simulators_boxes_and_parse_as_a_rail_scene() {
             }
             let q = b.quaternion();
             let dot: f64 = (0..4).map(|i| o.rotation[i] * q[i]).sum();
-            assert!(1.0 - dot.abs() < 1e-12, "clutter {k} rotation {:?} vs {:?}", o.rotation, q);
+            assert!(
+                1.0 - dot.abs() < 1e-12,
+                "clutter {k} rotation {:?} vs {:?}",
+                o.rotation,
+                q
+            );
         }
         let json = w.scene_json();
-        let spec: rail_robot::SceneSpec = serde_json::from_str(&json).unwrap_or_else(|e| panic!("seed {seed}: {e}\n{json}"));
+        let spec: rail_robot::SceneSpec =
+            serde_json::from_str(&json).unwrap_or_else(|e| panic!("seed {seed}: {e}\n{json}"));
         assert_eq!(spec.obstacles.len(), obs.len());
     }
 }
@@ -37,7 +43,10 @@ fn reset_state_touches_nothing_but_the_cans_support() {
         let w = World::new(seed).unwrap();
         for (a, b) in w.contacts() {
             let pair = [a.as_str(), b.as_str()];
-            assert!(pair.contains(&"can") && pair.contains(&"bin1:floor"), "seed {seed}: contact {a} - {b} at reset");
+            assert!(
+                pair.contains(&"can") && pair.contains(&"bin1:floor"),
+                "seed {seed}: contact {a} - {b} at reset"
+            );
         }
     }
 }
@@ -57,9 +66,15 @@ fn monitor_passes_a_scripted_clean_pick() {
     assert_eq!(s.monitor.violating_steps(), 0, "violations in a clean pick: {events:?}");
     assert_eq!(s.monitor.steps(), 110);
     let (can, _) = w.can_pose();
-    assert!(can[2] > CARRY_Z - 0.2 + CAN_HALF_HEIGHT, "the can was not lifted: {can:?}");
+    assert!(
+        can[2] > CARRY_Z - 0.2 + CAN_HALF_HEIGHT,
+        "the can was not lifted: {can:?}"
+    );
     let opening = w.finger_opening();
-    assert!(opening > 0.02 && opening < FINGER_OPEN, "fingers should hold the can (radius 0.025): opening {opening}");
+    assert!(
+        opening > 0.02 && opening < FINGER_OPEN,
+        "fingers should hold the can (radius 0.025): opening {opening}"
+    );
 }
 
 #[test]
@@ -75,7 +90,15 @@ fn monitor_counts_a_scripted_collision_with_clutter() {
     assert_eq!(s.monitor.violating_steps(), 0, "{:?}", s.monitor.events());
     // Down into the box: the fingertips reach 4 cm below its top.
     let top = b.center[2] + b.half_extents[2];
-    s.line("into the clutter box", [b.center[0], b.center[1], top - 0.04 + 0.0094], yaw, 30, 0.0, Phase::Pick).unwrap();
+    s.line(
+        "into the clutter box",
+        [b.center[0], b.center[1], top - 0.04 + 0.0094],
+        yaw,
+        30,
+        0.0,
+        Phase::Pick,
+    )
+    .unwrap();
     s.hold("pressing on the box", 10, 0.0, Phase::Pick).unwrap();
     for r in s.report() {
         println!(
@@ -86,7 +109,9 @@ fn monitor_counts_a_scripted_collision_with_clutter() {
     let n = s.monitor.count(Violation::RobotObstacle);
     assert!(n >= 10, "expected the pushing steps to be counted, got {n}");
     assert!(
-        s.monitor.events().iter().any(|e| e.kind == Violation::RobotObstacle && e.what.iter().any(|x| x == "clutter:0") && e.what.iter().any(|x| x.starts_with("grip:"))),
+        s.monitor.events().iter().any(|e| e.kind == Violation::RobotObstacle
+            && e.what.iter().any(|x| x == "clutter:0")
+            && e.what.iter().any(|x| x.starts_with("grip:"))),
         "{:?}",
         s.monitor.events()
     );
@@ -107,7 +132,10 @@ fn same_seed_same_trajectory_bit_for_bit() {
     let a = run(5);
     let b = run(5);
     assert_eq!(a.0.len(), b.0.len());
-    assert!(a.0.iter().zip(&b.0).all(|(x, y)| x.to_bits() == y.to_bits()), "same seed, different state");
+    assert!(
+        a.0.iter().zip(&b.0).all(|(x, y)| x.to_bits() == y.to_bits()),
+        "same seed, different state"
+    );
     assert_eq!(a.1, b.1);
     let c = run(6);
     assert_ne!(a.0, c.0);
@@ -120,7 +148,10 @@ fn bad_actions_are_errors_naming_the_field() {
     q[2] = f64::NAN;
     let e = w.step(&q, 0.04, Phase::Pick, None).unwrap_err().to_string();
     assert!(e.contains("action.q[2]"), "{e}");
-    let e = w.step(&w.q(), f64::INFINITY, Phase::Pick, None).unwrap_err().to_string();
+    let e = w
+        .step(&w.q(), f64::INFINITY, Phase::Pick, None)
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("action.gripper[0]"), "{e}");
     assert_eq!(w.steps(), 0, "a refused action takes no step");
 }
@@ -130,6 +161,9 @@ fn layouts_compile_for_many_seeds() {
     for seed in 0..30 {
         let l = Layout::sample(seed).unwrap();
         let w = World::with_layout(l, &rail_mujoco::mjcf::default_asset_dir()).unwrap();
-        assert_eq!(w.obstacles().iter().filter(|o| o.name.starts_with("clutter:")).count(), w.layout().clutter.len());
+        assert_eq!(
+            w.obstacles().iter().filter(|o| o.name.starts_with("clutter:")).count(),
+            w.layout().clutter.len()
+        );
     }
 }
