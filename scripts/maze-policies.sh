@@ -24,7 +24,7 @@ for m in medium large; do
     ck="$W/dp-$m"; [ $p = guided ] && ck="$W/guided-$m"; [ $p = act ] && ck="$W/act-$m"
     for f in none rail; do
       $R maze eval --maze $m --policy $p --checkpoint "$ck" --filter $f --episodes "$EPISODES" \
-          --seed "$SEED" --out "$W/eval-$m-$p-$f.json" | tail -1
+          --seed "$SEED" --out "$W/eval-$m-$p-$f.json" --force | tail -1
     done
   done
 done
