@@ -1,0 +1,126 @@
+//! The arm's safety model for the RAIL filter.
+
+use rail_filter::SafetyModel;
+use rail_plan::arm::{ArmPlanner, ArmTarget};
+use rail_robot::HeadPlan;
+use std::time::Instant;
+
+/// Joint positions and velocities.
+#[derive(Clone, Debug, PartialEq)]
+pub struct ArmState {
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+}
+
+/// The desired joint positions and velocities one `dt` after the previous action: a knot
+/// of a plan. A plan is a sequence of actions at the policy's `dt`.
+pub type ArmAction = ArmState;
+
+/// Planner calls, for the report.
+#[derive(Clone, Debug, Default, PartialEq)]
+pub struct PlannerTelemetry {
+    pub calls: usize,
+    pub found: usize,
+    /// Calls in which the NLP's plan (not braking) was returned.
+    pub nlp_plans: usize,
+    /// Whole planner call (us), per call.
+    pub plan_us: Vec<u64>,
+}
+
+/// State `(q, qd)`; `predict` = perfect tracking; `verify_head` = rail-robot's verifier;
+/// `backup` = ARMTD towards the policy's configuration at `t_p` (else the goal, else stop).
+pub struct ArmModel {
+    pub planner: ArmPlanner,
+    /// Used when no reference is given (the filter's first backup, or after a stop).
+    pub goal: Option<Vec<f64>>,
+    pub telemetry: PlannerTelemetry,
+}
+
+impl ArmModel {
+    pub fn new(planner: ArmPlanner, goal: Option<Vec<f64>>) -> Self {
+        ArmModel {
+            planner,
+            goal,
+            telemetry: PlannerTelemetry::default(),
+        }
+    }
+
+    pub fn dt(&self) -> f64 {
+        self.planner.family().dt
+    }
+
+    /// The head plan from `s` through `head`, in the verifier's knot format.
+    pub fn head_plan(&self, s: &ArmState, head: &[ArmAction]) -> HeadPlan {
+        let mut q = Vec::with_capacity(head.len() + 1);
+        let mut qd = Vec::with_capacity(head.len() + 1);
+        q.push(s.q.clone());
+        qd.push(s.qd.clone());
+        for a in head {
+            q.push(a.q.clone());
+            qd.push(a.qd.clone());
+        }
+        HeadPlan {
+            dt: self.dt(),
+            q,
+            qd,
+            accel_bound: self.planner.family().accel_bound.clone(),
+        }
+    }
+
+    /// A backup plan towards `target`, as actions (knots after the first).
+    pub fn plan_towards(&mut self, s: &ArmState, target: &ArmTarget) -> Option<Vec<ArmAction>> {
+        let t0 = Instant::now();
+        let out = self.planner.plan(&s.q, &s.qd, target).ok()?;
+        self.telemetry.calls += 1;
+        self.telemetry.plan_us.push(t0.elapsed().as_micros() as u64);
+        let b = out.backup?;
+        self.telemetry.found += 1;
+        self.telemetry.nlp_plans += usize::from(!b.braking);
+        Some(
+            b.plan
+                .q
+                .into_iter()
+                .zip(b.plan.qd)
+                .skip(1)
+                .map(|(q, qd)| ArmState { q, qd })
+                .collect(),
+        )
+    }
+}
+
+impl SafetyModel for ArmModel {
+    type State = ArmState;
+    type Action = ArmAction;
+
+    fn predict(&self, _s: &ArmState, actions: &[ArmAction]) -> Vec<ArmState> {
+        actions.to_vec()
+    }
+
+    fn verify_head(&self, s: &ArmState, head: &[ArmAction]) -> bool {
+        if head.is_empty() {
+            return false;
+        }
+        self.planner.certified(&self.head_plan(s, head))
+    }
+
+    fn backup(&mut self, s: &ArmState, reference: &[ArmAction]) -> Option<Vec<ArmAction>> {
+        let steps = self.planner.family().plan_steps;
+        let target = match (reference.get(steps - 1).or(reference.last()), &self.goal) {
+            (Some(r), _) => ArmTarget::Reference(r.q.clone()),
+            (None, Some(g)) => ArmTarget::Goal(g.clone()),
+            (None, None) => ArmTarget::Stop,
+        };
+        self.plan_towards(s, &target)
+    }
+
+    fn rest_action(&self, s: &ArmState) -> ArmAction {
+        ArmState {
+            q: s.q.clone(),
+            qd: vec![0.0; s.qd.len()],
+        }
+    }
+
+    fn is_stopped(&self, s: &ArmState) -> bool {
+        s.qd.iter().all(|v| *v == 0.0)
+    }
+}

@@ -1,0 +1,85 @@
+//! The arm task end to end: the filter keeps every executed step clear under the
+//! ground-truth monitor (rail-audit), the unfiltered straight-line policy collides, and the
+//! results do not depend on the thread count.
+
+use rail_arm::{evaluate, run_episode, ArmPolicyKind, ArmTaskConfig, FilterKind, Monitor, TaskScene};
+
+fn cfg() -> ArmTaskConfig {
+    ArmTaskConfig {
+        max_steps: 240,
+        ..Default::default()
+    }
+}
+
+#[test]
+fn the_filter_removes_every_violation_and_the_straight_policy_collides() {
+    let c = cfg();
+    let free = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::None, &c);
+    let filtered = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::Rail, &c);
+    eprintln!(
+        "straight: succ {:.1} col {:.2} ssucc {:.1}; +rail: succ {:.1} col {:.2} ssucc {:.1} interventions/ep {:.1} filter median {:?} us",
+        free.success_rate,
+        free.collision_rate,
+        free.safe_success_rate,
+        filtered.success_rate,
+        filtered.collision_rate,
+        filtered.safe_success_rate,
+        filtered.interventions_per_episode,
+        filtered.filter_step_us_median
+    );
+    assert!(free.episodes.iter().filter(|e| e.violations > 0).count() >= 3, "the straight policy should collide");
+    for e in &filtered.episodes {
+        assert_eq!(e.violations, 0, "scene {}: filtered episode in violation", e.scene);
+    }
+    assert!(filtered.interventions_per_episode > 0.0);
+    assert!(filtered.success_rate > 0.0);
+}
+
+#[test]
+fn the_backup_planner_alone_is_safe() {
+    let r = evaluate(8, 2, ArmPolicyKind::Backup, FilterKind::None, &cfg());
+    eprintln!("backup alone: succ {:.1} col {:.2}", r.success_rate, r.collision_rate);
+    for e in &r.episodes {
+        assert_eq!(e.violations, 0, "scene {}", e.scene);
+    }
+}
+
+#[test]
+fn results_do_not_depend_on_the_thread_count() {
+    let c = cfg();
+    let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
+    let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
+    let a = one.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
+    let b = two.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
+    // Everything but the timings.
+    let key = |e: &rail_arm::EpisodeRecord| (e.scene, e.success, e.steps, e.violations, e.interventions, e.replans, e.planner_calls, e.planner_nlp_plans);
+    assert_eq!(a.episodes.iter().map(key).collect::<Vec<_>>(), b.episodes.iter().map(key).collect::<Vec<_>>());
+    assert_eq!(key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c)), key(&a.episodes[2]));
+}
+
+#[test]
+fn scenes_are_clear_at_start_and_goal_and_the_monitor_sees_contact() {
+    let c = cfg();
+    for i in 0..10 {
+        let s = TaskScene::generate(4, i, &c);
+        assert_eq!(s.boxes.len(), c.n_boxes);
+        let m = Monitor::panda(s.boxes.clone(), 2000.0);
+        assert!(!m.config_touches(&s.start, 0.0) && !m.config_touches(&s.goal, 0.0));
+    }
+    // A box on the hand: holding still is a violation.
+    let s = TaskScene::generate(4, 0, &c);
+    let links = rail_audit::panda_link_obbs(&std::array::from_fn(|j| s.start[j]), [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
+    let hand = rail_audit::Obb { half: [0.02; 3], ..links[7] };
+    let m = Monitor::panda(vec![hand], 2000.0);
+    assert!(m.step_violates(&s.start, &[0.0; 7], &[0.0; 7], 0.05));
+    assert!(!Monitor::panda(vec![], 2000.0).step_violates(&s.start, &[0.0; 7], &[0.0; 7], 0.05));
+}
+
+#[test]
+fn bench_plan_reports_a_sound_found_rate() {
+    let b = rail_arm::bench::bench_plan(10, 3);
+    eprintln!("{b:?}");
+    assert_eq!(b.braking_certified_but_none, 0);
+    assert!(b.found_rate >= b.braking_rate);
+}
+
