@@ -140,6 +140,41 @@ impl ArmFamily {
             .collect()
     }
 
+    /// The fastest stop (ARMTD's fail-safe braking manoeuvre, outside the family): every joint
+    /// decelerates at the constant `qd0_j / t_s` to rest at the same knot `t_s = n_s dt`, the
+    /// shortest whole number of steps with `|qd0_j| / t_s <= a_j` for all `j`. Returns the knots
+    /// (ending at rest; two knots at rest when already at rest) and the decelerations.
+    pub fn fastest_stop(&self, q0: &[f64], qd0: &[f64]) -> (HeadPlan, Vec<f64>) {
+        let t_s = qd0
+            .iter()
+            .zip(&self.accel_bound)
+            .map(|(v, a)| v.abs() / a)
+            .fold(0.0f64, f64::max);
+        let n_s = ((t_s / self.dt) * (1.0 + 1e-12)).ceil().max(1.0) as usize;
+        let ts = n_s as f64 * self.dt;
+        let acc: Vec<f64> = qd0.iter().map(|v| -v / ts).collect();
+        let mut q = vec![q0.to_vec()];
+        let mut qd = vec![qd0.to_vec()];
+        for i in 1..=n_s {
+            let t = i as f64 * self.dt;
+            q.push((0..q0.len()).map(|j| q0[j] + qd0[j] * t + 0.5 * acc[j] * t * t).collect());
+            qd.push(if i == n_s {
+                vec![0.0; q0.len()]
+            } else {
+                (0..q0.len()).map(|j| qd0[j] + acc[j] * t).collect()
+            });
+        }
+        (
+            HeadPlan {
+                dt: self.dt,
+                q,
+                qd,
+                accel_bound: self.accel_bound.clone(),
+            },
+            acc,
+        )
+    }
+
     /// The member `k` sampled at the knots `i dt`, `i = 0..n_knots`, in the verifier's format.
     /// The first knot is `(q0, qd0)`, the last one is at rest.
     pub fn plan(&self, q0: &[f64], qd0: &[f64], k: &[f64]) -> HeadPlan {

@@ -8,7 +8,10 @@
 //! **One contract.** Every plan returned has been certified by rail-robot's
 //! [`HeadPlanVerifier`] on the same scene; anything else is refused. The braking-only member
 //! (`k = -qd0 / t_p`, stop at `t_p`) is always tried first, so whenever braking at once is
-//! certified a plan is returned. The reachable sets and the NLP only guide the search.
+//! certified a plan is returned. The braking plan is ARMTD's fail-safe manoeuvre: every joint
+//! decelerates at once to rest at the same knot, as fast as the acceleration bound allows
+//! ([`ArmFamily::fastest_stop`]); its `k` is reported as those decelerations. The reachable
+//! sets and the NLP only guide the search.
 
 use super::constraints::collision_constraints;
 use super::family::ArmFamily;
@@ -97,6 +100,12 @@ pub struct PlanOutcome {
     pub nlp_violation: f64,
     /// Time in reachable sets + constraints + NLP (us), and in the whole call.
     pub solve_us: u64,
+    /// Parts of `solve_us`: reachable sets, constraint set-up, the NLP itself.
+    pub reach_us: u64,
+    pub constraints_us: u64,
+    pub nlp_us: u64,
+    /// Time in the verifier (us).
+    pub verify_us: u64,
     pub elapsed_us: u64,
 }
 
@@ -180,9 +189,10 @@ impl ArmPlanner {
         let fam = &self.family;
         let mut out = PlanOutcome::default();
         // 1. Braking at once, always tried first.
-        let k_brake = fam.braking_k(qd0);
-        let brake_plan = fam.plan(q0, qd0, &k_brake);
+        let (brake_plan, k_brake) = fam.fastest_stop(q0, qd0);
+        let t_v = Instant::now();
         out.braking_certified = ver.verify(&brake_plan).safe;
+        out.verify_us += t_v.elapsed().as_micros() as u64;
         let q_target = match target {
             ArmTarget::Stop => None,
             ArmTarget::Reference(r) | ArmTarget::Goal(r) => Some(r.clone()),
@@ -215,7 +225,9 @@ impl ArmPlanner {
                 &kbox,
                 &self.cfg.reach,
             );
+            out.reach_us = t_solve.elapsed().as_micros() as u64;
             let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
+            out.constraints_us = t_solve.elapsed().as_micros() as u64 - out.reach_us;
             out.n_constraints = cons.len();
             // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
             let nlp = Nlp {
@@ -238,11 +250,15 @@ impl ArmPlanner {
             };
             let sol = solve(&nlp, &init, &self.cfg.solve);
             out.solve_us = t_solve.elapsed().as_micros() as u64;
+            out.nlp_us = out.solve_us - out.reach_us - out.constraints_us;
             out.nlp_violation = sol.max_violation;
             if sol.max_violation <= self.cfg.solve.feasibility_tol {
                 let k = kbox.k_of(&sol.kappa);
                 let plan = fam.plan(q0, qd0, &k);
-                if ver.verify(&plan).safe {
+                let t_v = Instant::now();
+                let safe = ver.verify(&plan).safe;
+                out.verify_us += t_v.elapsed().as_micros() as u64;
+                if safe {
                     out.nlp_certified = true;
                     self.last_k = Some(k.clone());
                     out.backup = Some(ArmBackup {

@@ -42,7 +42,7 @@ impl Default for ReachConfig {
         ReachConfig {
             max_dep_terms: 10,
             max_indep: 4,
-            max_nonslice: 5,
+            max_nonslice: 3,
         }
     }
 }
@@ -331,7 +331,9 @@ fn split_sliceable(set: &PolyZonotope3, window: usize, link: usize, max_nonslice
             nonslice.push(g);
         }
     }
-    let full = set.to_zonotope();
+    // Fewer generators for the cull: Girard's reduction encloses the set.
+    let mut full = set.to_zonotope();
+    full.reduce_girard(8);
     let full_hull = full.interval_hull();
     LinkReach {
         window,

@@ -38,8 +38,8 @@ impl Default for SolveConfig {
     fn default() -> Self {
         SolveConfig {
             tolerance: 1e-3,
-            max_outer: 6,
-            max_inner: 50,
+            max_outer: 4,
+            max_inner: 40,
             initial_penalty: 50.0,
             feasibility_tol: 1e-3,
         }

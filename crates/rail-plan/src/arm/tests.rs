@@ -112,6 +112,14 @@ fn family_members_meet_their_knots_and_end_at_rest() {
     let kb = fam.braking_k(&qd0);
     let p = fam.plan(&q0, &qd0, &kb);
     assert!(p.qd[16].iter().all(|v| v.abs() < 1e-12), "{:?}", p.qd[16]);
+    // The fastest stop: 1.2 rad/s at 10 rad/s^2 takes 0.12 s, so 3 steps; knots consistent.
+    let (stop, acc) = fam.fastest_stop(&q0, &qd0);
+    assert_eq!(stop.q.len(), 4);
+    assert_eq!(stop.qd[3], vec![0.0; 3]);
+    assert!(acc.iter().all(|a| a.abs() <= 10.0));
+    for j in 0..3 {
+        assert!((stop.q[3][j] - (q0[j] + 0.5 * qd0[j] * 0.15)).abs() < 1e-12);
+    }
 }
 
 #[test]
