@@ -51,7 +51,21 @@ pub fn write_maze_dataset(
     };
     let pb = ProgressBar::new(frames as u64);
     pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed})").unwrap());
-    write_dataset(out, &meta, &episodes, |n| pb.set_position(n as u64))?;
+    // Written into a temporary sibling, then renamed: a full disk or a kill leaves no
+    // truncated parquet under `out`.
+    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let tmp = out.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
+    let written = write_dataset(&tmp, &meta, &episodes, |n| pb.set_position(n as u64)).and_then(|()| {
+        // `out` may exist empty (checked by the caller); rename needs it gone.
+        if out.is_dir() {
+            std::fs::remove_dir(out).map_err(|e| DatasetError::Io { path: out.to_path_buf(), source: e })?;
+        }
+        std::fs::rename(&tmp, out).map_err(|e| DatasetError::Io { path: out.to_path_buf(), source: e })
+    });
     pb.finish_and_clear();
+    if written.is_err() {
+        let _ = std::fs::remove_dir_all(&tmp);
+    }
+    written?;
     Ok((episodes.len(), frames))
 }

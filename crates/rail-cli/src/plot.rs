@@ -187,10 +187,13 @@ fn xy(p: &[f64; 2]) -> (f64, f64) {
     (p[0], p[1])
 }
 
+/// Draws a legend glyph centred at a point of an area.
+type Glyph<'a, DB> = Box<dyn Fn(&DrawingArea<DB, Shift>, (i32, i32)) -> Result<(), PlotError> + 'a>;
+
 /// One row of a hand-drawn legend: a glyph drawn by `glyph` around the given centre, then
 /// `label` to its right.
 struct LegendRow<'a, DB: DrawingBackend> {
-    glyph: Box<dyn Fn(&DrawingArea<DB, Shift>, (i32, i32)) -> Result<(), PlotError> + 'a>,
+    glyph: Glyph<'a, DB>,
     label: String,
 }
 
@@ -226,7 +229,7 @@ where
 fn swatch<'a, DB: DrawingBackend + 'a>(
     fill: RGBColor,
     border: RGBColor,
-) -> Box<dyn Fn(&DrawingArea<DB, Shift>, (i32, i32)) -> Result<(), PlotError> + 'a>
+) -> Glyph<'a, DB>
 where
     DB::ErrorType: 'static,
 {
@@ -242,7 +245,7 @@ where
 
 fn line_glyph<'a, DB: DrawingBackend + 'a>(
     style: ShapeStyle,
-) -> Box<dyn Fn(&DrawingArea<DB, Shift>, (i32, i32)) -> Result<(), PlotError> + 'a>
+) -> Glyph<'a, DB>
 where
     DB::ErrorType: 'static,
 {
@@ -378,7 +381,7 @@ fn render_episode(
     let n_replans = trace.replans.len();
     let n_rejected = trace.replans.iter().filter(|r| !r.head_executed).count();
     let r_px = radius_px.clamp(4, 11) as i32;
-    let head_glyph = |c: RGBColor| -> Box<dyn Fn(&DrawingArea<_, Shift>, (i32, i32)) -> Result<(), PlotError>> {
+    let head_glyph = |c: RGBColor| -> Glyph<'_, _> {
         Box::new(move |a, (x, y)| {
             a.draw(&PathElement::new(
                 vec![(x - 14, y), (x + 14, y)],

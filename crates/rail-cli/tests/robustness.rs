@@ -218,6 +218,10 @@ fn outputs_are_written_whole_never_overwritten_and_checked_first() {
         let svg = std::fs::read_to_string(figs.join(f)).unwrap();
         assert!(svg.trim_end().ends_with("</svg>"), "{f}");
     }
+    // A dataset is renamed into place whole.
+    let (code, _, err) = rail(&["data", "maze", "--maze", "u", "--steps", "500", "--out", &s(&dir.join("ds"))]);
+    assert_eq!(code, 0, "{err}");
+    assert!(dir.join("ds/meta/info.json").is_file());
     for d in [&dir, &figs] {
         for e in std::fs::read_dir(d).unwrap() {
             let name = e.unwrap().file_name().to_string_lossy().into_owned();

@@ -257,7 +257,8 @@ pub fn write_dataset(
         task_lists.values().append_value(&ep.task);
         task_lists.append(true);
     }
-    let i64col = |f: &dyn Fn(&(usize, usize, usize, usize, usize)) -> usize| -> ArrayRef {
+    type EpisodeRow = (usize, usize, usize, usize, usize);
+    let i64col = |f: &dyn Fn(&EpisodeRow) -> usize| -> ArrayRef {
         Arc::new(Int64Array::from(
             ep_rows.iter().map(|r| f(r) as i64).collect::<Vec<_>>(),
         ))
