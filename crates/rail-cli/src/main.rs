@@ -137,7 +137,9 @@ impl TrainPolicy {
 
 #[derive(Clone, Copy, ValueEnum, PartialEq)]
 enum FilterArg {
+    /// The policy's head plans are executed as proposed
     None,
+    /// The RAIL filter certifies each head plan or falls back to the backup plan
     Rail,
 }
 
@@ -146,10 +148,13 @@ enum MazeCmd {
     /// Figures (SVG): one episode with its plans, head plans and backup plans (paper Fig. 4
     /// left), and where the filter intervened over many episodes (Fig. 4 right)
     Plot {
+        /// u | medium | large | a layout file (# wall, O free, G goal)
         #[arg(long, default_value = "medium")]
         maze: String,
+        /// The policy that proposes plans
         #[arg(long, value_enum, default_value_t = PolicyArg::Expert)]
         policy: PolicyArg,
+        /// Run the RAIL filter or not
         #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
         filter: FilterArg,
         /// Seed of the episodes (any u64)
@@ -176,8 +181,10 @@ enum MazeCmd {
         /// u | medium | large | a layout file (# wall, O free, G goal)
         #[arg(long, default_value = "medium")]
         maze: String,
+        /// The policy that proposes plans
         #[arg(long, value_enum, default_value_t = PolicyArg::Expert)]
         policy: PolicyArg,
+        /// Run the RAIL filter or not
         #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
         filter: FilterArg,
         /// Episodes, 1..=1000000
