@@ -12,3 +12,5 @@ pub mod train;
 pub mod train_act;
 pub mod train_guided;
 pub mod verify_cmd;
+pub mod plan_cmd;
+pub mod arm_cmd;

@@ -1,7 +1,7 @@
 //! `rail`: make learned robot policies safe to execute. See the README.
 
 use rail_cli::limits::{f64_above, f64_in, usize_in};
-use rail_cli::{audit_run, bench, maze, output, verify_cmd};
+use rail_cli::{arm_cmd, audit_run, bench, maze, output, plan_cmd, verify_cmd};
 
 use clap::{CommandFactory, FromArgMatches, Parser, Subcommand, ValueEnum};
 use rail_robot::{OccupancyConfig, VerifierConfig};
@@ -71,6 +71,15 @@ const MAX_REFINE: i64 = 6;
 
 #[derive(Subcommand)]
 enum BenchWhat {
+    /// ARMTD backup plan time (Panda, 10 boxes near the arm, moving, one thread)
+    Plan {
+        /// Planning problems (one scene each), 1..=100000
+        #[arg(long, default_value_t = 100, value_parser = usize_in(1, 100_000))]
+        cases: usize,
+        /// Seed of the scenes (any u64)
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+    },
     /// Head-plan verification time (target: under 1 ms)
     Verify {
         /// Timed verifications per configuration, 1..=1000000
@@ -249,6 +258,40 @@ enum DataCmd {
     },
 }
 
+#[derive(Clone, Copy, ValueEnum, PartialEq)]
+enum ArmPolicyArg {
+    /// Straight line in joint space to the goal, ignoring the boxes
+    Straight,
+    /// The ARMTD backup planner alone, towards the goal
+    Backup,
+}
+
+#[derive(Subcommand)]
+enum ArmCmd {
+    /// The Panda reaching random goals among random boxes, with or without the RAIL filter
+    Eval {
+        /// Scenes (one episode each), 1..=100000
+        #[arg(long, default_value_t = 100, value_parser = usize_in(1, 100_000))]
+        scenes: usize,
+        /// Seed of the scenes (any u64)
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        #[arg(long, value_enum, default_value_t = ArmPolicyArg::Straight)]
+        policy: ArmPolicyArg,
+        #[arg(long, value_enum, default_value_t = FilterArg::Rail)]
+        filter: FilterArg,
+        /// Control steps per episode (0.05 s each), 1..=100000
+        #[arg(long, default_value_t = 400, value_parser = usize_in(1, 100_000))]
+        max_steps: usize,
+        /// Write the JSON report (with per-episode records) here; an existing file needs --force
+        #[arg(long)]
+        out: Option<PathBuf>,
+        /// Replace an existing --out file
+        #[arg(long)]
+        force: bool,
+    },
+}
+
 #[derive(Subcommand)]
 enum Cmd {
     /// Train a policy on a LeRobotDataset (as written by `rail data`)
@@ -300,6 +343,37 @@ enum Cmd {
     Bench {
         #[command(subcommand)]
         what: BenchWhat,
+    },
+    /// ARMTD backup plans for arm states (JSON, or a JSON array of states); prints JSON.
+    /// Every plan found is certified by the verifier of `rail verify`
+    Plan {
+        /// Scene JSON (as for `rail verify`)
+        #[arg(long)]
+        scene: PathBuf,
+        /// State JSON: {"q": [...], "qd": [...]} or an array of such states
+        #[arg(long)]
+        state: PathBuf,
+        /// The policy's plan (verify's plan schema): the backup's configuration at t_p is drawn
+        /// to this plan's at the same time. One plan, or an array with one per state
+        #[arg(long)]
+        reference: Option<PathBuf>,
+        /// Goal JSON {"q": [...]}, used when there is no --reference
+        #[arg(long)]
+        goal: Option<PathBuf>,
+        /// Knot spacing of the plan (s), in (0, 10]
+        #[arg(long, default_value_t = 0.05, value_parser = f64_above(0.0, 10.0))]
+        dt: f64,
+        /// Steps of the planning phase (t_p = plan-steps * dt), 1..=1000
+        #[arg(long, default_value_t = 16, value_parser = usize_in(1, 1000))]
+        plan_steps: usize,
+        /// Acceleration bound per joint, comma separated [default: the robot's limits; required for URDF robots]
+        #[arg(long, value_delimiter = ',')]
+        accel_bound: Option<Vec<f64>>,
+    },
+    /// Arm experiments
+    Arm {
+        #[command(subcommand)]
+        cmd: ArmCmd,
     },
     /// Verify a head plan (or a JSON array of plans) against a scene; prints JSON
     Verify {
@@ -778,6 +852,70 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                     r.replans
                 );
             }
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Plan {
+            scene,
+            state,
+            reference,
+            goal,
+            dt,
+            plan_steps,
+            accel_bound,
+        } => {
+            let cfg = rail_plan::arm::ArmPlannerConfig {
+                dt,
+                plan_steps,
+                accel_bound,
+                warm_start: false,
+                ..Default::default()
+            };
+            match plan_cmd::run(&scene, &state, reference.as_deref(), goal.as_deref(), cfg) {
+                Ok(out) => {
+                    println!("{out}");
+                    Ok(ExitCode::SUCCESS)
+                }
+                Err(e) => Err(e.to_string()),
+            }
+        }
+        Cmd::Bench {
+            what: BenchWhat::Plan { cases, seed },
+        } => {
+            let (_, text) = arm_cmd::bench(cases, seed);
+            println!("{text}");
+            Ok(ExitCode::SUCCESS)
+        }
+        Cmd::Arm {
+            cmd:
+                ArmCmd::Eval {
+                    scenes,
+                    seed,
+                    policy,
+                    filter,
+                    max_steps,
+                    out,
+                    force,
+                },
+        } => {
+            if let Some(out) = &out {
+                output::check_out_file("out", out, force)?;
+            }
+            let policy = match policy {
+                ArmPolicyArg::Straight => rail_arm::ArmPolicyKind::Straight,
+                ArmPolicyArg::Backup => rail_arm::ArmPolicyKind::Backup,
+            };
+            let filter = match filter {
+                FilterArg::Rail => rail_arm::FilterKind::Rail,
+                FilterArg::None => rail_arm::FilterKind::None,
+            };
+            let (r, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps);
+            if let Some(out) = &out {
+                let json = serde_json::to_string_pretty(&r).expect("report serialises");
+                if let Err(e) = output::write_atomic(out, json.as_bytes()) {
+                    return Err(format!("--out {}: {e}", out.display()));
+                }
+            }
+            println!("{text}");
             Ok(ExitCode::SUCCESS)
         }
         Cmd::Verify { scene, plan, verifier } => match verify_cmd::run(&scene, &plan, verifier.config()) {

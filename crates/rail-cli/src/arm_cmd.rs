@@ -1,0 +1,68 @@
+//! `rail arm eval` and `rail bench plan`: thin over rail-arm.
+
+use rail_arm::bench::{bench_plan, PlanBench};
+use rail_arm::{evaluate, ArmPolicyKind, ArmReport, ArmTaskConfig, FilterKind};
+
+/// Evaluate and format the one-line table.
+pub fn eval(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterKind, max_steps: usize) -> (ArmReport, String) {
+    let cfg = ArmTaskConfig {
+        max_steps,
+        ..ArmTaskConfig::default()
+    };
+    let r = evaluate(scenes, seed, policy, filter, &cfg);
+    let method = format!(
+        "{}{}",
+        match policy {
+            ArmPolicyKind::Straight => "straight",
+            ArmPolicyKind::Backup => "backup",
+        },
+        if filter == FilterKind::Rail { "+rail" } else { "" }
+    );
+    let us = |x: Option<u64>| x.map_or("-".to_string(), |v| v.to_string());
+    let text = format!(
+        "arm: Panda, {} boxes, {scenes} scenes, seed {seed}, max {max_steps} steps of {} s\n{:<14} {:>8} {:>8} {:>8} {:>9} {:>14} {:>16} {:>13}\n{:<14} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14.1} {:>16} {:>13}",
+        cfg.n_boxes,
+        cfg.dt,
+        "method",
+        "Succ %",
+        "Col %",
+        "SSucc %",
+        "Horizon",
+        "interventions",
+        "filter us p50/p99",
+        "planner NLP %",
+        method,
+        r.success_rate,
+        r.collision_rate,
+        r.safe_success_rate,
+        r.mean_horizon,
+        r.interventions_per_episode,
+        format!("{}/{}", us(r.filter_step_us_median), us(r.filter_step_us_p99)),
+        r.planner_nlp_rate.map_or("-".to_string(), |v| format!("{v:.1}")),
+    );
+    (r, text)
+}
+
+pub fn bench(cases: usize, seed: u64) -> (PlanBench, String) {
+    let b = bench_plan(cases, seed);
+    let text = format!(
+        "plan: Panda, {} boxes near the straight path, moving state, reference at t_p, one thread, {} cases (seed {seed})\n\
+         median {} us, p99 {} us (reachable sets {} us, constraints {} us ({} of them), NLP {} us, verifier {} us; medians)\n\
+         found {:.1} % (braking certified {:.1} %, NLP plan certified {:.1} %); braking certified but nothing returned: {}; NLP answer clear but refused by the verifier: {}",
+        b.boxes,
+        b.cases,
+        b.median_us,
+        b.p99_us,
+        b.median_reach_us,
+        b.median_constraints_us,
+        b.median_constraints,
+        b.median_nlp_us,
+        b.median_verify_us,
+        b.found_rate,
+        b.braking_rate,
+        b.nlp_rate,
+        b.braking_certified_but_none,
+        b.nlp_refused_by_verifier
+    );
+    (b, text)
+}
