@@ -3,7 +3,7 @@
 use crate::input::{read_json, InputError};
 use rail_robot::{HeadPlan, HeadPlanVerifier, PlanSpec, Scene, SceneSpec, Verdict, VerifierConfig};
 use serde::Serialize;
-use serde_json::Value;
+use rayon::prelude::*;
 use std::path::Path;
 use std::time::Instant;
 
@@ -66,18 +66,28 @@ pub fn load_scene(path: &Path) -> Result<Scene, InputError> {
     spec.build(dir).map_err(|e| InputError::new(path, e.to_string()))
 }
 
-/// One plan or an array of plans, each validated against the robot.
+/// One plan or an array of plans, each validated against the robot. Parsed straight into
+/// the typed schema (no intermediate JSON tree): the first non-blank byte says which.
 pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), InputError> {
-    let v: Value = read_json(path)?;
-    let (items, batch) = match v {
-        Value::Array(a) => (a, true),
-        other => (vec![other], false),
-    };
-    let mut plans = Vec::with_capacity(items.len());
-    for (i, item) in items.into_iter().enumerate() {
+    let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let batch = text.trim_start().starts_with('[');
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    let specs: Vec<PlanSpec> = if batch {
+        serde_path_to_error::deserialize(de)
+    } else {
+        serde_path_to_error::deserialize::<_, PlanSpec>(de).map(|p| vec![p])
+    }
+    .map_err(|e| {
+        let p = e.path().to_string();
+        if p == "." || p == "?" || p.is_empty() {
+            InputError::new(path, format!("invalid JSON: {}", e.inner()))
+        } else {
+            InputError::new(path, format!("{p}: {}", e.inner()))
+        }
+    })?;
+    let mut plans = Vec::with_capacity(specs.len());
+    for (i, spec) in specs.iter().enumerate() {
         let prefix = if batch { format!("[{i}].") } else { String::new() };
-        let spec: PlanSpec = serde_path_to_error::deserialize(item)
-            .map_err(|e| InputError::new(path, format!("{prefix}{}: {}", e.path(), e.inner())))?;
         plans.push(
             spec.build(&scene.robot)
                 .map_err(|e| InputError::new(path, format!("{prefix}{e}")))?,
@@ -90,8 +100,9 @@ pub fn run(scene_path: &Path, plan_path: &Path, cfg: VerifierConfig) -> Result<S
     let scene = load_scene(scene_path)?;
     let (plans, batch) = load_plans(plan_path, &scene)?;
     let verifier = HeadPlanVerifier::new(&scene, cfg).map_err(|e| InputError::new(Path::new("--partitions/--refine"), e.to_string()))?;
+    // Plans of a batch in parallel; results keep the input order.
     let results: Vec<VerifyOut> = plans
-        .iter()
+        .par_iter()
         .map(|p| {
             let t0 = Instant::now();
             let v = verifier.verify(p);

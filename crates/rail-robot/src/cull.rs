@@ -111,9 +111,12 @@ impl Cull {
         Cull { links, enabled }
     }
 
-    /// Link-obstacle pairs `(link, obstacle)` that may meet over the window `joints`, into
-    /// `out` (cleared first). Pairs not listed are certainly apart for every configuration
-    /// in the window.
+    /// Link-obstacle pairs `(link, obstacle, overlaps_at_mid)` that may meet over the window
+    /// `joints`, into `out` (cleared first). Pairs not listed are certainly apart for every
+    /// configuration in the window. `overlaps_at_mid`: the link box at the mid
+    /// configuration itself meets the obstacle (no separating axis among the 15), so any
+    /// enclosure of the window meets it too and the exact test would only confirm it.
+    #[allow(clippy::too_many_arguments)]
     pub fn flagged_pairs(
         &self,
         model: &RobotModel,
@@ -122,13 +125,13 @@ impl Cull {
         obstacle_hulls: &[[Interval; 3]],
         joints: &[Interval],
         scratch: &mut CullScratch,
-        out: &mut Vec<(usize, usize)>,
+        out: &mut Vec<(usize, usize, bool)>,
     ) {
         out.clear();
-        let all = |out: &mut Vec<(usize, usize)>| {
+        let all = |out: &mut Vec<(usize, usize, bool)>| {
             for (li, l) in model.links.iter().enumerate() {
                 if !l.volumes.is_empty() {
-                    out.extend((0..obstacles.len()).map(|o| (li, o)));
+                    out.extend((0..obstacles.len()).map(|o| (li, o, false)));
                 }
             }
         };
@@ -183,7 +186,7 @@ impl Cull {
                 }
                 let grow = grow * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE;
                 if !grow.is_finite() {
-                    out.extend((0..obstacles.len()).map(|o| (li, o)));
+                    out.extend((0..obstacles.len()).map(|o| (li, o, false)));
                     continue;
                 }
                 let ext = axes.abs() * h + Vector3::repeat(grow);
@@ -195,7 +198,7 @@ impl Cull {
                     if apart_aabb || separated(&c, &axes, h, grow, obs) {
                         continue;
                     }
-                    out.push((li, oi));
+                    out.push((li, oi, !separated(&c, &axes, h, 0.0, obs)));
                 }
             }
         }
@@ -279,7 +282,7 @@ mod tests {
             cull.flagged_pairs(&m, &base, &obstacles, &hulls, &joints, &mut CullScratch::default(), &mut out);
             for (oi, o) in obstacles.iter().enumerate() {
                 if point_in_obb(&p, o) {
-                    prop_assert!(out.contains(&(li, oi)), "link {} obstacle {oi} missed", m.links[li].name);
+                    prop_assert!(out.iter().any(|f| (f.0, f.1) == (li, oi)), "link {} obstacle {oi} missed", m.links[li].name);
                 }
             }
         }
@@ -311,10 +314,15 @@ mod tests {
         let hulls: Vec<_> = obs.iter().map(|o| o.aabb()).collect();
         let still: Vec<Interval> = q.iter().map(|&x| Interval::point(x)).collect();
         cull.flagged_pairs(&m, &base, &obs, &hulls, &still, &mut s, &mut out);
-        assert!(!out.contains(&(hand, 0)), "{out:?}");
+        assert!(!out.iter().any(|f| (f.0, f.1) == (hand, 0)), "{out:?}");
         let mut turning = still.clone();
         turning[0] = Interval::centered(q[0], 0.5);
         cull.flagged_pairs(&m, &base, &obs, &hulls, &turning, &mut s, &mut out);
-        assert!(out.contains(&(hand, 0)), "{out:?}");
+        assert!(out.contains(&(hand, 0, false)), "{out:?}");
+        // A box on the hand overlaps at mid: confirmed without a zonotope.
+        let on = vec![OrientedBox::axis_aligned(poses[hand].apply(&Vector3::zeros()), Vector3::repeat(0.01)).unwrap()];
+        let hulls: Vec<_> = on.iter().map(|o| o.aabb()).collect();
+        cull.flagged_pairs(&m, &base, &on, &hulls, &turning, &mut s, &mut out);
+        assert!(out.contains(&(hand, 0, true)), "{out:?}");
     }
 }

@@ -19,7 +19,7 @@ pub mod verify;
 
 pub use error::RobotError;
 pub use model::{Joint, JointLimits, Link, LinkBox, Pose, RobotModel};
-pub use occupancy::{forward_occupancy, forward_occupancy_upto, OccupancyConfig};
+pub use occupancy::{forward_occupancy, forward_occupancy_of, OccupancyConfig};
 pub use panda::panda;
 pub use scene::{PlanSpec, SceneSpec};
 pub use verify::{Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Scene, Verdict, VerifierConfig, ViolationKind};

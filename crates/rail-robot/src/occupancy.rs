@@ -50,18 +50,19 @@ pub fn forward_occupancy(
     joints: &[Interval],
     cfg: &OccupancyConfig,
 ) -> Vec<VolumeOccupancy> {
-    forward_occupancy_upto(model, base, joints, cfg, model.links.len())
+    forward_occupancy_of(model, base, joints, cfg, |_| true)
 }
 
-/// As [`forward_occupancy`], for the links before `end` only (links are in topological
-/// order, so their sets need nothing after them).
-pub fn forward_occupancy_upto(
+/// As [`forward_occupancy`], with volume sets only for the links `wanted` says (the chain
+/// is still followed up to the last of them: links are in topological order).
+pub fn forward_occupancy_of(
     model: &RobotModel,
     base: &Pose,
     joints: &[Interval],
     cfg: &OccupancyConfig,
-    end: usize,
+    wanted: impl Fn(usize) -> bool,
 ) -> Vec<VolumeOccupancy> {
+    let end = (0..model.links.len()).rev().find(|&l| wanted(l)).map_or(0, |l| l + 1);
     assert_eq!(joints.len(), model.n_joints);
     let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
     let mut out = Vec::new();
@@ -87,7 +88,7 @@ pub fn forward_occupancy_upto(
             r = r.mul_mat(&rotation_set(&axis, &cs));
             r.reduce(cfg.max_dep_terms);
         }
-        for vol in &link.volumes {
+        for vol in link.volumes.iter().filter(|_| wanted(li)) {
             let center = r.mul_const_vec(vol.center());
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),

@@ -11,7 +11,7 @@ use crate::bounds::KnotInterval;
 use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
 use crate::cull::{Cull, CullScratch};
-use crate::occupancy::{forward_occupancy_upto, OccupancyConfig};
+use crate::occupancy::{forward_occupancy_of, OccupancyConfig};
 use rail_sets::{zonotope_box_may_intersect, Interval, OrientedBox};
 
 /// A robot in a world of box obstacles.
@@ -198,7 +198,7 @@ pub struct HeadPlanVerifier<'a> {
 struct Scratch {
     joints: Vec<Interval>,
     cull: CullScratch,
-    pairs: Vec<(usize, usize)>,
+    pairs: Vec<(usize, usize, bool)>,
 }
 
 impl<'a> HeadPlanVerifier<'a> {
@@ -278,10 +278,24 @@ impl<'a> HeadPlanVerifier<'a> {
                 &mut scratch.pairs,
             );
             // Pairs already confirmed at this step (by an earlier window) are reported once.
-            scratch.pairs.retain(|p| !conf.contains(p));
-            if let Some(end) = scratch.pairs.iter().map(|p| p.0 + 1).max() {
-                'links: for vo in forward_occupancy_upto(robot, base, &scratch.joints, &self.cfg.occupancy, end) {
-                    for &(link, oi) in scratch.pairs.iter().filter(|p| p.0 == vo.link) {
+            scratch.pairs.retain(|p| !conf.contains(&(p.0, p.1)));
+            // Pairs overlapping at the mid configuration are conflicts without more work.
+            let mut decided = false;
+            for &(link, oi, at_mid) in &scratch.pairs {
+                if at_mid {
+                    conf.push((link, oi));
+                    if stop_now {
+                        decided = true;
+                        break;
+                    }
+                }
+            }
+            scratch.pairs.retain(|p| !p.2 && !decided);
+            if !scratch.pairs.is_empty() {
+                let pairs = &scratch.pairs;
+                let wanted = |l: usize| pairs.iter().any(|p| p.0 == l);
+                'links: for vo in forward_occupancy_of(robot, base, &scratch.joints, &self.cfg.occupancy, wanted) {
+                    for &(link, oi, _) in pairs.iter().filter(|p| p.0 == vo.link) {
                         let (obs, oh) = (&obstacles[oi], &self.obstacle_hulls[oi]);
                         // Skip only pairs certainly apart (NaN-safe comparisons, rule 5).
                         let apart = (0..3).any(|k| vo.hull[k].lo() > oh[k].hi() || vo.hull[k].hi() < oh[k].lo());
@@ -298,6 +312,23 @@ impl<'a> HeadPlanVerifier<'a> {
                 }
             }
         }
+        self.bisect_if_needed(plan, step, window, depth, scratch, conf, viol, (n_conf, n_viol));
+    }
+
+    /// Above the leaves, a window with a finding is replaced by its two halves.
+    #[allow(clippy::too_many_arguments)]
+    fn bisect_if_needed(
+        &self,
+        plan: &HeadPlan,
+        step: usize,
+        window: (f64, f64),
+        depth: usize,
+        scratch: &mut Scratch,
+        conf: &mut Vec<(usize, usize)>,
+        viol: &mut Vec<(usize, ViolationKind)>,
+        (n_conf, n_viol): (usize, usize),
+    ) {
+        let leaf = depth >= self.cfg.refine;
         if !leaf && (conf.len() > n_conf || viol.len() > n_viol) {
             conf.truncate(n_conf);
             viol.truncate(n_viol);
