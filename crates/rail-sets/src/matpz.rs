@@ -20,6 +20,15 @@ fn round_up_mat(m: Matrix3<f64>) -> Matrix3<f64> {
     m.map(|x| up(x * (1.0 + 16.0 * EPS)))
 }
 
+/// Entries in {0, 1, -1}, exactly one non-zero per row and per column (the right angles of
+/// DH tables such as the Panda's).
+fn is_signed_permutation(m: &Matrix3<f64>) -> bool {
+    let unit = |x: f64| x == 0.0 || x.abs() == 1.0;
+    m.iter().all(|&x| unit(x))
+        && (0..3).all(|i| m.row(i).iter().filter(|x| **x != 0.0).count() == 1)
+        && (0..3).all(|j| m.column(j).iter().filter(|x| **x != 0.0).count() == 1)
+}
+
 impl MatPolyZonotope {
     pub fn constant(c: Matrix3<f64>) -> Self {
         MatPolyZonotope {
@@ -105,6 +114,16 @@ impl MatPolyZonotope {
 
     /// `A M` for a constant matrix `M`.
     pub fn right_mul_const(&self, m: &Matrix3<f64>) -> MatPolyZonotope {
+        if is_signed_permutation(m) {
+            // Entries of M are 0 or +-1 with one non-zero per column: every product entry is
+            // one entry of the factor, possibly negated, so the product is exact (no rule-3
+            // error) and the remainder is permuted.
+            return MatPolyZonotope {
+                center: self.center * m,
+                dep: self.dep.map(|g| g * m),
+                rem: self.rem * m.abs(),
+            };
+        }
         let ma = round_up_mat(m.abs());
         let rem = self.rem * ma + (round_up_mat(self.abs_poly()) * ma).map(|v| dot_error(3, v));
         MatPolyZonotope {
@@ -191,7 +210,7 @@ mod tests {
         #[test]
         fn products_contain_sampled_products(a in mpz(0), b in mpz(1), a_alpha in proptest::array::uniform4(-1.0f64..=1.0),
                                              da in mat(), db in mat(), v in proptest::array::uniform3(-2.0f64..2.0),
-                                             beta in -1.0f64..=1.0) {
+                                             beta in -1.0f64..=1.0, perm in 0usize..48) {
             let f = |id: u32| a_alpha[id as usize];
             let clamp = |m: Matrix3<f64>| m.map(|x| x.clamp(-1.0, 1.0));
             let am = a.eval(&f, &clamp(da));
@@ -213,6 +232,11 @@ mod tests {
             let m = clamp(da) * 2.0;
             prop_assert!(a.left_mul_const(&m).contains_at(&f, &(m * am)));
             prop_assert!(a.right_mul_const(&m).contains_at(&f, &(am * m)));
+            // The exact path for signed permutations (DH right angles).
+            let cols = [[0, 1, 2], [0, 2, 1], [1, 0, 2], [1, 2, 0], [2, 0, 1], [2, 1, 0]][perm % 6];
+            let p = Matrix3::from_fn(|i, j| if cols[j] == i { if (perm / 6) >> j & 1 == 1 { -1.0 } else { 1.0 } } else { 0.0 });
+            prop_assert!(is_signed_permutation(&p));
+            prop_assert!(a.right_mul_const(&p).contains_at(&f, &(am * p)));
             let mut r = a.clone();
             r.reduce(1);
             prop_assert!(r.dep.len() <= 1);
