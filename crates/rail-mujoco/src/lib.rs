@@ -12,6 +12,8 @@
 //! `MUJOCO_DYNAMIC_LINK_DIR=$PWD/.deps/mujoco/lib cargo test --release -p rail-mujoco --features mujoco`.
 
 pub mod controller;
+#[cfg(feature = "mujoco")]
+pub mod demo;
 pub mod layout;
 pub mod mjcf;
 pub mod monitor;

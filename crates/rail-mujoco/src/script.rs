@@ -27,6 +27,9 @@ pub struct Script<'a> {
     pub segments: Vec<(String, Tracking, usize)>,
     /// Every commanded arm target and gripper command, in order (20 Hz).
     pub actions: Vec<([f64; 7], f64)>,
+    /// The observation before each action (when recording).
+    pub frames: Vec<crate::sim::Frame>,
+    pub record: bool,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -43,6 +46,8 @@ impl<'a> Script<'a> {
             monitor: Monitor::new(),
             segments: Vec::new(),
             actions: Vec::new(),
+            frames: Vec::new(),
+            record: false,
         }
     }
 
@@ -50,6 +55,16 @@ impl<'a> Script<'a> {
         let before = self.monitor.violating_steps();
         let mut tr = Tracking::default();
         for q in targets {
+            if self.record {
+                let mut f = self.world.frame();
+                f.action = q
+                    .iter()
+                    .copied()
+                    .chain([gripper.clamp(0.0, crate::sim::FINGER_OPEN)])
+                    .collect();
+                f.phase = phase;
+                self.frames.push(f);
+            }
             tr.merge(&self.world.step(&q, gripper, phase, Some(&mut self.monitor))?);
             self.actions.push((q, gripper));
         }
@@ -88,13 +103,49 @@ impl<'a> Script<'a> {
         gripper: f64,
         phase: Phase,
     ) -> Result<[f64; 7], MujocoError> {
+        self.line_turning(label, goal, yaw, yaw, n, gripper, phase)
+    }
+
+    /// As [`Script::line`], the yaw turning from `yaw_from` to `yaw_to` on the way.
+    #[allow(clippy::too_many_arguments)]
+    pub fn line_turning(
+        &mut self,
+        label: &str,
+        goal: [f64; 3],
+        yaw_from: f64,
+        yaw_to: f64,
+        n: usize,
+        gripper: f64,
+        phase: Phase,
+    ) -> Result<[f64; 7], MujocoError> {
+        self.line_pose(label, goal, [yaw_from, yaw_to], [0.0, 0.0], n, gripper, phase)
+    }
+
+    /// As [`Script::line`], yaw and tilt (see [`World::ik_tilted`]) moving from their first to
+    /// their second value on the way.
+    #[allow(clippy::too_many_arguments)]
+    pub fn line_pose(
+        &mut self,
+        label: &str,
+        goal: [f64; 3],
+        yaw: [f64; 2],
+        tilt: [f64; 2],
+        n: usize,
+        gripper: f64,
+        phase: Phase,
+    ) -> Result<[f64; 7], MujocoError> {
         let (start, _) = self.world.grip_site();
-        let mut seed = self.world.q();
+        let mut seed = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
         let mut targets = Vec::with_capacity(n);
         for k in 1..=n.max(1) {
             let s = smooth(k as f64 / n.max(1) as f64);
             let p = std::array::from_fn(|i| start[i] + s * (goal[i] - start[i]));
-            seed = self.world.ik(p, yaw, &seed)?;
+            seed = self.world.ik_tilted(
+                p,
+                yaw[0] + s * (yaw[1] - yaw[0]),
+                tilt[0] + s * (tilt[1] - tilt[0]),
+                &seed,
+            )?;
             targets.push(seed);
         }
         self.run(label, targets, gripper, phase)?;

@@ -57,6 +57,32 @@ impl Tracking {
     }
 }
 
+/// Clutter boxes in the observation: always this many slots (absent boxes are zeros).
+pub const CLUTTER_SLOTS: usize = 6;
+/// Length of [`Frame::state`]: grip site position (3) and quaternion (4), the two finger joint
+/// positions (2), can position (3) and quaternion (4), then per clutter slot centre (3),
+/// quaternion (4) and half extents (3).
+pub const STATE_DIM: usize = 3 + 4 + 2 + 3 + 4 + CLUTTER_SLOTS * 10;
+
+/// robosuite's success region for the can's centre (bin 2's can compartment) and the least
+/// distance between the gripper and the can.
+pub const SUCCESS_X: [f64; 2] = [0.1, 0.295];
+pub const SUCCESS_Y: [f64; 2] = [0.28, 0.525];
+pub const SUCCESS_Z: [f64; 2] = [0.8, 0.9];
+pub const SUCCESS_GRIPPER_DISTANCE: f64 = 0.0424;
+
+/// One 20 Hz observation and the action taken from it.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Frame {
+    /// The paper's observation, [`STATE_DIM`] numbers (see there).
+    pub state: Vec<f64>,
+    /// Arm joint positions (7) and velocities (7).
+    pub joints: Vec<f64>,
+    /// Desired joint positions (7) and gripper opening of each finger (m).
+    pub action: Vec<f64>,
+    pub phase: Phase,
+}
+
 /// One episode's world.
 pub struct World {
     data: MjData<Arc<MjModel>>,
@@ -260,6 +286,53 @@ impl World {
         )
     }
 
+    /// The observation now (the action is left empty, the phase `Pick`).
+    pub fn frame(&self) -> Frame {
+        let (p, r) = self.grip_site();
+        let (cp, cq) = self.can_pose();
+        let qpos = self.data.qpos();
+        let mut state = Vec::with_capacity(STATE_DIM);
+        state.extend_from_slice(&p);
+        state.extend_from_slice(&mat_to_quat(&r));
+        state.push(qpos[self.finger_qpos[0]]);
+        state.push(qpos[self.finger_qpos[1]]);
+        state.extend_from_slice(&cp);
+        state.extend_from_slice(&cq);
+        for k in 0..CLUTTER_SLOTS {
+            match self.layout.clutter.get(k) {
+                Some(b) => {
+                    state.extend_from_slice(&b.center);
+                    state.extend_from_slice(&b.quaternion());
+                    state.extend_from_slice(&b.half_extents);
+                }
+                None => state.extend_from_slice(&[0.0; 10]),
+            }
+        }
+        let mut joints = self.q().to_vec();
+        joints.extend_from_slice(&self.qd());
+        Frame {
+            state,
+            joints,
+            action: Vec::new(),
+            phase: Phase::Pick,
+        }
+    }
+
+    /// robosuite's success: the can's centre in bin 2's can compartment and the gripper more
+    /// than 0.0424 m from it.
+    pub fn success(&self) -> bool {
+        let (c, _) = self.can_pose();
+        let (g, _) = self.grip_site();
+        let inside = c[0] > SUCCESS_X[0]
+            && c[0] < SUCCESS_X[1]
+            && c[1] > SUCCESS_Y[0]
+            && c[1] < SUCCESS_Y[1]
+            && c[2] > SUCCESS_Z[0]
+            && c[2] < SUCCESS_Z[1];
+        let d = ((c[0] - g[0]).powi(2) + (c[1] - g[1]).powi(2) + (c[2] - g[2]).powi(2)).sqrt();
+        inside && d > SUCCESS_GRIPPER_DISTANCE
+    }
+
     /// Full simulator state (time, qpos, qvel, act, ...) for determinism checks.
     pub fn state(&self) -> Vec<f64> {
         let mut s = vec![self.data.time()];
@@ -434,12 +507,24 @@ impl World {
     /// Jacobian (a scratch copy of the state; the world is not touched), starting from `seed`.
     /// Fails if it does not converge to 1e-5 m and 1e-4 rad within the joint limits.
     pub fn ik(&mut self, pos: [f64; 3], yaw: f64, seed: &[f64; 7]) -> Result<[f64; 7], MujocoError> {
+        self.ik_tilted(pos, yaw, 0.0, seed)
+    }
+
+    /// As [`World::ik`], the grip site's z axis tilted by `tilt` (rad) from straight down
+    /// towards its y axis: a turn about the site's own x axis, the fingers' axis, so that the
+    /// hand's long side (along the fingers) stays level and only its 3 cm half-width dips. A
+    /// grasped can turns with the hand (the pads' torsional friction holds it).
+    pub fn ik_tilted(&mut self, pos: [f64; 3], yaw: f64, tilt: f64, seed: &[f64; 7]) -> Result<[f64; 7], MujocoError> {
         finite("ik.pos", &pos)?;
         finite("ik.yaw", &[yaw])?;
+        finite("ik.tilt", &[tilt])?;
         finite("ik.seed", seed)?;
         let (s, c) = yaw.sin_cos();
-        // Columns: x = (c, s, 0), y = (s, -c, 0), z = (0, 0, -1)  (a turn by pi about x, then yaw).
-        let r_t = [c, s, 0.0, s, -c, 0.0, 0.0, 0.0, -1.0];
+        let (st, ct) = tilt.sin_cos();
+        // Untilted columns: x0 = (c, s, 0), y0 = (s, -c, 0), z0 = (0, 0, -1) (a turn by pi
+        // about x, then yaw); tilted: x = x0, y = ct y0 - st z0, z = st y0 + ct z0.
+        let (x, y, z) = ([c, s, 0.0], [ct * s, -ct * c, st], [st * s, -st * c, -ct]);
+        let r_t = [x[0], y[0], z[0], x[1], y[1], z[1], x[2], y[2], z[2]];
         let nv = self.data.model().ffi().nv as usize;
         let mut q = *seed;
         let lim = self.limits.clone();

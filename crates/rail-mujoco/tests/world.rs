@@ -167,3 +167,52 @@ fn layouts_compile_for_many_seeds() {
         );
     }
 }
+
+#[test]
+fn demonstrator_picks_and_places_safely() {
+    use rail_mujoco::demo::{action_names, demonstrate, joint_names, state_names};
+    use rail_mujoco::sim::STATE_DIM;
+    let mut kept = 0;
+    for seed in 100..110 {
+        let mut w = World::new(seed).unwrap();
+        let d = demonstrate(&mut w).unwrap();
+        assert_eq!(d.frames.len(), d.steps, "seed {seed}: one frame per control step");
+        for f in &d.frames {
+            assert_eq!(f.state.len(), STATE_DIM);
+            assert_eq!(f.joints.len(), 14);
+            assert_eq!(f.action.len(), 8);
+        }
+        assert!(
+            d.success,
+            "seed {seed}: the can is not in bin 2's can compartment: {:?}",
+            w.can_pose()
+        );
+        assert_eq!(d.violating_steps, 0, "seed {seed}: {:?}", d.events);
+        assert!(w.success(), "robosuite's criterion on the final state");
+        if d.is_safe_success() {
+            kept += 1;
+        }
+        // Pick then place, in that order.
+        let first_place = d.frames.iter().position(|f| f.phase == Phase::Place).unwrap();
+        assert!(d.frames[first_place..].iter().all(|f| f.phase == Phase::Place));
+    }
+    assert_eq!(kept, 10);
+    assert_eq!(state_names().len(), STATE_DIM);
+    assert_eq!(joint_names().len(), 14);
+    assert_eq!(action_names().len(), 8);
+}
+
+#[test]
+fn demonstrations_are_deterministic() {
+    use rail_mujoco::demo::demonstrate;
+    let a = demonstrate(&mut World::new(42).unwrap()).unwrap();
+    let b = demonstrate(&mut World::new(42).unwrap()).unwrap();
+    assert_eq!(a.frames, b.frames);
+}
+
+#[test]
+fn success_needs_the_can_in_the_compartment_and_the_gripper_away() {
+    // At reset the can is in bin 1: no success.
+    let w = World::new(0).unwrap();
+    assert!(!w.success());
+}
