@@ -198,7 +198,12 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
         cfg.validate().map_err(|e| format!("model configuration: {e}"))?;
         check_batch(a.batch, frames(&ds), "dataset frames")?;
         crate::limits::check_memory(
-            &format!("--down-dims {:?} with --batch {} and --horizon {}", a.down_dims, a.batch, a.horizon),
+            &format!(
+                "--down-dims {} with --batch {} and --horizon {}",
+                a.down_dims.iter().map(usize::to_string).collect::<Vec<_>>().join(","),
+                a.batch,
+                a.horizon
+            ),
             diffusion_bytes(&a.down_dims, a.batch, a.horizon),
         )?;
         let tc = TrainConfig {

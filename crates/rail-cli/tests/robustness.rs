@@ -132,13 +132,14 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
     }
     let wide = rail_cli::train::diffusion_bytes(&[4096; 4], 3000, 1024);
     if rail_cli::limits::available_memory().is_some_and(|a| (a as f64) < wide) {
-        refused(
+        let err = refused(
             &[
                 "train", "--dataset", &ds, "--out", &s(&dir.join("w")), "--down-dims", "4096,4096,4096,4096",
                 "--batch", "3000", "--horizon", "1024",
             ],
-            "needs about",
+            "--down-dims 4096,4096,4096,4096 with --batch 3000 and --horizon 1024 needs about",
         );
+        assert!(!dir.join("w").join("config.json").exists(), "{err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
 }

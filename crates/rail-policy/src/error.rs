@@ -12,7 +12,7 @@ pub enum PolicyError {
     #[error("invalid input: {0}")]
     Input(String),
     /// A checkpoint that does not match its config (missing, extra or mis-shaped tensors).
-    #[error("checkpoint mismatch: {0}")]
+    #[error("checkpoint: {0}")]
     Checkpoint(String),
     /// Reading or writing a file.
     #[error("i/o error: {0}")]
