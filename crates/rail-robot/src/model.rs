@@ -124,23 +124,23 @@ impl RobotModel {
             if let Some(p) = l.parent {
                 if p >= i {
                     return Err(RobotError::invalid(
-                        format!("links[{i}].parent"),
-                        "parent must precede the link",
+                        format!("link {}", l.name),
+                        "its parent must precede it (links in topological order)",
                     ));
                 }
             }
             if let Joint::Revolute { axis, index } = l.joint {
                 if index >= self.n_joints || seen[index] {
                     return Err(RobotError::invalid(
-                        format!("links[{i}].joint"),
-                        "joint indices must be 0..n_joints, each once",
+                        format!("link {}", l.name),
+                        format!("joint variable {index} must be in 0..{} and drive one link only", self.n_joints),
                     ));
                 }
                 seen[index] = true;
-                if (axis.norm() - 1.0).abs() > 1e-12 {
+                if !((axis.norm() - 1.0).abs() <= 1e-12) {
                     return Err(RobotError::invalid(
-                        format!("links[{i}].axis"),
-                        "axis must be a unit vector",
+                        format!("link {} joint axis", l.name),
+                        "must be a unit vector",
                     ));
                 }
             }
@@ -151,6 +151,22 @@ impl RobotModel {
         let l = &self.limits;
         if l.q_min.len() != self.n_joints || l.q_max.len() != self.n_joints || l.qd_max.len() != self.n_joints {
             return Err(RobotError::invalid("limits", "one limit per joint expected"));
+        }
+        for j in 0..self.n_joints {
+            if !(l.q_min[j] <= l.q_max[j]) {
+                return Err(RobotError::invalid(format!("limits.q_min[{j}]"), "must be <= q_max, not NaN"));
+            }
+            if !(l.qd_max[j] > 0.0) {
+                return Err(RobotError::invalid(format!("limits.qd_max[{j}]"), "must be > 0, not NaN"));
+            }
+        }
+        if let Some(a) = &l.qdd_max {
+            if a.len() != self.n_joints {
+                return Err(RobotError::invalid("limits.qdd_max", "one limit per joint expected"));
+            }
+            if let Some(j) = a.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
+                return Err(RobotError::invalid(format!("limits.qdd_max[{j}]"), "must be a finite number > 0"));
+            }
         }
         Ok(())
     }

@@ -202,9 +202,11 @@ struct Scratch {
 }
 
 impl<'a> HeadPlanVerifier<'a> {
-    /// A verifier for `scene`; the configuration must be in range ([`VerifierConfig::validate`]).
+    /// A verifier for `scene`; the configuration must be in range ([`VerifierConfig::validate`])
+    /// and the robot well formed ([`RobotModel::validate`]).
     pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Result<Self, RobotError> {
         cfg.validate()?;
+        scene.robot.validate()?;
         let obstacle_hulls = scene.obstacles.iter().map(|o| o.aabb()).collect();
         Ok(HeadPlanVerifier {
             scene,
