@@ -6,9 +6,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let n: u64 = std::env::args().nth(1).map(|a| a.parse()).transpose()?.unwrap_or(20);
     let (mut ok, mut succ, mut safe) = (0, 0, 0);
     let t = std::time::Instant::now();
+    let mut tr = rail_mujoco::sim::Tracking::default();
+    let mut steps = 0;
     for seed in 0..n {
         let mut w = World::new(seed)?;
         let d = demonstrate(&mut w)?;
+        tr.merge(&d.tracking);
+        if seed == 0 {
+            for r in &d.segments {
+                println!(
+                    "seed 0 {:<9} max |q - q_des| {:.2e} rad, peak |qdd| per joint {:?}",
+                    r.label,
+                    r.tracking.max_error,
+                    r.tracking.peak_acc_joint.map(|a| (a * 100.0).round() / 100.0)
+                );
+            }
+        }
+        steps += d.steps;
         if d.success {
             succ += 1
         }
@@ -28,6 +42,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
         }
     }
+    println!(
+        "tracking over all episodes: max |q - q_des| {:.2e} rad, rms {:.2e}, peak |qdd| per joint {:?} rad/s^2; mean horizon {:.0} steps",
+        tr.max_error,
+        tr.rms_error(),
+        tr.peak_acc_joint.map(|a| (a * 100.0).round() / 100.0),
+        steps as f64 / n as f64
+    );
     println!(
         "{ok}/{n} safe and successful ({succ} successful, {safe} without violation); {:.0} ms per episode",
         t.elapsed().as_secs_f64() * 1e3 / n as f64

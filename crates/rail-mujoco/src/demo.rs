@@ -17,10 +17,10 @@ pub const APPROACH_STEPS: usize = 40;
 pub const DESCEND_STEPS: usize = 30;
 pub const CLOSE_STEPS: usize = 10;
 pub const LIFT_STEPS: usize = 30;
-pub const CARRY_STEPS: usize = 50;
+pub const CARRY_STEPS: usize = 80;
 pub const LOWER_STEPS: usize = 30;
 pub const RELEASE_STEPS: usize = 10;
-pub const RETREAT_STEPS: usize = 20;
+pub const RETREAT_STEPS: usize = 40;
 
 /// The can's bottom is lowered to this height above bin 2's floor before the release.
 pub const RELEASE_GAP: f64 = 0.004;
@@ -55,6 +55,10 @@ pub struct Demonstration {
     pub frames: Vec<Frame>,
     /// Where the can was put down (its centre in the table plane).
     pub place: Option<[f64; 2]>,
+    /// Tracking of the whole episode.
+    pub tracking: crate::sim::Tracking,
+    /// Tracking and violations per segment (approach, descend, grasp, lift, carry, ...).
+    pub segments: Vec<crate::script::SegmentReport>,
 }
 
 impl Demonstration {
@@ -95,6 +99,10 @@ pub fn demonstrate(world: &mut World) -> Result<Demonstration, MujocoError> {
         Err(e) => return Err(e),
     };
     let success = failure.is_none() && s.world.success();
+    let mut tracking = crate::sim::Tracking::default();
+    for (_, t, _) in &s.segments {
+        tracking.merge(t);
+    }
     Ok(Demonstration {
         seed,
         success,
@@ -104,6 +112,8 @@ pub fn demonstrate(world: &mut World) -> Result<Demonstration, MujocoError> {
         events: s.monitor.events().to_vec(),
         frames: std::mem::take(&mut s.frames),
         place,
+        tracking,
+        segments: s.report(),
     })
 }
 
