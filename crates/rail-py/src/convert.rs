@@ -1,0 +1,164 @@
+//! Python values in, Rust values out: NumPy float64 arrays (anything `numpy.asarray` takes),
+//! shape-checked, every error a `ValueError` naming the field as the CLI names it.
+
+use numpy::{PyArrayDyn, PyArrayMethods, PyUntypedArrayMethods};
+use pyo3::exceptions::{PyFileNotFoundError, PyOSError, PyRuntimeError, PyValueError};
+use pyo3::prelude::*;
+use pyo3::sync::PyOnceLock;
+use pyo3::types::{PyDict, PyString};
+use rail_robot::RobotError;
+use std::any::Any;
+
+pub fn value_error(msg: impl Into<String>) -> PyErr {
+    PyValueError::new_err(msg.into())
+}
+
+/// `RobotError` as a Python exception: unreadable files are `OSError`
+/// (`FileNotFoundError` when missing), everything else `ValueError`; the message is the
+/// CLI's (`obstacles[0].half_extents[1]: must be >= 0`).
+pub fn robot_error(e: RobotError) -> PyErr {
+    match &e {
+        RobotError::Io { source, .. } if source.kind() == std::io::ErrorKind::NotFound => {
+            PyFileNotFoundError::new_err(e.to_string())
+        }
+        RobotError::Io { .. } => PyOSError::new_err(e.to_string()),
+        _ => value_error(e.to_string()),
+    }
+}
+
+/// A Rust panic caught at the boundary, as a Python `RuntimeError`.
+pub fn panic_error(what: &str, payload: Box<dyn Any + Send>) -> PyErr {
+    let msg = payload
+        .downcast_ref::<&str>()
+        .map(|s| s.to_string())
+        .or_else(|| payload.downcast_ref::<String>().cloned())
+        .unwrap_or_else(|| "unknown panic".to_string());
+    PyRuntimeError::new_err(format!("internal error in {what} (a bug in rail, please report): {msg}"))
+}
+
+fn shape_str(shape: &[usize]) -> String {
+    match shape {
+        [n] => format!("({n},)"),
+        _ => format!("({})", shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")),
+    }
+}
+
+static ASARRAY: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+static FLOAT64: PyOnceLock<Py<PyAny>> = PyOnceLock::new();
+
+/// `numpy.asarray(obj, dtype=float64)`: shape and values in row-major order.
+pub fn array(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<(Vec<usize>, Vec<f64>)> {
+    let py = obj.py();
+    if obj.is_none() || obj.is_instance_of::<PyString>() || obj.is_instance_of::<PyDict>() {
+        return Err(value_error(format!(
+            "{field}: expected an array of numbers, got {}",
+            obj.get_type().name()?
+        )));
+    }
+    let asarray = ASARRAY.get_or_try_init(py, || -> PyResult<_> { Ok(py.import("numpy")?.getattr("asarray")?.unbind()) })?;
+    let f64_ = FLOAT64.get_or_try_init(py, || -> PyResult<_> { Ok(py.import("numpy")?.getattr("float64")?.unbind()) })?;
+    let kwargs = PyDict::new(py);
+    kwargs.set_item("dtype", f64_.bind(py))?;
+    let arr = asarray
+        .bind(py)
+        .call((obj,), Some(&kwargs))
+        .map_err(|e| value_error(format!("{field}: expected an array of numbers ({})", e.value(py))))?;
+    let arr = arr
+        .cast::<PyArrayDyn<f64>>()
+        .map_err(|_| value_error(format!("{field}: expected an array of numbers")))?;
+    let shape = arr.shape().to_vec();
+    let ro = arr.try_readonly().map_err(|e| value_error(format!("{field}: {e}")))?;
+    let data: Vec<f64> = ro.as_array().iter().copied().collect();
+    Ok((shape, data))
+}
+
+/// A 1-D array; `len`: the length it must have.
+pub fn vec1(obj: &Bound<'_, PyAny>, field: &str, len: Option<usize>) -> PyResult<Vec<f64>> {
+    let (shape, data) = array(obj, field)?;
+    match (shape.as_slice(), len) {
+        ([n], Some(want)) if *n != want => Err(value_error(format!(
+            "{field}: expected {want} values, got shape {}",
+            shape_str(&shape)
+        ))),
+        ([_], _) => Ok(data),
+        _ => Err(value_error(format!(
+            "{field}: expected a 1-D array{}, got shape {}",
+            len.map(|n| format!(" of {n} values")).unwrap_or_default(),
+            shape_str(&shape)
+        ))),
+    }
+}
+
+/// A 2-D array as rows; `cols`: the row length it must have (checked here only when the
+/// library does not check it itself).
+pub fn mat2(obj: &Bound<'_, PyAny>, field: &str, cols: Option<usize>) -> PyResult<Vec<Vec<f64>>> {
+    let (shape, data) = array(obj, field)?;
+    match shape.as_slice() {
+        [_, c] if cols.is_some_and(|want| want != *c) => Err(value_error(format!(
+            "{field}: expected {} columns, got shape {}",
+            cols.unwrap_or_default(),
+            shape_str(&shape)
+        ))),
+        [_, 0] => Ok(vec![Vec::new(); shape[0]]),
+        [_, c] => Ok(data.chunks(*c).map(|r| r.to_vec()).collect()),
+        _ => Err(value_error(format!(
+            "{field}: expected a 2-D array (rows, columns), got shape {}",
+            shape_str(&shape)
+        ))),
+    }
+}
+
+/// Fixed-length vector (`center`, `half_extents`, `rotation`, `position`).
+pub fn fixed<const N: usize>(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<[f64; N]> {
+    let v = vec1(obj, field, Some(N))?;
+    let mut out = [0.0; N];
+    out.copy_from_slice(&v);
+    Ok(out)
+}
+
+/// A finite float (`dt`).
+pub fn float(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
+    if obj.is_instance_of::<PyString>() {
+        return Err(value_error(format!("{field}: expected a number, got str")));
+    }
+    obj.extract::<f64>()
+        .map_err(|_| value_error(format!("{field}: expected a number, got {}", obj.get_type().name().map(|n| n.to_string()).unwrap_or_default())))
+}
+
+/// An integer option in `lo..=hi` (`partitions`, `refine`, `action_horizon`).
+pub fn int_in(obj: &Bound<'_, PyAny>, field: &str, lo: i64, hi: i64) -> PyResult<usize> {
+    let v: i64 = if obj.is_instance_of::<pyo3::types::PyBool>() {
+        return Err(value_error(format!("{field}: expected an integer, got bool")));
+    } else {
+        obj.extract::<i64>()
+            .map_err(|_| value_error(format!("{field}: expected an integer in {lo}..={hi}")))?
+    };
+    if !(lo..=hi).contains(&v) {
+        return Err(value_error(format!("{field}: must be in {lo}..={hi}, got {v}")));
+    }
+    Ok(v as usize)
+}
+
+/// Keys of `d` must be among `allowed`: an unknown one is named, as serde's
+/// `deny_unknown_fields` does for the CLI.
+pub fn known_keys(d: &Bound<'_, PyDict>, prefix: &str, allowed: &[&str]) -> PyResult<()> {
+    for k in d.keys() {
+        let name: String = k
+            .extract()
+            .map_err(|_| value_error(format!("{prefix}: keys must be strings")))?;
+        if !allowed.contains(&name.as_str()) {
+            return Err(value_error(format!(
+                "{prefix}{}{name}: unknown field, expected one of {}",
+                if prefix.is_empty() { "" } else { "." },
+                allowed.join(", ")
+            )));
+        }
+    }
+    Ok(())
+}
+
+/// `d[key]`, or an error naming the missing field.
+pub fn required<'py>(d: &Bound<'py, PyDict>, key: &str, field: &str) -> PyResult<Bound<'py, PyAny>> {
+    d.get_item(key)?
+        .ok_or_else(|| value_error(format!("{field}: missing field")))
+}

@@ -1,0 +1,256 @@
+//! `rail.ArmFilter`: the RAIL filter (rail-filter's `RailFilter`, Alg. 1 and 2) over
+//! rail-arm's `ArmModel` (head plans certified by rail-robot's verifier, backup plans from
+//! rail-plan's ARMTD planner). The state sits behind a mutex: calls from several threads
+//! are serialised, each one with the GIL released.
+
+use crate::convert::{mat2, panic_error, value_error, vec1};
+use crate::Scene;
+use numpy::PyArray2;
+use pyo3::prelude::*;
+use pyo3::types::PyDict;
+use rail_arm::{ArmModel, ArmState};
+use rail_filter::{Intervention, RailFilter};
+use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, PlanError};
+use std::panic::{catch_unwind, AssertUnwindSafe};
+use std::sync::{Arc, Mutex};
+use std::time::Instant;
+
+fn plan_error(e: PlanError) -> PyErr {
+    value_error(e.to_string())
+}
+
+/// The RAIL filter on an arm.
+#[pyclass(frozen, module = "rail")]
+pub struct ArmFilter {
+    scene: Arc<rail_robot::Scene>,
+    cfg: ArmPlannerConfig,
+    action_horizon: usize,
+    /// `None` until `reset` (or the first `filter`, which resets from its state).
+    inner: Mutex<Option<RailFilter<ArmModel>>>,
+}
+
+fn finite(v: &[f64], field: &str) -> PyResult<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(j) => Err(value_error(format!("{field}[{j}]: must be a finite number"))),
+        None => Ok(()),
+    }
+}
+
+impl ArmFilter {
+    fn state(&self, q: &Bound<'_, PyAny>, qd: &Bound<'_, PyAny>) -> PyResult<ArmState> {
+        let n = self.scene.robot.n_joints;
+        let q = vec1(q, "q", Some(n))?;
+        let qd = vec1(qd, "qd", Some(n))?;
+        finite(&q, "q")?;
+        finite(&qd, "qd")?;
+        Ok(ArmState { q, qd })
+    }
+
+    fn new_filter(&self) -> PyResult<RailFilter<ArmModel>> {
+        let planner = ArmPlanner::new((*self.scene).clone(), self.cfg.clone()).map_err(plan_error)?;
+        Ok(RailFilter::new(ArmModel::new(planner, None), self.action_horizon))
+    }
+}
+
+/// Velocities of the knots `p_1..p_H` after `p_0 = q` at spacing `dt`: central differences
+/// inside, the second-order one-sided difference at the end (both exact for motion at
+/// constant acceleration).
+fn knot_velocities(q: &[f64], plan_q: &[Vec<f64>], dt: f64) -> Vec<Vec<f64>> {
+    let h = plan_q.len();
+    let p = |i: usize| -> &[f64] {
+        if i == 0 {
+            q
+        } else {
+            &plan_q[i - 1]
+        }
+    };
+    (1..=h)
+        .map(|i| {
+            (0..q.len())
+                .map(|j| {
+                    if i < h {
+                        (p(i + 1)[j] - p(i - 1)[j]) / (2.0 * dt)
+                    } else if i >= 2 {
+                        (3.0 * p(i)[j] - 4.0 * p(i - 1)[j] + p(i - 2)[j]) / (2.0 * dt)
+                    } else {
+                        (p(i)[j] - p(i - 1)[j]) / dt
+                    }
+                })
+                .collect()
+        })
+        .collect()
+}
+
+#[pymethods]
+impl ArmFilter {
+    /// `ArmFilter(scene, dt, action_horizon, accel_bound=None)`: plans are knots at spacing
+    /// `dt`; the first `action_horizon` of each are executed (T_a) and the ARMTD backup
+    /// plans' planning phase is as long; `accel_bound` (default: the robot's limits) is the
+    /// tracking assumption of the head plans and the backup family.
+    #[new]
+    #[pyo3(signature = (scene, dt, action_horizon, accel_bound=None))]
+    fn new(
+        scene: &Bound<'_, Scene>,
+        dt: &Bound<'_, PyAny>,
+        action_horizon: &Bound<'_, PyAny>,
+        accel_bound: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
+        let scene = scene.get().inner.clone();
+        let dt = crate::convert::float(dt, "dt")?;
+        let action_horizon = crate::convert::int_in(action_horizon, "action_horizon", 1, 10_000)?;
+        let accel_bound = match accel_bound {
+            Some(a) if !a.is_none() => Some(vec1(a, "accel_bound", Some(scene.robot.n_joints))?),
+            _ => None,
+        };
+        let cfg = ArmPlannerConfig {
+            dt,
+            plan_steps: action_horizon,
+            accel_bound,
+            ..ArmPlannerConfig::default()
+        };
+        // Check the configuration now (dt, accel_bound), naming the field.
+        ArmPlanner::new((*scene).clone(), cfg.clone()).map_err(plan_error)?;
+        Ok(ArmFilter {
+            scene,
+            cfg,
+            action_horizon,
+            inner: Mutex::new(None),
+        })
+    }
+
+    #[getter]
+    fn dt(&self) -> f64 {
+        self.cfg.dt
+    }
+    #[getter]
+    fn action_horizon(&self) -> usize {
+        self.action_horizon
+    }
+    /// The acceleration bound of head plans and backups.
+    #[getter]
+    fn accel_bound<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
+        let f = self.new_filter()?;
+        Ok(numpy::PyArray1::from_slice(py, &f.model.planner.family().accel_bound))
+    }
+    /// Re-plans in which the filter intervened since the last reset.
+    #[getter]
+    fn interventions(&self) -> usize {
+        let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        g.as_ref().map(|f| f.interventions()).unwrap_or(0)
+    }
+
+    /// Start an episode at `(q, qd)`: forget the stored backup and plan a first one (Alg. 1
+    /// lines 2-4). Returns whether a certified backup plan was found (without one the robot
+    /// is not known to be able to stop safely from this state).
+    fn reset(&self, py: Python<'_>, q: &Bound<'_, PyAny>, qd: &Bound<'_, PyAny>) -> PyResult<bool> {
+        let s = self.state(q, qd)?;
+        let mut f = self.new_filter()?;
+        let found = py
+            .detach(|| catch_unwind(AssertUnwindSafe(|| f.init(&s))))
+            .map_err(|p| panic_error("ArmFilter.reset", p))?;
+        *self.inner.lock().unwrap_or_else(|e| e.into_inner()) = Some(f);
+        Ok(found)
+    }
+
+    /// Filter one plan at state `(q, qd)` (Alg. 2). `plan_q`: (H, n_joints) joint positions
+    /// at `dt, 2 dt, ...` after now, H >= action_horizon; `plan_qd`: their velocities (default:
+    /// finite differences of `plan_q`, exact for motion at constant acceleration).
+    /// Returns `(actions, info)`: `actions` (action_horizon, n_joints) positions to execute,
+    /// the policy's head if certified, else the stored backup plan's next knots; `info` has
+    /// `intervened`, `reason` (None, "head_unsafe" or "no_backup_after_head"), `qd` (the
+    /// actions' velocities), `backup_left`, `replan`, `reset` (whether this call reset the
+    /// filter first, as the first call after construction does) and `elapsed_us`.
+    #[pyo3(signature = (q, qd, plan_q, plan_qd=None))]
+    fn filter<'py>(
+        &self,
+        py: Python<'py>,
+        q: &Bound<'py, PyAny>,
+        qd: &Bound<'py, PyAny>,
+        plan_q: &Bound<'py, PyAny>,
+        plan_qd: Option<&Bound<'py, PyAny>>,
+    ) -> PyResult<(Bound<'py, PyArray2<f64>>, Bound<'py, PyDict>)> {
+        let n = self.scene.robot.n_joints;
+        let s = self.state(q, qd)?;
+        let pq = mat2(plan_q, "plan_q", Some(n))?;
+        if pq.len() < self.action_horizon {
+            return Err(value_error(format!(
+                "plan_q: expected at least {} rows (the action horizon), got {}",
+                self.action_horizon,
+                pq.len()
+            )));
+        }
+        for (i, row) in pq.iter().enumerate() {
+            finite(row, &format!("plan_q[{i}]"))?;
+        }
+        let pqd = match plan_qd {
+            Some(v) if !v.is_none() => {
+                let v = mat2(v, "plan_qd", Some(n))?;
+                if v.len() != pq.len() {
+                    return Err(value_error(format!("plan_qd: {} rows, but plan_q has {}", v.len(), pq.len())));
+                }
+                for (i, row) in v.iter().enumerate() {
+                    finite(row, &format!("plan_qd[{i}]"))?;
+                }
+                v
+            }
+            _ => knot_velocities(&s.q, &pq, self.cfg.dt),
+        };
+        let plan: Vec<ArmState> = pq.into_iter().zip(pqd).map(|(q, qd)| ArmState { q, qd }).collect();
+        let fresh = {
+            let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+            g.is_none()
+        };
+        let fresh_filter = if fresh { Some(self.new_filter()?) } else { None };
+        let result = py.detach(|| {
+            let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+            let mut reset = false;
+            if g.is_none() {
+                // First call (or after an internal error): start from this state.
+                *g = fresh_filter;
+                reset = true;
+            }
+            let r = catch_unwind(AssertUnwindSafe(|| {
+                let f = g.as_mut().expect("set above");
+                let t0 = Instant::now();
+                if reset {
+                    f.init(&s);
+                }
+                let actions = f.filter(&s, &plan);
+                let elapsed = t0.elapsed().as_micros() as u64;
+                let rec = f.telemetry.last().cloned().expect("filter records every re-plan");
+                (actions, rec, elapsed)
+            }));
+            if r.is_err() {
+                *g = None;
+            }
+            r.map(|x| (x, reset))
+        });
+        let ((actions, rec, elapsed), reset) = result.map_err(|p| panic_error("ArmFilter.filter", p))?;
+        let aq: Vec<Vec<f64>> = actions.iter().map(|a| a.q.clone()).collect();
+        let aqd: Vec<Vec<f64>> = actions.iter().map(|a| a.qd.clone()).collect();
+        let info = PyDict::new(py);
+        info.set_item("intervened", rec.intervened.is_some())?;
+        info.set_item(
+            "reason",
+            rec.intervened.map(|i| match i {
+                Intervention::HeadUnsafe => "head_unsafe",
+                Intervention::NoBackupAfterHead => "no_backup_after_head",
+            }),
+        )?;
+        info.set_item("qd", PyArray2::from_vec2(py, &aqd).map_err(|e| value_error(e.to_string()))?)?;
+        info.set_item("backup_left", rec.backup_left)?;
+        info.set_item("replan", rec.replan)?;
+        info.set_item("reset", reset)?;
+        info.set_item("elapsed_us", elapsed)?;
+        Ok((PyArray2::from_vec2(py, &aq).map_err(|e| value_error(e.to_string()))?, info))
+    }
+
+    fn __repr__(&self) -> String {
+        format!(
+            "ArmFilter(scene=<{} boxes>, dt={}, action_horizon={})",
+            self.scene.obstacles.len(),
+            self.cfg.dt,
+            self.action_horizon
+        )
+    }
+}
