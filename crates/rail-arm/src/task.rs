@@ -100,14 +100,7 @@ impl TaskScene {
         };
         loop {
             let start = draw(&mut rng);
-            let goal: Vec<f64> = start
-                .iter()
-                .enumerate()
-                .map(|(j, &s)| {
-                    let w = lim.q_max[j] - lim.q_min[j];
-                    (s + rng.gen_range(-0.8..0.8)).clamp(lim.q_min[j] + 0.1 * w, lim.q_max[j] - 0.1 * w)
-                })
-                .collect();
+            let goal = draw(&mut rng);
             // The straight line, as a rail-audit trajectory lasting 1 s.
             let line = Trajectory {
                 q0: std::array::from_fn(|j| start[j]),

@@ -46,6 +46,10 @@ pub struct ArmPlannerConfig {
     /// Half width of `K` per joint, as the joint displacement it allows at `t_f` (rad):
     /// the sliceable factor's span (ARMTD keeps it small so the sets stay tight).
     pub k_span: f64,
+    /// Where K is centred, tried in order: `k_stop + lambda (k* - k_stop)` for each lambda
+    /// (1: at k*, the member that reaches the target at t_p; 0: at the member that stops at
+    /// t_p). The first certified plan is returned.
+    pub k_centres: Vec<f64>,
     /// Clearance the NLP asks of the planner's own sets (m).
     pub margin: f64,
     pub reach: ReachConfig,
@@ -62,7 +66,8 @@ impl Default for ArmPlannerConfig {
             plan_steps: 16,
             brake_steps: None,
             accel_bound: None,
-            k_span: 0.1,
+            k_span: 0.05,
+            k_centres: vec![1.0, 0.3],
             margin: 0.005,
             reach: ReachConfig::default(),
             solve: SolveConfig::default(),
@@ -94,13 +99,16 @@ pub struct PlanOutcome {
     /// Did the NLP run, and was its plan certified?
     pub nlp_ran: bool,
     pub nlp_certified: bool,
-    /// Constraints after culling.
+    /// Constraints after culling (of the last attempt).
     pub n_constraints: usize,
+    /// K boxes tried (see [`ArmPlannerConfig::k_centres`]).
+    pub nlp_attempts: usize,
     /// Largest constraint value at the NLP's answer (<= 0: clear in the planner's sets).
     pub nlp_violation: f64,
     /// Time in reachable sets + constraints + NLP (us), and in the whole call.
     pub solve_us: u64,
-    /// Parts of `solve_us`: reachable sets, constraint set-up, the NLP itself.
+    /// Parts of `solve_us` (summed over the attempts): reachable sets, constraint set-up, the
+    /// NLP itself.
     pub reach_us: u64,
     pub constraints_us: u64,
     pub nlp_us: u64,
@@ -130,6 +138,9 @@ impl ArmPlanner {
         }
         if !(cfg.k_span.is_finite() && cfg.k_span >= 0.0) {
             return Err(PlanError::new("k_span", "must be a finite number >= 0"));
+        }
+        if let Some(i) = cfg.k_centres.iter().position(|l| !(l.is_finite() && (0.0..=1.0).contains(l))) {
+            return Err(PlanError::new(format!("k_centres[{i}]"), "must be in [0, 1]"));
         }
         if !(cfg.margin.is_finite() && cfg.margin >= 0.0) {
             return Err(PlanError::new("margin", "must be a finite number >= 0"));
@@ -197,62 +208,63 @@ impl ArmPlanner {
             ArmTarget::Stop => None,
             ArmTarget::Reference(r) | ArmTarget::Goal(r) => Some(r.clone()),
         };
-        // 2. The NLP towards the target, inside the joint-limit box.
+        // 2. The NLP towards the target, inside the joint-limit box. K is a small box (its
+        // span keeps the sets tight, as ARMTD's) centred on the way from the stopping member
+        // (`k = -qd0 / t_p`) to k* (the member whose q(t_p) is the target): at k* first, then
+        // nearer the stop, until a plan is certified.
         if let (Some(qt), Some(lbox)) = (q_target, fam.limit_box(q0, qd0, &self.scene.robot.limits)) {
             out.nlp_ran = true;
             let t_solve = Instant::now();
             let n = q0.len();
             let tp = fam.t_p();
             let b_tf = fam.coeffs(0.0, 0.0, fam.t_f()).1;
-            // k* = the member whose q(t_p) is the target, clamped into the box; K around it.
-            let mut kbox = KBox {
-                center: vec![0.0; n],
-                radius: vec![0.0; n],
-            };
-            for j in 0..n {
-                let ks = (2.0 * (qt[j] - q0[j] - qd0[j] * tp) / (tp * tp)).clamp(lbox[j].0, lbox[j].1);
-                let r = if b_tf > 0.0 { self.cfg.k_span / b_tf } else { 0.0 };
-                let (lo, hi) = ((ks - r).max(lbox[j].0), (ks + r).min(lbox[j].1));
-                kbox.center[j] = 0.5 * (lo + hi);
-                kbox.radius[j] = 0.5 * (hi - lo);
-            }
-            let reach = reachable_sets(
-                &self.scene.robot,
-                &self.scene.base,
-                fam,
-                q0,
-                qd0,
-                &kbox,
-                &self.cfg.reach,
-            );
-            out.reach_us = t_solve.elapsed().as_micros() as u64;
-            let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
-            out.constraints_us = t_solve.elapsed().as_micros() as u64 - out.reach_us;
-            out.n_constraints = cons.len();
-            // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
-            let nlp = Nlp {
-                obj_a: (0..n).map(|j| q0[j] + qd0[j] * tp + kbox.center[j] * tp * tp / 2.0).collect(),
-                obj_b: (0..n).map(|j| kbox.radius[j] * tp * tp / 2.0).collect(),
-                target: qt,
-                weights: vec![1.0; n],
-                lo: vec![-1.0; n],
-                hi: vec![1.0; n],
-                reach: &reach,
-                cons: &cons,
-            };
-            let init = match (&self.last_k, self.cfg.warm_start) {
-                (Some(k), true) => kbox.kappa_of(k),
-                // Cold: k* itself (the centre of K unless K was cut by the limits).
-                _ => {
-                    let ks: Vec<f64> = (0..n).map(|j| 2.0 * (nlp.target[j] - q0[j] - qd0[j] * tp) / (tp * tp)).collect();
-                    kbox.kappa_of(&ks)
+            let r = if b_tf > 0.0 { self.cfg.k_span / b_tf } else { 0.0 };
+            let k_star: Vec<f64> = (0..n)
+                .map(|j| (2.0 * (qt[j] - q0[j] - qd0[j] * tp) / (tp * tp)).clamp(lbox[j].0, lbox[j].1))
+                .collect();
+            let k_stop: Vec<f64> = (0..n).map(|j| (-qd0[j] / tp).clamp(lbox[j].0, lbox[j].1)).collect();
+            for (attempt, &lambda) in self.cfg.k_centres.iter().enumerate() {
+                let mut kbox = KBox {
+                    center: vec![0.0; n],
+                    radius: vec![0.0; n],
+                };
+                for j in 0..n {
+                    let c = k_stop[j] + lambda * (k_star[j] - k_stop[j]);
+                    let (lo, hi) = ((c - r).max(lbox[j].0), (c + r).min(lbox[j].1));
+                    kbox.center[j] = 0.5 * (lo + hi);
+                    kbox.radius[j] = 0.5 * (hi - lo);
                 }
-            };
-            let sol = solve(&nlp, &init, &self.cfg.solve);
-            out.solve_us = t_solve.elapsed().as_micros() as u64;
-            out.nlp_us = out.solve_us - out.reach_us - out.constraints_us;
-            out.nlp_violation = sol.max_violation;
-            if sol.max_violation <= self.cfg.solve.feasibility_tol {
+                let t_r = Instant::now();
+                let reach = reachable_sets(&self.scene.robot, &self.scene.base, fam, q0, qd0, &kbox, &self.cfg.reach);
+                out.reach_us += t_r.elapsed().as_micros() as u64;
+                let t_c = Instant::now();
+                let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
+                out.constraints_us += t_c.elapsed().as_micros() as u64;
+                out.n_constraints = cons.len();
+                // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
+                let nlp = Nlp {
+                    obj_a: (0..n).map(|j| q0[j] + qd0[j] * tp + kbox.center[j] * tp * tp / 2.0).collect(),
+                    obj_b: (0..n).map(|j| kbox.radius[j] * tp * tp / 2.0).collect(),
+                    target: qt.clone(),
+                    weights: vec![1.0; n],
+                    lo: vec![-1.0; n],
+                    hi: vec![1.0; n],
+                    reach: &reach,
+                    cons: &cons,
+                };
+                let init = match (&self.last_k, self.cfg.warm_start && attempt == 0) {
+                    (Some(k), true) => kbox.kappa_of(k),
+                    // Cold: the point of K nearest k*.
+                    _ => kbox.kappa_of(&k_star),
+                };
+                let t_n = Instant::now();
+                let sol = solve(&nlp, &init, &self.cfg.solve);
+                out.nlp_us += t_n.elapsed().as_micros() as u64;
+                out.nlp_attempts += 1;
+                out.nlp_violation = sol.max_violation;
+                if sol.max_violation > self.cfg.solve.feasibility_tol {
+                    continue;
+                }
                 let k = kbox.k_of(&sol.kappa);
                 let plan = fam.plan(q0, qd0, &k);
                 let t_v = Instant::now();
@@ -266,8 +278,10 @@ impl ArmPlanner {
                         k,
                         braking: false,
                     });
+                    break;
                 }
             }
+            out.solve_us = t_solve.elapsed().as_micros() as u64;
         }
         if out.backup.is_none() && out.braking_certified {
             out.backup = Some(ArmBackup {
