@@ -516,6 +516,35 @@ impl Scene {
         verify_all(py, &self.inner, cfg, &parsed)
     }
 
+    /// Benchmark helper (README, overhead of a Python call): `iters` verifications of one
+    /// plan timed inside Rust, each as `verify` does it (verifier built, plan verified, default
+    /// options); nanoseconds per call.
+    fn _bench_verify(
+        &self,
+        py: Python<'_>,
+        q: &Bound<'_, PyAny>,
+        qd: &Bound<'_, PyAny>,
+        dt: &Bound<'_, PyAny>,
+        iters: usize,
+    ) -> PyResult<Vec<u64>> {
+        let plan = plan_from(&self.inner.robot, q, qd, dt, None, "")?;
+        let cfg = VerifierConfig::default();
+        let scene = &*self.inner;
+        py.detach(|| {
+            catch_unwind(AssertUnwindSafe(|| {
+                (0..iters)
+                    .map(|_| {
+                        let t0 = Instant::now();
+                        let safe = HeadPlanVerifier::new(scene, cfg).map(|v| v.verify(&plan).safe);
+                        std::hint::black_box(safe).ok();
+                        t0.elapsed().as_nanos() as u64
+                    })
+                    .collect()
+            }))
+        })
+        .map_err(|p| panic_error("_bench_verify", p))
+    }
+
     fn __repr__(&self) -> String {
         format!(
             "Scene(robot={:?}, obstacles=<{} boxes>)",
