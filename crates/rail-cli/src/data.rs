@@ -3,20 +3,28 @@
 //! `[fx, fy]`, 100 fps).
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rail_env::{generate_demonstrations, MazeLayout};
-use rail_policy::dataset::{write_dataset, DatasetError, DatasetMeta, EpisodeData};
+use rail_env::{for_each_demonstration, MazeLayout};
+use rail_policy::dataset::{DatasetError, DatasetMeta, DatasetWriter, EpisodeData, FRAMES_PER_FILE};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use std::path::Path;
 
 pub const TASK: &str = "reach the goal";
 
-/// Memory one frame costs while a dataset is generated and written (estimate: the simulated
-/// state and action, the episode's observation and action vectors, the parquet columns and
-/// their encoded buffer).
-pub const BYTES_PER_FRAME: f64 = 320.0;
+/// Memory `data maze` needs (estimate): the demonstrations stream to disk, so one data file's
+/// columns (about 70 bytes a frame, twice while it is encoded) and a few numbers per episode
+/// (at most 2 bytes a frame).
+pub fn memory_bytes(steps: usize) -> f64 {
+    2.0 * 70.0 * FRAMES_PER_FILE.min(steps) as f64 + 2.0 * steps as f64 + 64e6
+}
 
-/// Generate `steps` steps of demonstrations and write them; returns (episodes, frames).
+/// Disk `data maze` needs (estimate): the parquet columns, about 70 bytes a frame.
+pub fn disk_bytes(steps: usize) -> f64 {
+    70.0 * steps as f64
+}
+
+/// Generate `steps` steps of demonstrations and write them as they come; returns (episodes,
+/// frames).
 pub fn write_maze_dataset(
     layout: &MazeLayout,
     maze: &str,
@@ -26,20 +34,6 @@ pub fn write_maze_dataset(
     out: &Path,
 ) -> Result<(usize, usize), DatasetError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let demos = generate_demonstrations(layout, steps, noise, &mut rng);
-    let episodes: Vec<EpisodeData> = demos
-        .iter()
-        .filter(|d| !d.actions.is_empty())
-        .map(|d| EpisodeData {
-            observation: d.states[..d.actions.len()]
-                .iter()
-                .map(|s| crate::maze::policy_observation(s, d.goal))
-                .collect(),
-            action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
-            task: TASK.to_string(),
-        })
-        .collect();
-    let frames: usize = episodes.iter().map(|e| e.action.len()).sum();
     let meta = DatasetMeta {
         fps: 100.0,
         robot_type: format!("point_maze_{maze}"),
@@ -49,23 +43,52 @@ pub fn write_maze_dataset(
             .collect(),
         action_names: vec!["fx".into(), "fy".into()],
     };
-    let pb = ProgressBar::new(frames as u64);
-    pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed})").unwrap());
+    let pb = ProgressBar::new(steps as u64);
+    pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed}, eta {eta})").unwrap());
     // Written into a temporary sibling, then renamed: a full disk or a kill leaves no
     // truncated parquet under `out`.
     let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
     let tmp = out.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
-    let written = write_dataset(&tmp, &meta, &episodes, |n| pb.set_position(n as u64)).and_then(|()| {
+    let written = (|| {
+        let mut w = DatasetWriter::new(&tmp, &meta)?;
+        let mut failed = None;
+        for_each_demonstration(layout, steps, noise, &mut rng, |d| {
+            if failed.is_some() || d.actions.is_empty() {
+                return;
+            }
+            let ep = EpisodeData {
+                observation: d.states[..d.actions.len()]
+                    .iter()
+                    .map(|s| crate::maze::policy_observation(s, d.goal))
+                    .collect(),
+                action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
+                task: TASK.to_string(),
+            };
+            match w.push(&ep) {
+                Ok(()) => pb.set_position(w.frames() as u64),
+                Err(e) => failed = Some(e),
+            }
+        });
+        if let Some(e) = failed {
+            return Err(e);
+        }
+        let counts = w.finish()?;
         // `out` may exist empty (checked by the caller); rename needs it gone.
         if out.is_dir() {
-            std::fs::remove_dir(out).map_err(|e| DatasetError::Io { path: out.to_path_buf(), source: e })?;
+            std::fs::remove_dir(out).map_err(|e| DatasetError::Io {
+                path: out.to_path_buf(),
+                source: e,
+            })?;
         }
-        std::fs::rename(&tmp, out).map_err(|e| DatasetError::Io { path: out.to_path_buf(), source: e })
-    });
+        std::fs::rename(&tmp, out).map_err(|e| DatasetError::Io {
+            path: out.to_path_buf(),
+            source: e,
+        })?;
+        Ok(counts)
+    })();
     pb.finish_and_clear();
     if written.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
     }
-    written?;
-    Ok((episodes.len(), frames))
+    written
 }

@@ -79,9 +79,58 @@ pub fn check_memory(what: &str, bytes: f64) -> Result<(), String> {
     }
 }
 
+/// Bytes free for this user on the file system holding `path` (or its nearest existing
+/// ancestor); `None` where unknown.
+pub fn available_disk(path: &std::path::Path) -> Option<u64> {
+    let mut p = path;
+    while !p.exists() {
+        p = p.parent()?;
+    }
+    #[cfg(unix)]
+    {
+        use std::os::unix::ffi::OsStrExt;
+        let c = std::ffi::CString::new(p.as_os_str().as_bytes()).ok()?;
+        let mut st: libc::statvfs = unsafe { std::mem::zeroed() };
+        // SAFETY: a valid NUL-terminated path and a statvfs struct to fill.
+        if unsafe { libc::statvfs(c.as_ptr(), &mut st) } != 0 {
+            return None;
+        }
+        Some((st.f_bavail as u64).saturating_mul(st.f_frsize as u64))
+    }
+    #[cfg(not(unix))]
+    {
+        let _ = p;
+        None
+    }
+}
+
+/// Refuses a run that would write more than the disk under `path` has free.
+pub fn check_disk(what: &str, path: &std::path::Path, bytes: f64) -> Result<(), String> {
+    const GB: f64 = 1e9;
+    match available_disk(path) {
+        Some(free) if bytes > free as f64 => Err(format!(
+            "{what} needs about {:.1} GB of disk at {}; {:.1} GB are free",
+            bytes / GB,
+            path.display(),
+            free as f64 / GB
+        )),
+        _ => Ok(()),
+    }
+}
+
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    #[test]
+    fn disk_check_refuses_the_impossible_only() {
+        let here = std::env::temp_dir().join("no/such/dir");
+        assert!(check_disk("--x", &here, 1.0).is_ok());
+        if available_disk(&here).is_some() {
+            let e = check_disk("--x 7", &here, 1e30).unwrap_err();
+            assert!(e.starts_with("--x 7 needs about"), "{e}");
+        }
+    }
 
     #[test]
     fn memory_check_refuses_the_impossible_only() {

@@ -119,16 +119,14 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
         &["train", "--dataset", &ds, "--out", &s(&dir.join("ck")), "--batch", "4096"],
         "exceeds the 3000 dataset frames",
     );
-    // What no machine holds is refused with the estimate, before anything is allocated.
-    let need_gb = 1e9 * rail_cli::data::BYTES_PER_FRAME / 1e9;
-    if rail_cli::limits::available_memory().is_some_and(|a| (a as f64) < need_gb * 1e9) {
+    // What the machine cannot hold is refused with the estimate, before anything is written
+    // (the dataset streams to disk, so the disk is what bounds it).
+    let d = dir.join("d");
+    if rail_cli::limits::available_disk(&dir).is_some_and(|a| (a as f64) < rail_cli::data::disk_bytes(1_000_000_000)) {
         let t0 = std::time::Instant::now();
-        refused(
-            &["data", "maze", "--steps", "1000000000", "--out", &s(&dir.join("d"))],
-            "--steps 1000000000 needs about",
-        );
+        refused(&["data", "maze", "--steps", "1000000000", "--out", &s(&d)], "--steps 1000000000 needs about");
         assert!(t0.elapsed().as_secs() < 10);
-        assert!(!dir.join("d").exists());
+        assert!(!d.exists());
     }
     let wide = rail_cli::train::diffusion_bytes(&[4096; 4], 3000, 1024);
     if rail_cli::limits::available_memory().is_some_and(|a| (a as f64) < wide) {

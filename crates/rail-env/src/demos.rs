@@ -34,6 +34,21 @@ pub fn generate_demonstrations<R: Rng + ?Sized>(
     noise_sigma: f64,
     rng: &mut R,
 ) -> Vec<Episode> {
+    let mut episodes = Vec::new();
+    for_each_demonstration(layout, steps, noise_sigma, rng, |ep| episodes.push(ep));
+    episodes
+}
+
+/// [`generate_demonstrations`], handing each segment to `each` as soon as it ends instead of
+/// collecting them (the same segments from the same draws), so a run longer than memory can
+/// be written as it goes.
+pub fn for_each_demonstration<R: Rng + ?Sized>(
+    layout: &MazeLayout,
+    steps: usize,
+    noise_sigma: f64,
+    rng: &mut R,
+    mut each: impl FnMut(Episode),
+) {
     let params = PointMassParams::default();
     let free = layout.free_cells();
     let limit = layout.default_max_steps();
@@ -41,7 +56,6 @@ pub fn generate_demonstrations<R: Rng + ?Sized>(
     let start = MazeLayout::cell_of([state[0], state[1]]);
     let mut goal_cell = draw_goal(&free, (start.0 as usize, start.1 as usize), rng);
     let mut expert = WaypointExpert::new(layout, goal_cell, noise_sigma);
-    let mut episodes = Vec::new();
     let mut ep = Episode::new(state, expert.goal());
     for _ in 0..steps {
         let u = expert.act(state, rng);
@@ -53,13 +67,12 @@ pub fn generate_demonstrations<R: Rng + ?Sized>(
             ep.reached_goal = reached;
             goal_cell = draw_goal(&free, goal_cell, rng);
             expert.set_goal(goal_cell);
-            episodes.push(std::mem::replace(&mut ep, Episode::new(state, expert.goal())));
+            each(std::mem::replace(&mut ep, Episode::new(state, expert.goal())));
         }
     }
     if !ep.actions.is_empty() {
-        episodes.push(ep);
+        each(ep);
     }
-    episodes
 }
 
 impl Episode {

@@ -27,7 +27,7 @@ pub mod layout;
 pub mod metrics;
 pub mod safety;
 
-pub use demos::{generate_demonstrations, Episode};
+pub use demos::{for_each_demonstration, generate_demonstrations, Episode};
 pub use dynamics::{step, PointMassParams, CTRL_LIMIT};
 pub use env::{random_start, PointMaze, StepOutcome};
 pub use error::EnvError;

@@ -12,7 +12,7 @@
 //! ```
 //! Many episodes share a data file; a new file starts after [`FRAMES_PER_FILE`] frames.
 
-use arrow_array::builder::{FixedSizeListBuilder, Float32Builder, ListBuilder, StringBuilder};
+use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{Array, ArrayRef, FixedSizeListArray, Float32Array, Int64Array, ListArray, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
 use parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder;
@@ -92,37 +92,45 @@ fn write_batch(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
     Ok(())
 }
 
-fn vector_column(rows: &[&Vec<f32>], dim: usize) -> ArrayRef {
-    let mut b = FixedSizeListBuilder::new(Float32Builder::with_capacity(rows.len() * dim), dim as i32)
-        .with_field(Arc::new(Field::new("item", DataType::Float32, true)));
-    for r in rows {
-        b.values().append_slice(r);
-        b.append(true);
-    }
-    Arc::new(b.finish())
+/// Per-dimension running statistics (Welford), in LeRobot's stats.json form at the end.
+#[derive(Clone, Debug)]
+struct RunningStats {
+    n: u64,
+    min: Vec<f64>,
+    max: Vec<f64>,
+    mean: Vec<f64>,
+    m2: Vec<f64>,
 }
 
-/// Per-dimension statistics in LeRobot's stats.json form.
-fn stats(rows: impl Iterator<Item = Vec<f64>> + Clone, dim: usize) -> Value {
-    let n = rows.clone().count().max(1) as f64;
-    let mut min = vec![f64::INFINITY; dim];
-    let mut max = vec![f64::NEG_INFINITY; dim];
-    let mut mean = vec![0.0; dim];
-    for r in rows.clone() {
-        for k in 0..dim {
-            min[k] = min[k].min(r[k]);
-            max[k] = max[k].max(r[k]);
-            mean[k] += r[k] / n;
+impl RunningStats {
+    fn new(dim: usize) -> Self {
+        Self {
+            n: 0,
+            min: vec![f64::INFINITY; dim],
+            max: vec![f64::NEG_INFINITY; dim],
+            mean: vec![0.0; dim],
+            m2: vec![0.0; dim],
         }
     }
-    let mut var = vec![0.0; dim];
-    for r in rows.clone() {
-        for k in 0..dim {
-            var[k] += (r[k] - mean[k]).powi(2) / n;
+
+    fn add(&mut self, row: &[f32]) {
+        self.n += 1;
+        let n = self.n as f64;
+        for (k, &x) in row.iter().enumerate() {
+            let x = x as f64;
+            self.min[k] = self.min[k].min(x);
+            self.max[k] = self.max[k].max(x);
+            let d = x - self.mean[k];
+            self.mean[k] += d / n;
+            self.m2[k] += d * (x - self.mean[k]);
         }
     }
-    let std: Vec<f64> = var.iter().map(|v| v.sqrt()).collect();
-    json!({"min": min, "max": max, "mean": mean, "std": std, "count": [rows.count()]})
+
+    fn json(&self) -> Value {
+        let n = self.n.max(1) as f64;
+        let std: Vec<f64> = self.m2.iter().map(|v| (v / n).sqrt()).collect();
+        json!({"min": self.min, "max": self.max, "mean": self.mean, "std": std, "count": [self.n]})
+    }
 }
 
 /// Write `episodes` as a LeRobotDataset v3.0 under `dir`; `progress(frames_written)` is
@@ -133,219 +141,297 @@ pub fn write_dataset(
     episodes: &[EpisodeData],
     mut progress: impl FnMut(usize),
 ) -> Result<(), DatasetError> {
-    let (od, ad) = (meta.observation_names.len(), meta.action_names.len());
+    // Every episode is checked before a file is written.
     for (e, ep) in episodes.iter().enumerate() {
-        if ep.observation.len() != ep.action.len() {
-            return Err(fmt(
-                dir,
-                format!(
-                    "episode {e}: {} observations but {} actions",
-                    ep.observation.len(),
-                    ep.action.len()
-                ),
-            ));
-        }
-        if let Some(r) = ep.observation.iter().position(|o| o.len() != od) {
-            return Err(fmt(
-                dir,
-                format!(
-                    "episode {e} frame {r}: observation has {} values, expected {od}",
-                    ep.observation[r].len()
-                ),
-            ));
-        }
-        if let Some(r) = ep.action.iter().position(|a| a.len() != ad) {
-            return Err(fmt(
-                dir,
-                format!(
-                    "episode {e} frame {r}: action has {} values, expected {ad}",
-                    ep.action[r].len()
-                ),
-            ));
-        }
+        check_episode(dir, meta, e, ep)?;
     }
-    std::fs::create_dir_all(dir).map_err(io(dir))?;
-    let mut tasks: Vec<String> = Vec::new();
+    let mut w = DatasetWriter::new(dir, meta)?;
     for ep in episodes {
-        if !tasks.contains(&ep.task) {
-            tasks.push(ep.task.clone());
-        }
+        w.push(ep)?;
+        progress(w.frames());
     }
-    let schema = Arc::new(Schema::new(vec![
-        Field::new(
-            "observation.state",
-            DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), od as i32),
-            false,
-        ),
-        Field::new(
-            "action",
-            DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), ad as i32),
-            false,
-        ),
-        Field::new("timestamp", DataType::Float32, false),
-        Field::new("frame_index", DataType::Int64, false),
-        Field::new("episode_index", DataType::Int64, false),
-        Field::new("index", DataType::Int64, false),
-        Field::new("task_index", DataType::Int64, false),
-    ]));
-    // Episode rows of the meta table.
-    let mut ep_rows: Vec<(usize, usize, usize, usize, usize)> = Vec::new(); // (len, chunk, file, from, to)
-    let mut file_eps: Vec<usize> = Vec::new();
-    let (mut file_index, mut global, mut written) = (0usize, 0usize, 0usize);
-    let flush = |file_index: usize, eps: &[usize], start: usize| -> Result<(), DatasetError> {
-        if eps.is_empty() {
+    w.finish()?;
+    Ok(())
+}
+
+fn check_episode(dir: &Path, meta: &DatasetMeta, e: usize, ep: &EpisodeData) -> Result<(), DatasetError> {
+    let (od, ad) = (meta.observation_names.len(), meta.action_names.len());
+    if ep.observation.len() != ep.action.len() {
+        return Err(fmt(
+            dir,
+            format!(
+                "episode {e}: {} observations but {} actions",
+                ep.observation.len(),
+                ep.action.len()
+            ),
+        ));
+    }
+    if let Some(r) = ep.observation.iter().position(|o| o.len() != od) {
+        return Err(fmt(
+            dir,
+            format!(
+                "episode {e} frame {r}: observation has {} values, expected {od}",
+                ep.observation[r].len()
+            ),
+        ));
+    }
+    if let Some(r) = ep.action.iter().position(|a| a.len() != ad) {
+        return Err(fmt(
+            dir,
+            format!(
+                "episode {e} frame {r}: action has {} values, expected {ad}",
+                ep.action[r].len()
+            ),
+        ));
+    }
+    Ok(())
+}
+
+/// Writes a LeRobotDataset v3.0 episode by episode, holding at most one data file's frames
+/// ([`FRAMES_PER_FILE`]) and a few numbers per episode in memory, so a dataset larger than
+/// memory streams to disk. [`finish`](Self::finish) writes the meta files.
+pub struct DatasetWriter {
+    dir: PathBuf,
+    meta: DatasetMeta,
+    schema: Arc<Schema>,
+    tasks: Vec<String>,
+    /// Per episode: (length, chunk, file, from, to, task index).
+    ep_rows: Vec<(usize, usize, usize, usize, usize, usize)>,
+    /// The current data file's columns.
+    obs: Vec<f32>,
+    act: Vec<f32>,
+    ts: Vec<f32>,
+    fi: Vec<i64>,
+    ei: Vec<i64>,
+    gi: Vec<i64>,
+    ti: Vec<i64>,
+    file_index: usize,
+    global: usize,
+    obs_stats: RunningStats,
+    act_stats: RunningStats,
+}
+
+impl DatasetWriter {
+    /// A writer into `dir` (created if missing).
+    pub fn new(dir: &Path, meta: &DatasetMeta) -> Result<Self, DatasetError> {
+        std::fs::create_dir_all(dir).map_err(io(dir))?;
+        let (od, ad) = (meta.observation_names.len(), meta.action_names.len());
+        let schema = Arc::new(Schema::new(vec![
+            Field::new(
+                "observation.state",
+                DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), od as i32),
+                false,
+            ),
+            Field::new(
+                "action",
+                DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), ad as i32),
+                false,
+            ),
+            Field::new("timestamp", DataType::Float32, false),
+            Field::new("frame_index", DataType::Int64, false),
+            Field::new("episode_index", DataType::Int64, false),
+            Field::new("index", DataType::Int64, false),
+            Field::new("task_index", DataType::Int64, false),
+        ]));
+        Ok(Self {
+            dir: dir.to_path_buf(),
+            meta: meta.clone(),
+            schema,
+            tasks: Vec::new(),
+            ep_rows: Vec::new(),
+            obs: Vec::new(),
+            act: Vec::new(),
+            ts: Vec::new(),
+            fi: Vec::new(),
+            ei: Vec::new(),
+            gi: Vec::new(),
+            ti: Vec::new(),
+            file_index: 0,
+            global: 0,
+            obs_stats: RunningStats::new(od),
+            act_stats: RunningStats::new(ad),
+        })
+    }
+
+    /// Frames pushed so far.
+    pub fn frames(&self) -> usize {
+        self.global
+    }
+
+    /// Appends one episode (a new data file starts once the current one would pass
+    /// [`FRAMES_PER_FILE`]).
+    pub fn push(&mut self, ep: &EpisodeData) -> Result<(), DatasetError> {
+        let e = self.ep_rows.len();
+        check_episode(&self.dir, &self.meta, e, ep)?;
+        if !self.ts.is_empty() && self.ts.len() + ep.observation.len() > FRAMES_PER_FILE {
+            self.flush()?;
+            self.file_index += 1;
+        }
+        let task = match self.tasks.iter().position(|t| *t == ep.task) {
+            Some(t) => t,
+            None => {
+                self.tasks.push(ep.task.clone());
+                self.tasks.len() - 1
+            }
+        };
+        let n = ep.observation.len();
+        self.ep_rows.push((
+            n,
+            self.file_index / CHUNKS_SIZE,
+            self.file_index % CHUNKS_SIZE,
+            self.global,
+            self.global + n,
+            task,
+        ));
+        for (f, (o, a)) in ep.observation.iter().zip(&ep.action).enumerate() {
+            self.obs.extend_from_slice(o);
+            self.act.extend_from_slice(a);
+            self.obs_stats.add(o);
+            self.act_stats.add(a);
+            self.ts.push((f as f64 / self.meta.fps) as f32);
+            self.fi.push(f as i64);
+            self.ei.push(e as i64);
+            self.gi.push((self.global + f) as i64);
+            self.ti.push(task as i64);
+        }
+        self.global += n;
+        Ok(())
+    }
+
+    /// Writes the current data file and empties the buffers.
+    fn flush(&mut self) -> Result<(), DatasetError> {
+        if self.ts.is_empty() {
             return Ok(());
         }
-        let (mut obs, mut act) = (Vec::new(), Vec::new());
-        let (mut ts, mut fi, mut ei, mut gi, mut ti) = (Vec::new(), Vec::new(), Vec::new(), Vec::new(), Vec::new());
-        let mut g = start;
-        for &e in eps {
-            let ep = &episodes[e];
-            let task = tasks.iter().position(|t| *t == ep.task).unwrap() as i64;
-            for f in 0..ep.observation.len() {
-                obs.push(&ep.observation[f]);
-                act.push(&ep.action[f]);
-                ts.push((f as f64 / meta.fps) as f32);
-                fi.push(f as i64);
-                ei.push(e as i64);
-                gi.push(g as i64);
-                ti.push(task);
-                g += 1;
-            }
-        }
+        let (od, ad) = (self.meta.observation_names.len(), self.meta.action_names.len());
         let cols: Vec<ArrayRef> = vec![
-            vector_column(&obs, od),
-            vector_column(&act, ad),
-            Arc::new(Float32Array::from(ts)),
-            Arc::new(Int64Array::from(fi)),
-            Arc::new(Int64Array::from(ei)),
-            Arc::new(Int64Array::from(gi)),
-            Arc::new(Int64Array::from(ti)),
+            flat_vector_column(std::mem::take(&mut self.obs), od),
+            flat_vector_column(std::mem::take(&mut self.act), ad),
+            Arc::new(Float32Array::from(std::mem::take(&mut self.ts))),
+            Arc::new(Int64Array::from(std::mem::take(&mut self.fi))),
+            Arc::new(Int64Array::from(std::mem::take(&mut self.ei))),
+            Arc::new(Int64Array::from(std::mem::take(&mut self.gi))),
+            Arc::new(Int64Array::from(std::mem::take(&mut self.ti))),
         ];
-        let batch = RecordBatch::try_new(schema.clone(), cols).map_err(|e| fmt(dir, e))?;
+        let batch = RecordBatch::try_new(self.schema.clone(), cols).map_err(|e| fmt(&self.dir, e))?;
         write_batch(
-            &dir.join(data_path(file_index / CHUNKS_SIZE, file_index % CHUNKS_SIZE)),
+            &self
+                .dir
+                .join(data_path(self.file_index / CHUNKS_SIZE, self.file_index % CHUNKS_SIZE)),
             &batch,
         )
-    };
-    let mut file_start = 0;
-    for (e, ep) in episodes.iter().enumerate() {
-        if written > 0 && written + ep.observation.len() > FRAMES_PER_FILE {
-            flush(file_index, &file_eps, file_start)?;
-            file_eps.clear();
-            file_index += 1;
-            written = 0;
-            file_start = global;
-        }
-        ep_rows.push((
-            ep.observation.len(),
-            file_index / CHUNKS_SIZE,
-            file_index % CHUNKS_SIZE,
-            global,
-            global + ep.observation.len(),
-        ));
-        file_eps.push(e);
-        global += ep.observation.len();
-        written += ep.observation.len();
-        progress(global);
     }
-    flush(file_index, &file_eps, file_start)?;
 
-    // meta/episodes
-    let mut task_lists = ListBuilder::new(StringBuilder::new());
-    for ep in episodes {
-        task_lists.values().append_value(&ep.task);
-        task_lists.append(true);
-    }
-    type EpisodeRow = (usize, usize, usize, usize, usize);
-    let i64col = |f: &dyn Fn(&EpisodeRow) -> usize| -> ArrayRef {
-        Arc::new(Int64Array::from(
-            ep_rows.iter().map(|r| f(r) as i64).collect::<Vec<_>>(),
-        ))
-    };
-    let n = episodes.len();
-    let ep_cols: Vec<(&str, ArrayRef)> = vec![
-        (
-            "episode_index",
-            Arc::new(Int64Array::from((0..n as i64).collect::<Vec<_>>())),
-        ),
-        ("tasks", Arc::new(task_lists.finish())),
-        ("length", i64col(&|r| r.0)),
-        ("data/chunk_index", i64col(&|r| r.1)),
-        ("data/file_index", i64col(&|r| r.2)),
-        ("dataset_from_index", i64col(&|r| r.3)),
-        ("dataset_to_index", i64col(&|r| r.4)),
-        ("meta/episodes/chunk_index", i64col(&|_| 0)),
-        ("meta/episodes/file_index", i64col(&|_| 0)),
-    ];
-    let batch = RecordBatch::try_from_iter(ep_cols).map_err(|e| fmt(dir, e))?;
-    write_batch(&dir.join("meta/episodes/chunk-000/file-000.parquet"), &batch)?;
-    // meta/tasks: LeRobot reads it with pandas and looks tasks up by the row's index label,
-    // so the pandas metadata makes `task` the index.
-    let pandas_meta = json!({
-        "index_columns": ["task"],
-        "column_indexes": [],
-        "columns": [
-            {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
-            {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}
-        ],
-        "creator": {"library": "rail", "version": env!("CARGO_PKG_VERSION")},
-        "pandas_version": "2.0.0"
-    });
-    let task_schema = Arc::new(
-        Schema::new(vec![
-            Field::new("task_index", DataType::Int64, false),
-            Field::new("task", DataType::Utf8, false),
-        ])
-        .with_metadata(std::collections::HashMap::from([(
-            "pandas".to_string(),
-            pandas_meta.to_string(),
-        )])),
-    );
-    let batch = RecordBatch::try_new(
-        task_schema,
-        vec![
-            Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef,
-            Arc::new(StringArray::from(tasks.clone())) as ArrayRef,
-        ],
-    )
-    .map_err(|e| fmt(dir, e))?;
-    write_batch(&dir.join("meta/tasks.parquet"), &batch)?;
-    // meta/stats.json
-    let frames = || episodes.iter().flat_map(|e| e.observation.iter().zip(&e.action));
-    let obs_stats = stats(frames().map(|(o, _)| o.iter().map(|&x| x as f64).collect()), od);
-    let act_stats = stats(frames().map(|(_, a)| a.iter().map(|&x| x as f64).collect()), ad);
-    let stats_json = json!({"observation.state": obs_stats, "action": act_stats});
-    let p = dir.join("meta/stats.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&stats_json).unwrap()).map_err(io(&p))?;
-    // meta/info.json
-    let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
-    let info = json!({
-        "codebase_version": "v3.0",
-        "robot_type": meta.robot_type,
-        "total_episodes": n,
-        "total_frames": global,
-        "total_tasks": tasks.len(),
-        "chunks_size": CHUNKS_SIZE,
-        "data_files_size_in_mb": 100,
-        "video_files_size_in_mb": 500,
-        "fps": meta.fps,
-        "splits": {"train": format!("0:{n}")},
-        "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
-        "video_path": null,
-        "features": {
-            "observation.state": {"dtype": "float32", "shape": [od], "names": meta.observation_names},
-            "action": {"dtype": "float32", "shape": [ad], "names": meta.action_names},
-            "timestamp": scalar("float32"),
-            "frame_index": scalar("int64"),
-            "episode_index": scalar("int64"),
-            "index": scalar("int64"),
-            "task_index": scalar("int64"),
+    /// Writes the last data file and the meta files; returns (episodes, frames).
+    pub fn finish(mut self) -> Result<(usize, usize), DatasetError> {
+        self.flush()?;
+        let dir = self.dir.clone();
+        let dir = dir.as_path();
+        let (meta, tasks, ep_rows, global) = (&self.meta, &self.tasks, &self.ep_rows, self.global);
+        let (od, ad) = (meta.observation_names.len(), meta.action_names.len());
+        // meta/episodes
+        let mut task_lists = ListBuilder::new(StringBuilder::new());
+        for r in ep_rows {
+            task_lists.values().append_value(&tasks[r.5]);
+            task_lists.append(true);
         }
-    });
-    let p = dir.join("meta/info.json");
-    std::fs::write(&p, serde_json::to_string_pretty(&info).unwrap()).map_err(io(&p))?;
-    Ok(())
+        type EpisodeRow = (usize, usize, usize, usize, usize, usize);
+        let i64col = |f: &dyn Fn(&EpisodeRow) -> usize| -> ArrayRef {
+            Arc::new(Int64Array::from(
+                ep_rows.iter().map(|r| f(r) as i64).collect::<Vec<_>>(),
+            ))
+        };
+        let n = ep_rows.len();
+        let ep_cols: Vec<(&str, ArrayRef)> = vec![
+            (
+                "episode_index",
+                Arc::new(Int64Array::from((0..n as i64).collect::<Vec<_>>())),
+            ),
+            ("tasks", Arc::new(task_lists.finish())),
+            ("length", i64col(&|r| r.0)),
+            ("data/chunk_index", i64col(&|r| r.1)),
+            ("data/file_index", i64col(&|r| r.2)),
+            ("dataset_from_index", i64col(&|r| r.3)),
+            ("dataset_to_index", i64col(&|r| r.4)),
+            ("meta/episodes/chunk_index", i64col(&|_| 0)),
+            ("meta/episodes/file_index", i64col(&|_| 0)),
+        ];
+        let batch = RecordBatch::try_from_iter(ep_cols).map_err(|e| fmt(dir, e))?;
+        write_batch(&dir.join("meta/episodes/chunk-000/file-000.parquet"), &batch)?;
+        // meta/tasks: LeRobot reads it with pandas and looks tasks up by the row's index label,
+        // so the pandas metadata makes `task` the index.
+        let pandas_meta = json!({
+            "index_columns": ["task"],
+            "column_indexes": [],
+            "columns": [
+                {"name": "task_index", "field_name": "task_index", "pandas_type": "int64", "numpy_type": "int64", "metadata": null},
+                {"name": "task", "field_name": "task", "pandas_type": "unicode", "numpy_type": "object", "metadata": null}
+            ],
+            "creator": {"library": "rail", "version": env!("CARGO_PKG_VERSION")},
+            "pandas_version": "2.0.0"
+        });
+        let task_schema = Arc::new(
+            Schema::new(vec![
+                Field::new("task_index", DataType::Int64, false),
+                Field::new("task", DataType::Utf8, false),
+            ])
+            .with_metadata(std::collections::HashMap::from([(
+                "pandas".to_string(),
+                pandas_meta.to_string(),
+            )])),
+        );
+        let batch = RecordBatch::try_new(
+            task_schema,
+            vec![
+                Arc::new(Int64Array::from((0..tasks.len() as i64).collect::<Vec<_>>())) as ArrayRef,
+                Arc::new(StringArray::from(tasks.clone())) as ArrayRef,
+            ],
+        )
+        .map_err(|e| fmt(dir, e))?;
+        write_batch(&dir.join("meta/tasks.parquet"), &batch)?;
+        // meta/stats.json
+        let stats_json = json!({"observation.state": self.obs_stats.json(), "action": self.act_stats.json()});
+        let p = dir.join("meta/stats.json");
+        std::fs::write(&p, serde_json::to_string_pretty(&stats_json).unwrap()).map_err(io(&p))?;
+        // meta/info.json
+        let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
+        let info = json!({
+            "codebase_version": "v3.0",
+            "robot_type": meta.robot_type,
+            "total_episodes": n,
+            "total_frames": global,
+            "total_tasks": tasks.len(),
+            "chunks_size": CHUNKS_SIZE,
+            "data_files_size_in_mb": 100,
+            "video_files_size_in_mb": 500,
+            "fps": meta.fps,
+            "splits": {"train": format!("0:{n}")},
+            "data_path": "data/chunk-{chunk_index:03d}/file-{file_index:03d}.parquet",
+            "video_path": null,
+            "features": {
+                "observation.state": {"dtype": "float32", "shape": [od], "names": meta.observation_names},
+                "action": {"dtype": "float32", "shape": [ad], "names": meta.action_names},
+                "timestamp": scalar("float32"),
+                "frame_index": scalar("int64"),
+                "episode_index": scalar("int64"),
+                "index": scalar("int64"),
+                "task_index": scalar("int64"),
+            }
+        });
+        let p = dir.join("meta/info.json");
+        std::fs::write(&p, serde_json::to_string_pretty(&info).unwrap()).map_err(io(&p))?;
+        Ok((n, global))
+    }
+}
+
+/// A fixed-size-list float32 column from rows of `dim` values laid end to end.
+fn flat_vector_column(values: Vec<f32>, dim: usize) -> ArrayRef {
+    let field = Arc::new(Field::new("item", DataType::Float32, true));
+    let values: ArrayRef = Arc::new(Float32Array::from(values));
+    Arc::new(
+        FixedSizeListArray::try_new(field, dim as i32, values, None)
+            .expect("the buffers hold whole rows"),
+    )
 }
 
 fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, DatasetError> {
@@ -493,6 +579,35 @@ pub fn read_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
 #[cfg(test)]
 mod tests {
     use super::*;
+
+    /// A dataset larger than one data file is split at [`FRAMES_PER_FILE`] and reads back whole.
+    #[test]
+    fn streamed_dataset_splits_files_and_reads_back() {
+        let dir = std::env::temp_dir().join(format!("rail-dataset-stream-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let meta = DatasetMeta {
+            fps: 10.0,
+            robot_type: "toy".into(),
+            observation_names: vec!["x".into()],
+            action_names: vec!["u".into()],
+        };
+        let n = FRAMES_PER_FILE / 2 + 7;
+        let ep = |k: usize| EpisodeData {
+            observation: (0..n).map(|i| vec![(i + k) as f32]).collect(),
+            action: (0..n).map(|i| vec![-((i * k) as f32)]).collect(),
+            task: "t".into(),
+        };
+        let episodes: Vec<EpisodeData> = (0..3).map(ep).collect();
+        let mut w = DatasetWriter::new(&dir, &meta).unwrap();
+        for e in &episodes {
+            w.push(e).unwrap();
+        }
+        assert_eq!(w.finish().unwrap(), (3, 3 * n));
+        assert!(dir.join(data_path(0, 1)).is_file(), "a second data file");
+        let back = read_dataset(&dir).unwrap();
+        assert_eq!(back.episodes, episodes);
+        std::fs::remove_dir_all(&dir).unwrap();
+    }
 
     #[test]
     fn round_trip() {
