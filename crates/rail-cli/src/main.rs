@@ -242,8 +242,8 @@ enum DataCmd {
         /// u | medium | large | a layout file
         #[arg(long, default_value = "medium")]
         maze: String,
-        /// Simulation steps of the long run (100 Hz; one frame each), 1..=1000000000 and what
-        /// memory holds (about 320 bytes a frame)
+        /// Simulation steps of the long run (100 Hz; one frame each, streamed to disk at about
+        /// 70 bytes a frame), 1..=1000000000 and what the disk holds
         #[arg(long, default_value_t = 100_000, value_parser = usize_in(1, 1_000_000_000))]
         steps: usize,
         /// Seed of the demonstrations (any u64)
@@ -690,10 +690,9 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 },
         } => {
             let layout = load_layout(&name)?;
-            rail_cli::limits::check_memory(
-                &format!("--steps {steps}"),
-                steps as f64 * rail_cli::data::BYTES_PER_FRAME,
-            )?;
+            // The frames stream to disk: memory holds one data file's worth.
+            rail_cli::limits::check_memory(&format!("--steps {steps}"), rail_cli::data::memory_bytes(steps))?;
+            rail_cli::limits::check_disk(&format!("--steps {steps}"), &out, rail_cli::data::disk_bytes(steps))?;
             check_empty_out(&out)?;
             output::check_out_dir("out", &out)?;
             match rail_cli::data::write_maze_dataset(&layout, &name, steps, noise, seed, &out) {
