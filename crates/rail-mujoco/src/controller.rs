@@ -1,6 +1,9 @@
 //! Joint impedance control: the policy gives desired joint positions at 20 Hz; at each 500 Hz
-//! physics step the controller tracks the straight line from the previous target to the new
-//! one (reached at the end of the 50 ms), with the line's velocity as feed-forward, and adds
+//! physics step the controller tracks a cubic (Hermite) from the previous target to the new one
+//! (reached at the end of the 50 ms) that starts with the previous segment's end velocity and
+//! ends with the velocity of the straight line between the two targets (continuous desired
+//! velocity: a linear ramp would jump in velocity at every target), with its velocity as
+//! feed-forward, and adds
 //! the simulator's bias forces (gravity, Coriolis, centrifugal: MuJoCo's `qfrc_bias`):
 //! `tau = Kp (q_des - q) + Kd (qd_des - qd) + qfrc_bias`, clipped to the actuators' range.
 
@@ -47,6 +50,36 @@ pub fn interpolate(prev: &[f64; 7], next: &[f64; 7], k: usize) -> ([f64; 7], [f6
     (q, qd)
 }
 
+/// The desired joint position and velocity at physics sub-step `k` (1..=SUBSTEPS) of a control
+/// step from `prev` (left with velocity `v_prev`) to `next`, on the cubic Hermite whose end
+/// velocity is the line's `(next - prev) / CONTROL_DT`; returns that end velocity too.
+pub fn hermite(prev: &[f64; 7], v_prev: &[f64; 7], next: &[f64; 7], k: usize) -> ([f64; 7], [f64; 7], [f64; 7]) {
+    let t = CONTROL_DT;
+    let s = k as f64 / SUBSTEPS as f64;
+    let (s2, s3) = (s * s, s * s * s);
+    let (h00, h10, h01, h11) = (
+        2.0 * s3 - 3.0 * s2 + 1.0,
+        s3 - 2.0 * s2 + s,
+        -2.0 * s3 + 3.0 * s2,
+        s3 - s2,
+    );
+    let (d00, d10, d01, d11) = (
+        6.0 * s2 - 6.0 * s,
+        3.0 * s2 - 4.0 * s + 1.0,
+        -6.0 * s2 + 6.0 * s,
+        3.0 * s2 - 2.0 * s,
+    );
+    let mut q = [0.0; 7];
+    let mut qd = [0.0; 7];
+    let mut v1 = [0.0; 7];
+    for j in 0..7 {
+        v1[j] = (next[j] - prev[j]) / t;
+        q[j] = h00 * prev[j] + h10 * t * v_prev[j] + h01 * next[j] + h11 * t * v1[j];
+        qd[j] = (d00 * prev[j] + d10 * t * v_prev[j] + d01 * next[j] + d11 * t * v1[j]) / t;
+    }
+    (q, qd, v1)
+}
+
 /// The torque command for one physics step.
 pub fn torque(g: &Gains, q: &[f64], qd: &[f64], q_des: &[f64; 7], qd_des: &[f64; 7], bias: &[f64]) -> [f64; 7] {
     let mut tau = [0.0; 7];
@@ -70,6 +103,31 @@ mod tests {
         assert!((qd[1] + 2.0).abs() < 1e-12 && (qd[6] - 20.0).abs() < 1e-12);
         let (q, _) = interpolate(&a, &b, 5);
         assert!((q[3] - 0.04).abs() < 1e-12);
+    }
+
+    #[test]
+    fn hermite_hits_the_targets_with_continuous_velocity() {
+        let a = [0.0; 7];
+        let b = [0.05, -0.1, 0.0, 0.2, 0.0, 0.0, 1.0];
+        let v0 = [0.3; 7];
+        let (q0, qd0, _) = hermite(&a, &v0, &b, 0);
+        assert_eq!(q0, a);
+        for j in 0..7 {
+            assert!((qd0[j] - 0.3).abs() < 1e-12, "starts with the previous velocity");
+        }
+        let (q, qd, v1) = hermite(&a, &v0, &b, SUBSTEPS);
+        for j in 0..7 {
+            assert!((q[j] - b[j]).abs() < 1e-15, "ends on the target");
+            assert!((qd[j] - v1[j]).abs() < 1e-12 && (v1[j] - b[j] / CONTROL_DT).abs() < 1e-12);
+        }
+        // From rest along a line at constant speed, the cubic is the line itself once v_prev
+        // equals the line's velocity.
+        let v = std::array::from_fn(|j| b[j] / CONTROL_DT);
+        let (l, _) = interpolate(&a, &b, 10);
+        let (h, _, _) = hermite(&a, &v, &b, 10);
+        for j in 0..7 {
+            assert!((l[j] - h[j]).abs() < 1e-12);
+        }
     }
 
     #[test]

@@ -2,7 +2,7 @@
 //! stepped at 500 Hz under the joint impedance controller of [`crate::controller`], judged by
 //! the [`crate::monitor`], its obstacles exported as oriented boxes from MuJoCo's own geometry.
 
-use crate::controller::{interpolate, torque, Gains, SUBSTEPS};
+use crate::controller::{hermite, torque, Gains, SUBSTEPS};
 use crate::layout::{Layout, ROBOT_BASE};
 use crate::mjcf::{default_asset_dir, scene_xml};
 use crate::monitor::{JointLimits, Monitor, Phase};
@@ -98,8 +98,10 @@ pub struct World {
     geom_names: Vec<String>,
     limits: JointLimits,
     gains: Gains,
-    /// The last commanded arm target (start of the next interpolation).
+    /// The last commanded arm target (start of the next interpolation) and the desired
+    /// velocity there.
     target: [f64; 7],
+    target_vel: [f64; 7],
     gripper_cmd: f64,
     steps: usize,
     /// Wall time of MJCF parsing + compilation.
@@ -192,6 +194,7 @@ impl World {
             },
             gains: Gains::default(),
             target: layout.q0,
+            target_vel: [0.0; 7],
             gripper_cmd: FINGER_OPEN,
             steps: 0,
             layout,
@@ -212,6 +215,7 @@ impl World {
         qpos[self.finger_qpos[0]] = FINGER_OPEN;
         qpos[self.finger_qpos[1]] = -FINGER_OPEN;
         self.target = q0;
+        self.target_vel = [0.0; 7];
         self.gripper_cmd = FINGER_OPEN;
         self.steps = 0;
         self.set_gripper_ctrl();
@@ -356,6 +360,7 @@ impl World {
         }
         self.data.qvel_mut().iter_mut().for_each(|v| *v = 0.0);
         self.target = *q;
+        self.target_vel = [0.0; 7];
         self.data.forward();
     }
 
@@ -374,7 +379,8 @@ impl World {
             .collect()
     }
 
-    /// One 20 Hz control step: the arm tracks the line from the last target to `q_target`,
+    /// One 20 Hz control step: the arm tracks the cubic from the last target to `q_target`
+    /// ([`crate::controller::hermite`]),
     /// the fingers go to `gripper` (opening of each finger, m, clipped to [0, 0.04]); every
     /// physics step is shown to `monitor` (if any) under `phase`.
     pub fn step(
@@ -389,10 +395,13 @@ impl World {
         self.gripper_cmd = gripper.clamp(0.0, FINGER_OPEN);
         self.set_gripper_ctrl();
         let prev = self.target;
+        let v_prev = self.target_vel;
+        let mut v_end = [0.0; 7];
         let mut tr = Tracking::default();
         let mut bias = [0.0; 7];
         for k in 1..=SUBSTEPS {
-            let (q_des, qd_des) = interpolate(&prev, q_target, k);
+            let (q_des, qd_des, v1) = hermite(&prev, &v_prev, q_target, k);
+            v_end = v1;
             // Bias forces at the current state: MuJoCo computes qfrc_bias in mj_forward's
             // velocity stage; the state did not change since the last step's forward pass.
             let q = self.q();
@@ -442,6 +451,7 @@ impl World {
             m.end_step();
         }
         self.target = *q_target;
+        self.target_vel = v_end;
         self.steps += 1;
         let s = self.data.qpos();
         if s.iter().any(|x| !x.is_finite()) {
