@@ -5,7 +5,8 @@ pub mod bench;
 pub mod data;
 pub mod input;
 pub mod limits;
-pub mod maze;
+/// The maze task lives in its own crate; re-exported under its old path.
+pub use rail_maze as maze;
 pub mod output;
 pub mod plot;
 pub mod train;

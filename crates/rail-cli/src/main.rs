@@ -746,7 +746,7 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
             println!("wrote {}", ep_path.display());
             if heatmap_episodes > 0 && rail_on {
                 let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
-                let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&pb));
+                let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&|| pb.inc(1)));
                 pb.finish_and_clear();
                 let hm_path = out_dir.join("interventions.svg");
                 let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
@@ -815,7 +815,7 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 model,
                 ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
             };
-            let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&pb));
+            let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1)));
             pb.finish_and_clear();
             // The report first: a reader that closes stdout early must not cost the file.
             if let Some(out) = &out {

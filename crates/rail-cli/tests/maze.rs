@@ -1,38 +1,10 @@
-//! PointMaze with the RAIL filter: the filtered expert never breaks the runtime safety
-//! specification (judged by rail-env's independent monitor) while the unfiltered one does;
-//! results do not depend on the thread count; bad arguments exit with code 2.
+//! PointMaze through the CLI's library path: the model tolerance at the speed limit, results
+//! that do not depend on the thread count, bad arguments exit with code 2. (The filter driven
+//! from rail-maze alone is tested in rail-maze.)
 
 use rail_cli::maze::{evaluate, EvalConfig, MazePolicy};
 use rail_env::MazeLayout;
 use std::process::Command;
-
-#[test]
-fn filtered_expert_never_violates_the_spec() {
-    for (name, layout) in [
-        ("u", MazeLayout::u_maze()),
-        ("medium", MazeLayout::medium()),
-        ("large", MazeLayout::large()),
-    ] {
-        let raw = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, false, 5), 40, None);
-        let safe = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, true, 5), 40, None);
-        assert!(
-            raw.collision_rate > 0.0,
-            "{name}: the unfiltered expert should break the spec sometimes"
-        );
-        assert_eq!(
-            safe.collision_rate,
-            0.0,
-            "{name}: filtered expert broke the spec: {:?}",
-            safe.episodes.iter().filter(|e| e.unsafe_steps > 0).collect::<Vec<_>>()
-        );
-        assert!(safe.interventions > 0);
-        assert!(
-            safe.success_rate > 50.0,
-            "{name}: filtered success {}",
-            safe.success_rate
-        );
-    }
-}
 
 /// Found by `rail maze eval --maze large --seed 3`: a backup plan at exactly the 5 m/s limit
 /// in the filter's model ran at 5.000000000000001 m/s in the simulator (another order of

@@ -1,6 +1,16 @@
-//! PointMaze with the RAIL filter (`rail maze eval`): the task's [`SafetyModel`] built from
-//! `rail-plan`, the policies, and the evaluation loop of Alg. 1. The ground truth that counts
-//! collisions is `rail-env`'s monitor, which shares no code with the filter.
+//! # rail-maze
+//!
+//! PointMaze with the RAIL filter (what `rail maze eval` runs): the task's [`SafetyModel`]
+//! built from `rail-plan`, the policies, and the evaluation loop of Alg. 1. The ground truth
+//! that counts collisions is `rail-env`'s monitor, which shares no code with the filter.
+//!
+//! ```no_run
+//! use rail_maze::{evaluate, EvalConfig, MazePolicy};
+//! let layout = rail_env::MazeLayout::medium();
+//! // The D4RL expert (noise 0.5) under the filter, 10 episodes from seed 1.
+//! let report = evaluate("medium", &layout, &EvalConfig::new(MazePolicy::Expert, true, 1), 10, None);
+//! assert_eq!(report.collision_rate, 0.0);
+//! ```
 
 use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMaze, SafetySpec, Summary, WaypointExpert};
 use rail_filter::{Policy, RailFilter, SafetyModel};
@@ -455,14 +465,14 @@ pub fn evaluate(
     layout: &MazeLayout,
     cfg: &EvalConfig,
     episodes: usize,
-    progress: Option<&indicatif::ProgressBar>,
+    progress: Option<&(dyn Fn() + Sync)>,
 ) -> EvalReport {
     let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>)> = (0..episodes)
         .into_par_iter()
         .map(|i| {
             let r = episode(layout, cfg, i, None);
-            if let Some(pb) = progress {
-                pb.inc(1);
+            if let Some(tick) = progress {
+                tick();
             }
             r
         })
