@@ -214,6 +214,9 @@ pub struct EpisodeRecord {
     pub violations: usize,
     pub interventions: usize,
     pub replans: usize,
+    /// Actions whose knot is not the end of the constant-acceleration step to it (perfect
+    /// tracking would leave the certified knots): must be 0 for the task's policies.
+    pub untrackable: usize,
     /// Filter step times (us): head verification + backup plan, per re-plan.
     #[serde(skip)]
     pub filter_us: Vec<u64>,
@@ -274,6 +277,7 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
         violations: 0,
         interventions: 0,
         replans: 0,
+        untrackable: 0,
         filter_us: Vec::new(),
         planner_calls: 0,
         planner_nlp_plans: 0,
@@ -302,7 +306,9 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
             let q: Vec<f64> = (0..7)
                 .map(|j| s.q[j] + s.qd[j] * cfg.dt + 0.5 * acc[j] * cfg.dt * cfg.dt)
                 .collect();
-            debug_assert!((0..7).all(|j| (q[j] - act.q[j]).abs() <= 1e-9 * (1.0 + q[j].abs())));
+            if !(0..7).all(|j| (q[j] - act.q[j]).abs() <= 1e-9 * (1.0 + q[j].abs())) {
+                rec.untrackable += 1;
+            }
             s = ArmState { q, qd: act.qd };
             rec.steps += 1;
             if reached(&s) {
@@ -320,8 +326,6 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
         rec.planner_nlp_plans += f.model.telemetry.nlp_plans;
         rec.planner_us.extend(&f.model.telemetry.plan_us);
     }
-    // The backup policy's own planner calls.
-    drop(pol);
     rec
 }
 

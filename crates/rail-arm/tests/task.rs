@@ -28,6 +28,9 @@ fn the_filter_removes_every_violation_and_the_straight_policy_collides() {
         filtered.filter_step_us_median
     );
     assert!(free.episodes.iter().filter(|e| e.violations > 0).count() >= 3, "the straight policy should collide");
+    for e in free.episodes.iter().chain(&filtered.episodes) {
+        assert_eq!(e.untrackable, 0, "scene {}: an action off its constant-acceleration step", e.scene);
+    }
     for e in &filtered.episodes {
         assert_eq!(e.violations, 0, "scene {}: filtered episode in violation", e.scene);
     }
@@ -52,7 +55,7 @@ fn results_do_not_depend_on_the_thread_count() {
     let a = one.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
     let b = two.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
     // Everything but the timings.
-    let key = |e: &rail_arm::EpisodeRecord| (e.scene, e.success, e.steps, e.violations, e.interventions, e.replans, e.planner_calls, e.planner_nlp_plans);
+    let key = |e: &rail_arm::EpisodeRecord| (e.scene, e.success, e.steps, e.violations, e.interventions, e.replans, e.untrackable, e.planner_calls, e.planner_nlp_plans);
     assert_eq!(a.episodes.iter().map(key).collect::<Vec<_>>(), b.episodes.iter().map(key).collect::<Vec<_>>());
     assert_eq!(key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c)), key(&a.episodes[2]));
 }
@@ -83,3 +86,29 @@ fn bench_plan_reports_a_sound_found_rate() {
     assert!(b.found_rate >= b.braking_rate);
 }
 
+
+/// The safety model: heads through a box are refused, backups start at the state and end at
+/// rest, prediction is perfect tracking.
+#[test]
+fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
+    use rail_arm::{ArmModel, ArmState};
+    use rail_filter::SafetyModel;
+    use rail_plan::arm::{ArmPlanner, ArmPlannerConfig};
+    let c = cfg();
+    let scene = TaskScene::generate(5, 0, &c);
+    let planner = ArmPlanner::new(scene.verifier_scene(), ArmPlannerConfig::default()).unwrap();
+    let mut m = ArmModel::new(planner, Some(scene.goal.clone()));
+    let s = ArmState { q: scene.start.clone(), qd: vec![0.0; 7] };
+    // Holding still is certified (the start is clear), an empty head is not.
+    assert!(m.verify_head(&s, &vec![m.rest_action(&s); 16]));
+    assert!(!m.verify_head(&s, &[]));
+    // A jump no acceleration bound allows is refused.
+    let mut jump = m.rest_action(&s);
+    jump.q[0] += 0.5;
+    assert!(!m.verify_head(&s, &[jump]));
+    let b = m.backup(&s, &[]).expect("a backup from rest at a clear start");
+    assert!(m.is_stopped(b.last().unwrap()));
+    assert_eq!(m.predict(&s, &b), b);
+    let plan = m.head_plan(&s, &b);
+    assert!(m.planner.certified(&plan));
+}
