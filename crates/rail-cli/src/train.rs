@@ -82,7 +82,7 @@ pub fn run_error(e: PolicyError, out: &Path, saved_step: impl Fn() -> Option<usi
                 "{e}; the last good checkpoint (step {step}) is kept in {}",
                 out.display()
             ),
-            None => format!("{e}; no checkpoint was written (lower --lr)"),
+            None => format!("{e}; no checkpoint was written (lower the learning rate)"),
         },
         e => format!("training: {e}"),
     }
