@@ -204,7 +204,8 @@ class ArmFilter:
         """Start an episode at joint positions ``q`` and velocities ``qd`` (n_joints,):
         forget the stored backup and plan a first one (Alg. 1 lines 2-4). Returns whether a
         certified backup was found; without one the state is not known to be safe to stop
-        from, and the filter holds the position when it intervenes."""
+        from, and when the filter intervenes it can only command the current position at
+        rest (not certified)."""
     def filter(
         self,
         q: ArrayLike,

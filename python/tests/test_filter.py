@@ -86,3 +86,11 @@ def test_given_velocities_are_used():
     bad_qd = np.full((4, 7), 2.0)
     _, info = f.filter(q, np.zeros(7), plan, bad_qd)
     assert info["intervened"] and info["reason"] == "head_unsafe"
+
+
+def test_accel_bound_defaults_to_the_robots_limits():
+    s = scene()
+    assert np.array_equal(rail.ArmFilter(s, DT, TA).accel_bound, s.robot.qdd_max)
+    half = s.robot.qdd_max / 2
+    f = rail.ArmFilter(s, DT, TA, accel_bound=half)
+    assert np.array_equal(f.accel_bound, half) and f.dt == DT and f.action_horizon == TA

@@ -25,6 +25,8 @@ pub struct ArmFilter {
     scene: Arc<rail_robot::Scene>,
     cfg: ArmPlannerConfig,
     action_horizon: usize,
+    /// The family's acceleration bound (the given one, or the robot's limits).
+    accel: Vec<f64>,
     /// `None` until `reset` (or the first `filter`, which resets from its state).
     inner: Mutex<Option<RailFilter<ArmModel>>>,
 }
@@ -109,11 +111,16 @@ impl ArmFilter {
             ..ArmPlannerConfig::default()
         };
         // Check the configuration now (dt, accel_bound), naming the field.
-        ArmPlanner::new((*scene).clone(), cfg.clone()).map_err(plan_error)?;
+        let accel = ArmPlanner::new((*scene).clone(), cfg.clone())
+            .map_err(plan_error)?
+            .family()
+            .accel_bound
+            .clone();
         Ok(ArmFilter {
             scene,
             cfg,
             action_horizon,
+            accel,
             inner: Mutex::new(None),
         })
     }
@@ -128,9 +135,8 @@ impl ArmFilter {
     }
     /// The acceleration bound of head plans and backups.
     #[getter]
-    fn accel_bound<'py>(&self, py: Python<'py>) -> PyResult<Bound<'py, numpy::PyArray1<f64>>> {
-        let f = self.new_filter()?;
-        Ok(numpy::PyArray1::from_slice(py, &f.model.planner.family().accel_bound))
+    fn accel_bound<'py>(&self, py: Python<'py>) -> Bound<'py, numpy::PyArray1<f64>> {
+        numpy::PyArray1::from_slice(py, &self.accel)
     }
     /// Re-plans in which the filter intervened since the last reset.
     #[getter]
