@@ -186,31 +186,26 @@ pub fn cos_sin_window(w: JointWindow, id: u32) -> SparsePolyZonotope<2> {
     let (g, e) = (w.g, w.e);
     // d = g kappa + e eps; d^2 = g^2 kappa^2 + 2 g e kappa eps + e^2 eps^2.
     let (ka, ep) = (id, id + 1);
-    let mut terms: Vec<(Vec<(u32, u8)>, Vector2<f64>)> = Vec::with_capacity(5);
+    // Terms over the sorted ids [kappa, eps], exponents per term.
+    let mut dep = Poly {
+        ids: vec![ka, ep],
+        exps: Vec::with_capacity(10),
+        coeffs: Vec::with_capacity(5),
+    };
+    let mut push = |ek: u8, ee: u8, c: Vector2<f64>| {
+        dep.exps.extend([ek, ee]);
+        dep.coeffs.push(c);
+    };
     if g > 0.0 {
-        terms.push((vec![(ka, 1)], mp * g));
-        terms.push((vec![(ka, 2)], m * (-0.5 * g * g)));
+        push(1, 0, mp * g);
+        push(2, 0, m * (-0.5 * g * g));
     }
     if e > 0.0 {
-        terms.push((vec![(ep, 1)], mp * e));
-        terms.push((vec![(ep, 2)], m * (-0.5 * e * e)));
+        push(0, 1, mp * e);
+        push(0, 2, m * (-0.5 * e * e));
         if g > 0.0 {
-            terms.push((vec![(ka, 1), (ep, 1)], m * (-g * e)));
+            push(1, 1, m * (-g * e));
         }
-    }
-    let mut dep = Poly::new();
-    for (mono, coef) in terms {
-        let mut p = Poly::single(mono[0].0, coef);
-        p.exps[0] = mono[0].1;
-        if mono.len() == 2 {
-            // kappa * eps: ids sorted (ka < ep), exponents 1 and 1.
-            p = Poly {
-                ids: vec![ka, ep],
-                exps: vec![1, 1],
-                coeffs: vec![coef],
-            };
-        }
-        dep.extend(&p);
     }
     dep.compact();
     let h2 = h * h;
@@ -264,12 +259,12 @@ fn window_sets(
             Some(p) => &frames[p],
             None => &base_frame,
         };
-        let mut p = p_parent.add(&r_parent.mul_const_vec(&link.origin.translation()));
+        let mut p = p_parent.add(&r_parent.mul_const_vec(link.origin.translation()));
         p.reduce(cfg.max_dep_terms, cfg.max_indep);
         let mut r = if *link.origin.rotation() == Matrix3::identity() {
             r_parent.clone()
         } else {
-            r_parent.right_mul_const(&link.origin.rotation())
+            r_parent.right_mul_const(link.origin.rotation())
         };
         if let Joint::Revolute { axis, index } = link.joint {
             let cs = cos_sin_window(joints[index], 3 * index as u32);

@@ -81,7 +81,8 @@ impl<'a> Nlp<'a> {
     pub fn constraints(&self, u: &[f64], vals: &mut [f64], mut jac: Option<&mut [f64]>) {
         let n = u.len();
         // Slice each reachable set used once.
-        let mut cache: Vec<Option<(Vector3<f64>, Vec<Vector3<f64>>)>> = vec![None; self.reach.len()];
+        type Sliced = Option<(Vector3<f64>, Vec<Vector3<f64>>)>;
+        let mut cache: Vec<Sliced> = vec![None; self.reach.len()];
         let mut dc = vec![Vector3::zeros(); n];
         for (i, c) in self.cons.iter().enumerate() {
             let entry = cache[c.reach].get_or_insert_with(|| {
@@ -111,12 +112,10 @@ pub fn solve(nlp: &Nlp, init: &[f64], cfg: &SolveConfig) -> SolveResult {
     let n = nlp.n();
     let mut u: Vec<f64> = (0..n).map(|j| init[j].clamp(nlp.lo[j], nlp.hi[j])).collect();
     if nlp.cons.is_empty() {
-        for j in 0..n {
-            u[j] = if nlp.obj_b[j] != 0.0 {
-                ((nlp.target[j] - nlp.obj_a[j]) / nlp.obj_b[j]).clamp(nlp.lo[j], nlp.hi[j])
-            } else {
-                u[j]
-            };
+        for (j, uj) in u.iter_mut().enumerate() {
+            if nlp.obj_b[j] != 0.0 {
+                *uj = ((nlp.target[j] - nlp.obj_a[j]) / nlp.obj_b[j]).clamp(nlp.lo[j], nlp.hi[j]);
+            }
         }
         return SolveResult {
             cost: nlp.cost(&u),
@@ -190,8 +189,8 @@ pub fn solve(nlp: &Nlp, init: &[f64], cfg: &SolveConfig) -> SolveResult {
         Err(_) => (cfg.max_outer, 0),
     };
     // PANOC keeps u in the box; clamp against rounding all the same.
-    for j in 0..n {
-        u[j] = u[j].clamp(nlp.lo[j], nlp.hi[j]);
+    for (j, uj) in u.iter_mut().enumerate() {
+        *uj = uj.clamp(nlp.lo[j], nlp.hi[j]);
     }
     SolveResult {
         cost: nlp.cost(&u),

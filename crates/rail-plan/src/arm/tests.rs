@@ -62,9 +62,9 @@ fn random_through_knots(rng: &mut impl Rng, plan: &HeadPlan, bang_prob: f64) -> 
         let beta = rng.gen_range(alpha + 0.05..0.95);
         let bang = rng.gen_bool(bang_prob);
         let mut pieces = vec![[0.0; 3]; n];
-        for j in 0..n {
+        for (j, pc) in pieces.iter_mut().enumerate() {
             let k = (plan.qd[i + 1][j] - plan.qd[i][j]) / dt;
-            pieces[j] = perturbed_pieces(rng, k, plan.accel_bound[j], alpha, beta, bang);
+            *pc = perturbed_pieces(rng, k, plan.accel_bound[j], alpha, beta, bang);
         }
         for (p, dur) in [(0, alpha), (1, beta - alpha), (2, 1.0 - beta)] {
             segs.push(((0..n).map(|j| pieces[j][p]).collect(), dur * dt));
@@ -170,10 +170,12 @@ fn sliced_reachable_sets_contain_the_links() {
             let t = (w as f64 + rng.gen::<f64>()) * fam.dt;
             let q: Vec<f64> = (0..7).map(|j| fam.position(q0[j], qd0[j], k[j], t)).collect();
             let poses = link_poses(&m, &Pose::identity(), &q);
-            let mut vi = 0;
+            // Sets come per volume, a link's volumes in order.
+            let (mut last, mut vk) = (usize::MAX, 0);
             for lr in reach.iter().filter(|r| r.window == w) {
-                let vol = &m.links[lr.link].volumes[vi % m.links[lr.link].volumes.len()];
-                vi += 1;
+                vk = if lr.link == last { vk + 1 } else { 0 };
+                last = lr.link;
+                let vol = &m.links[lr.link].volumes[vk];
                 let z = Zonotope::new(lr.slice_center(&kappa), lr.nonslice.clone());
                 for _ in 0..4 {
                     let u = Vector3::from_fn(|i, _| rng.gen_range(-1.0..=1.0) * vol.half_extents()[i]);
