@@ -6,14 +6,13 @@
 //! "Classifier-guided diffusion") and saved with the base as a guided checkpoint.
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rail_env::{MazeLayout, Monitor, PointMassParams, SafetySpec};
+use rail_env::MazeLayout;
+use rail_maze::label::{label_plans, Balance};
 use rail_policy::dataset::{read_dataset, Dataset};
-use rail_policy::diffusion::{DiffusionPolicy, WindowSampler};
+use rail_policy::diffusion::DiffusionPolicy;
 use rail_policy::guided::{
     classifier_accuracy, ClassifierConfig, ClassifierRun, ClassifierTrainConfig, GuidedDiffusionPolicy, PlanExample,
 };
-use rand::{Rng, SeedableRng};
-use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 use std::path::PathBuf;
 use std::time::Instant;
@@ -53,23 +52,6 @@ struct Labelled {
     demonstrations: Balance,
 }
 
-/// Safe/unsafe counts of one source of plans.
-#[derive(Clone, Copy, Debug, Default, Serialize, Deserialize, PartialEq, Eq)]
-pub struct Balance {
-    pub safe: usize,
-    pub unsafe_: usize,
-}
-
-impl Balance {
-    fn add(&mut self, safe: bool) {
-        if safe {
-            self.safe += 1;
-        } else {
-            self.unsafe_ += 1;
-        }
-    }
-}
-
 /// The maze a dataset was recorded in: `--maze`, or its `robot_type` `point_maze_{name}`.
 fn dataset_maze(ds: &Dataset, flag: Option<&str>) -> Result<(String, MazeLayout), String> {
     let name = match flag {
@@ -95,76 +77,6 @@ fn dataset_maze(ds: &Dataset, flag: Option<&str>) -> Result<(String, MazeLayout)
         }
     };
     Ok((name, layout))
-}
-
-/// Whether executing `chunk` (flattened `[fx, fy]` pairs) from `state` with the exact
-/// simulator keeps every transition safe by the ground-truth monitor.
-pub fn plan_is_safe(monitor: &Monitor, params: &PointMassParams, state: [f64; 4], chunk: &[f32]) -> bool {
-    let mut s = state;
-    for u in chunk.chunks(2) {
-        s = rail_env::step(params, s, [u[0] as f64, u[1] as f64]);
-        if monitor.violates(s).is_some() {
-            return false;
-        }
-    }
-    true
-}
-
-/// Labelled plans at `n_frames` random frames: the base policy's chunk (seeded) and the
-/// demonstrated window at each. Returns the plans and the balance of each source.
-#[allow(clippy::too_many_arguments)]
-pub fn label_plans(
-    ds: &Dataset,
-    base: &DiffusionPolicy,
-    layout: &MazeLayout,
-    spec: &SafetySpec,
-    n_frames: usize,
-    seed: u64,
-    progress: Option<&ProgressBar>,
-) -> Result<(Vec<PlanExample>, Balance, Balance), String> {
-    let c = base.config();
-    let sampler = WindowSampler::new(ds, c.n_obs_steps, c.horizon).map_err(|e| format!("--dataset: {e}"))?;
-    let params = PointMassParams::default();
-    let monitor = Monitor::new(layout, &params, spec);
-    let mut rng = ChaCha8Rng::seed_from_u64(seed);
-    let frames: Vec<usize> = (0..n_frames).map(|_| rng.gen_range(0..sampler.len())).collect();
-    let (mut plans, mut policy_bal, mut demo_bal) = (Vec::new(), Balance::default(), Balance::default());
-    // The base policy samples in batches (one noise stream per batch).
-    for (b, batch) in frames.chunks(32).enumerate() {
-        let mut windows = Vec::with_capacity(batch.len());
-        for &k in batch {
-            let (mut obs, mut demo) = (Vec::new(), Vec::new());
-            sampler.window_into(k, &mut obs, &mut demo);
-            windows.push((obs, demo));
-        }
-        let histories: Vec<Vec<Vec<f32>>> = windows
-            .iter()
-            .map(|(obs, _)| obs.chunks(c.obs_dim).map(<[f32]>::to_vec).collect())
-            .collect();
-        let chunks = base
-            .predict_chunks(&histories, seed.wrapping_add(1 + b as u64))
-            .map_err(|e| format!("base policy: {e}"))?;
-        for ((obs, demo), chunk) in windows.into_iter().zip(chunks) {
-            // The window's last observation is the state the plan starts from.
-            let last = &obs[obs.len() - c.obs_dim..];
-            let state = [last[0] as f64, last[1] as f64, last[2] as f64, last[3] as f64];
-            let chunk: Vec<f32> = chunk.concat();
-            let safe = plan_is_safe(&monitor, &params, state, &chunk);
-            policy_bal.add(safe);
-            plans.push(PlanExample {
-                obs: obs.clone(),
-                chunk,
-                safe,
-            });
-            let safe = plan_is_safe(&monitor, &params, state, &demo);
-            demo_bal.add(safe);
-            plans.push(PlanExample { obs, chunk: demo, safe });
-        }
-        if let Some(pb) = progress {
-            pb.inc(2 * batch.len() as u64);
-        }
-    }
-    Ok((plans, policy_bal, demo_bal))
 }
 
 /// Label, train and write `out/` (config.json, classifier.safetensors, base/, loss.json,
@@ -241,7 +153,8 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
         let n_frames = g.plans.div_ceil(2);
         let pb = ProgressBar::new(2 * n_frames as u64);
         pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
-        let (plans, policy, demonstrations) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&pb))?;
+        let (plans, policy, demonstrations) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&|n| pb.inc(n)))
+            .map_err(|e| format!("labelling plans (--dataset, --base): {e}"))?;
         pb.finish_and_clear();
         let labelled = Labelled {
             plans,

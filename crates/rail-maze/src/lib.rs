@@ -12,6 +12,8 @@
 //! assert_eq!(report.collision_rate, 0.0);
 //! ```
 
+pub mod label;
+
 use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMaze, SafetySpec, Summary, WaypointExpert};
 use rail_filter::{Policy, RailFilter, SafetyModel};
 use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
