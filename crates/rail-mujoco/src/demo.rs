@@ -225,3 +225,17 @@ pub fn action_names() -> Vec<String> {
         .chain(std::iter::once("gripper".to_string()))
         .collect()
 }
+
+/// The demonstrations of `seeds`, episodes in parallel (rayon), in the order of `seeds`. Each
+/// episode is its own world and depends on its seed alone, so the result does not depend on
+/// the number of threads.
+pub fn demonstrate_seeds(seeds: &[u64]) -> Vec<Result<Demonstration, MujocoError>> {
+    use rayon::prelude::*;
+    seeds
+        .par_iter()
+        .map(|&seed| {
+            let mut w = World::new(seed)?;
+            demonstrate(&mut w)
+        })
+        .collect()
+}

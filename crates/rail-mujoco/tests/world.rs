@@ -216,3 +216,16 @@ fn success_needs_the_can_in_the_compartment_and_the_gripper_away() {
     let w = World::new(0).unwrap();
     assert!(!w.success());
 }
+
+#[test]
+fn parallel_demonstrations_equal_sequential_ones() {
+    use rail_mujoco::demo::{demonstrate, demonstrate_seeds};
+    let seeds = [7, 3, 11];
+    let par = demonstrate_seeds(&seeds);
+    for (r, &seed) in par.iter().zip(&seeds) {
+        let seq = demonstrate(&mut World::new(seed).unwrap()).unwrap();
+        let p = r.as_ref().unwrap();
+        assert_eq!(p.seed, seed);
+        assert_eq!(p.frames, seq.frames);
+    }
+}
