@@ -14,7 +14,7 @@
 
 pub mod label;
 
-use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMaze, SafetySpec, Summary, WaypointExpert};
+use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert};
 use rail_filter::{Policy, RailFilter, SafetyModel};
 use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
 use rand::SeedableRng;
@@ -27,6 +27,19 @@ use std::time::Instant;
 pub const PREDICTION_HORIZON: usize = 32;
 pub const ACTION_HORIZON: usize = 16;
 
+/// The filter's model of the plant, taken from the environment's own parameters (one source
+/// for the constants: the filter follows whatever ball the environment simulates).
+pub fn filter_model(p: &PointMassParams) -> PointMass {
+    PointMass {
+        radius: p.radius,
+        mass: p.mass,
+        damping: p.damping,
+        gear: p.gear,
+        dt: p.dt,
+        v_clip: p.v_clip,
+    }
+}
+
 /// The maze's safety model: exact rollouts, continuous-time swept-ball checks, and the
 /// point-mass backup planner.
 pub struct MazeSafety {
@@ -34,7 +47,8 @@ pub struct MazeSafety {
 }
 
 impl MazeSafety {
-    pub fn new(layout: &MazeLayout, spec: &SafetySpec) -> Self {
+    /// For the ball of `params` in `layout` under the runtime specification `spec`.
+    pub fn new(layout: &MazeLayout, params: &PointMassParams, spec: &SafetySpec) -> Self {
         let walls = layout
             .wall_boxes(spec.wall_margin)
             .into_iter()
@@ -45,7 +59,7 @@ impl MazeSafety {
             speed_limit: spec.speed_limit,
         };
         MazeSafety {
-            planner: PointMassPlanner::new(PointMass::default(), PlannerConfig::default(), constraints),
+            planner: PointMassPlanner::new(filter_model(params), PlannerConfig::default(), constraints),
         }
     }
 }
@@ -338,8 +352,8 @@ fn episode(
     env.reset(&mut rng);
     let monitor = Monitor::new(layout, env.params(), spec);
     let goal = layout.goal_cell().expect("layout has a goal");
-    let pm = PointMass::default();
-    let mut rail = filter.then(|| RailFilter::new(MazeSafety::new(layout, spec), ACTION_HORIZON));
+    let pm = filter_model(env.params());
+    let mut rail = filter.then(|| RailFilter::new(MazeSafety::new(layout, env.params(), spec), ACTION_HORIZON));
     if let Some(f) = rail.as_mut() {
         f.init(&env.state());
     }
@@ -351,7 +365,7 @@ fn episode(
             rng,
         }),
         MazePolicy::Backup => Box::new(BackupPolicy {
-            model: MazeSafety::new(layout, spec),
+            model: MazeSafety::new(layout, env.params(), spec),
             guide: WaypointExpert::new(layout, goal, 0.0),
             pm,
             rng,

@@ -35,6 +35,9 @@ pub struct PointMass {
     pub v_clip: f64,
 }
 
+/// D4RL maze2d's ball (rail-env's `PointMassParams::default()`; a task builds its model from
+/// its environment's parameters, as `rail_maze::filter_model` does, and a test there keeps
+/// the two equal).
 impl Default for PointMass {
     fn default() -> Self {
         PointMass {
@@ -305,7 +308,8 @@ impl PointMassPlanner {
     }
 
     /// The reachable box of the ball centre at step `i` over all admissible `k` (the family's
-    /// reachable set, `k` in `[-k_max, k_max]^2`), as a zonotope sliced later by `k`.
+    /// reachable set, `k` in `[-k_max, k_max]^2`): the centre is affine in `k`, so this box is
+    /// exact; it prunes the walls a plan could reach before the solve checks a candidate `k`.
     fn reachable(&self, s: [f64; 4], i: usize) -> Zonotope<2> {
         let dt = self.pm.dt;
         let c = Vector2::new(s[0] + dt * self.fam.a[i] * s[2], s[1] + dt * self.fam.a[i] * s[3]);
@@ -341,7 +345,11 @@ impl PointMassPlanner {
                 hi[ax] = hi[ax].max(h[ax].hi());
             }
         }
-        let reach = [Interval::new(lo[0] - r, hi[0] + r), Interval::new(lo[1] - r, hi[1] + r)];
+        // A state with no finite reach (NaN, overflow) may meet every wall.
+        let reach = match (Interval::try_new(lo[0] - r, hi[0] + r), Interval::try_new(lo[1] - r, hi[1] + r)) {
+            (Ok(x), Ok(y)) => [x, y],
+            _ => return self.constraints.walls.clone(),
+        };
         self.constraints
             .walls
             .iter()
