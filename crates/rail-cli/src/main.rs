@@ -21,7 +21,7 @@ struct Cli {
 }
 
 #[derive(Clone, Copy, ValueEnum)]
-enum Arc {
+enum ArcArg {
     /// Second-order polynomial enclosure (tighter; default)
     Taylor,
     /// The paper's Lemma 1 rectangle (corrected)
@@ -37,8 +37,8 @@ struct VerifierArgs {
     #[arg(long, default_value_t = 3, value_parser = clap::value_parser!(u32).range(0..=MAX_REFINE))]
     refine: u32,
     /// Enclosure of (cos q, sin q) over an arc
-    #[arg(long, value_enum, default_value_t = Arc::Taylor)]
-    arc: Arc,
+    #[arg(long, value_enum, default_value_t = ArcArg::Taylor)]
+    arc: ArcArg,
 }
 
 impl VerifierArgs {
@@ -55,11 +55,11 @@ impl VerifierArgs {
     }
 }
 
-impl From<Arc> for ArcEnclosure {
-    fn from(a: Arc) -> Self {
+impl From<ArcArg> for ArcEnclosure {
+    fn from(a: ArcArg) -> Self {
         match a {
-            Arc::Taylor => ArcEnclosure::Taylor,
-            Arc::Rectangle => ArcEnclosure::Rectangle,
+            ArcArg::Taylor => ArcEnclosure::Taylor,
+            ArcArg::Rectangle => ArcEnclosure::Rectangle,
         }
     }
 }
@@ -330,8 +330,8 @@ enum Cmd {
         #[arg(long, default_value_t = 3, value_parser = usize_in(0, MAX_REFINE as u64))]
         refine: usize,
         /// Enclosure of (cos q, sin q) over an arc
-        #[arg(long, value_enum, default_value_t = Arc::Taylor)]
-        arc: Arc,
+        #[arg(long, value_enum, default_value_t = ArcArg::Taylor)]
+        arc: ArcArg,
         /// Write the JSON report here; an existing file needs --force
         #[arg(long)]
         out: Option<PathBuf>,
@@ -548,6 +548,13 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
             );
             let report = audit_run::run_campaign(seed, cases, &cfg, &configs, arc.into(), Some(&pb));
             pb.finish_and_clear();
+            // The report first: a reader that closes stdout early must not cost the file.
+            let json = serde_json::to_string_pretty(&report).expect("report serialises");
+            if let Some(out) = out {
+                if let Err(e) = output::write_atomic(&out, json.as_bytes()) {
+                    return Err(format!("--out {}: {e}", out.display()));
+                }
+            }
             println!("audit: {} cases (seed {}), {} safe by the dense-time exact audit, {} colliding, {} out of limits; arc enclosure {}", report.cases, report.seed, report.audit_safe, report.audit_collisions, report.audit_limit_violations, report.arc);
             println!(
                 "{:>10} {:>6} {:>10} {:>8} {:>12}",
@@ -558,12 +565,6 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                     "{:>10} {:>6} {:>10} {:>8} {:>12.1}",
                     r.partitions, r.refine, r.certified, r.unsound, r.tightness_percent
                 );
-            }
-            let json = serde_json::to_string_pretty(&report).expect("report serialises");
-            if let Some(out) = out {
-                if let Err(e) = output::write_atomic(&out, json.as_bytes()) {
-                    return Err(format!("--out {}: {e}", out.display()));
-                }
             }
             if report.per_partition.iter().any(|r| r.unsound > 0) {
                 eprintln!("UNSOUND certificates found: see unsound_cases in the report");
