@@ -5,6 +5,39 @@
 //! time *and* a backup plan ending at rest exists from the head's end state; otherwise it
 //! executes the next part of the last certified backup plan. By induction the system always
 //! holds a certified way to stop. Knows no maze and no arm: each task supplies its model.
+//!
+//! ```
+//! use rail_filter::{RailFilter, SafetyModel};
+//! /// A cart on a line, a wall at x = 10; state (x, v), action = the speed for one unit of time.
+//! struct Cart;
+//! impl SafetyModel for Cart {
+//!     type State = (f64, f64);
+//!     type Action = f64;
+//!     fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
+//!         let mut x = s.0;
+//!         a.iter().map(|&v| { x += v; (x, v) }).collect()
+//!     }
+//!     fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> bool {
+//!         self.predict(s, head).iter().all(|p| p.0 <= 10.0)
+//!     }
+//!     fn backup(&mut self, s: &(f64, f64), _reference: &[f64]) -> Option<Vec<f64>> {
+//!         let brake = vec![s.1 * 0.5, 0.0];
+//!         self.verify_head(s, &brake).then_some(brake)
+//!     }
+//!     fn rest_action(&self, _s: &(f64, f64)) -> f64 { 0.0 }
+//!     fn is_stopped(&self, s: &(f64, f64)) -> bool { s.1 == 0.0 }
+//! }
+//! let mut filter = RailFilter::new(Cart, 2);
+//! let mut s = (0.0, 0.0);
+//! assert!(filter.init(&s));
+//! for _ in 0..10 {
+//!     // A policy that always wants speed 2 runs into the wall; the filter holds it back.
+//!     let actions = filter.filter(&s, &[2.0; 4]);
+//!     s = *Cart.predict(&s, &actions).last().unwrap();
+//!     assert!(s.0 <= 10.0);
+//! }
+//! assert!(filter.interventions() > 0);
+//! ```
 
 use serde::Serialize;
 

@@ -5,6 +5,20 @@
 //! Cor. 4): sound joint bounds between knots under an acceleration bound, forward occupancy
 //! of every link as polynomial zonotopes, exact tests against oriented-box obstacles, and
 //! joint position/velocity limit checks.
+//!
+//! ```
+//! use rail_robot::{HeadPlan, HeadPlanVerifier, SceneSpec, VerifierConfig};
+//! // The Panda above a table, holding still for 0.2 s: certified.
+//! let spec: SceneSpec = serde_json::from_str(
+//!     r#"{"robot": "panda", "obstacles": [{"center": [0.5, 0, -0.05], "half_extents": [0.6, 0.6, 0.05]}]}"#,
+//! ).unwrap();
+//! let scene = spec.build(std::path::Path::new(".")).unwrap();
+//! let q = vec![0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
+//! let plan = HeadPlan { dt: 0.05, q: vec![q; 5], qd: vec![vec![0.0; 7]; 5], accel_bound: vec![10.0; 7] };
+//! plan.validate(7).unwrap();
+//! let verdict = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
+//! assert!(verdict.safe);
+//! ```
 
 pub mod bounds;
 pub mod cull;
