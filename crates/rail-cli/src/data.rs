@@ -47,7 +47,10 @@ pub fn write_maze_dataset(
     pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed}, eta {eta})").unwrap());
     // Written into a temporary sibling, then renamed: a full disk or a kill leaves no
     // truncated parquet under `out`.
-    let name = out.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = out
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     let tmp = out.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let written = (|| {
         let mut w = DatasetWriter::new(&tmp, &meta)?;

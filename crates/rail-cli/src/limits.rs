@@ -40,7 +40,10 @@ impl TypedValueParser for F64In {
         );
         let mut err = clap::Error::raw(
             clap::error::ErrorKind::ValueValidation,
-            format!("invalid value '{}' for '{name}': must be {range}\n", value.to_string_lossy()),
+            format!(
+                "invalid value '{}' for '{name}': must be {range}\n",
+                value.to_string_lossy()
+            ),
         );
         err = err.with_cmd(cmd);
         Err(err)

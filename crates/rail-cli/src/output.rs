@@ -19,7 +19,10 @@ pub fn quiet_on_closed_pipe() {
 /// The temporary sibling `path` is written to before the rename (same directory, so the rename
 /// stays on one file system).
 fn temp_path(path: &Path) -> PathBuf {
-    let name = path.file_name().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
+    let name = path
+        .file_name()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
     path.with_file_name(format!(".{name}.{}.tmp", std::process::id()))
 }
 
@@ -56,7 +59,9 @@ pub fn check_out_file(option: &str, path: &Path, force: bool) -> Result<(), Stri
         return Err(format!("--{option} {shown}: is a directory"));
     }
     if path.exists() && !force {
-        return Err(format!("--{option} {shown}: exists (nothing was overwritten; --force replaces it)"));
+        return Err(format!(
+            "--{option} {shown}: exists (nothing was overwritten; --force replaces it)"
+        ));
     }
     let tmp = temp_path(path);
     match std::fs::File::create(&tmp) {

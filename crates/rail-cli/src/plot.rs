@@ -226,10 +226,7 @@ where
     Ok(())
 }
 
-fn swatch<'a, DB: DrawingBackend + 'a>(
-    fill: RGBColor,
-    border: RGBColor,
-) -> Glyph<'a, DB>
+fn swatch<'a, DB: DrawingBackend + 'a>(fill: RGBColor, border: RGBColor) -> Glyph<'a, DB>
 where
     DB::ErrorType: 'static,
 {
@@ -243,9 +240,7 @@ where
     })
 }
 
-fn line_glyph<'a, DB: DrawingBackend + 'a>(
-    style: ShapeStyle,
-) -> Glyph<'a, DB>
+fn line_glyph<'a, DB: DrawingBackend + 'a>(style: ShapeStyle) -> Glyph<'a, DB>
 where
     DB::ErrorType: 'static,
 {

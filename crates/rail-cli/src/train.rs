@@ -69,7 +69,9 @@ pub fn frames(ds: &Dataset) -> usize {
 /// so such a batch only repeats windows, at a memory cost that grows with it).
 pub fn check_batch(batch: usize, available: usize, what: &str) -> Result<(), String> {
     if batch > available {
-        return Err(format!("--batch {batch} exceeds the {available} {what} it is drawn from"));
+        return Err(format!(
+            "--batch {batch} exceeds the {available} {what} it is drawn from"
+        ));
     }
     Ok(())
 }
@@ -179,14 +181,21 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
             &[
                 ("horizon", saved.horizon.to_string(), a.horizon.to_string()),
                 ("n_obs_steps", saved.n_obs_steps.to_string(), a.n_obs_steps.to_string()),
-                ("inference_steps", saved.num_inference_steps.to_string(), a.inference_steps.to_string()),
+                (
+                    "inference_steps",
+                    saved.num_inference_steps.to_string(),
+                    a.inference_steps.to_string(),
+                ),
                 ("down_dims", dims(&saved.down_dims), dims(&a.down_dims)),
                 ("batch", saved_tc.batch_size.to_string(), a.batch.to_string()),
                 ("lr", saved_tc.lr.to_string(), a.lr.to_string()),
             ],
         )?;
         if done >= a.steps {
-            return Err(format!("--steps {}: the saved run has already done {done} steps", a.steps));
+            return Err(format!(
+                "--steps {}: the saved run has already done {done} steps",
+                a.steps
+            ));
         }
         // The saved settings, with the schedule stretched to the new total.
         let tc = TrainConfig {
@@ -232,7 +241,12 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
     run.save(&a.out)
         .map_err(|e| run_error(e, &a.out, || DiffusionRun::saved_settings(&a.out).ok().map(|s| s.2)))?;
     let loss_json = serde_json::json!({"steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses});
-    write_loss(&a.out, &loss_json, &losses, &format!("Diffusion Policy on {}", a.dataset.display()))?;
+    write_loss(
+        &a.out,
+        &loss_json,
+        &losses,
+        &format!("Diffusion Policy on {}", a.dataset.display()),
+    )?;
     let done = a.steps - start;
     Ok(format!(
         "trained {done} steps{} (batch {batch}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",

@@ -49,13 +49,20 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
             &[
                 ("horizon", saved.chunk_size.to_string(), a.horizon.to_string()),
                 ("dim_model", saved.dim_model.to_string(), a.dim_model.to_string()),
-                ("act_layers", saved.n_encoder_layers.to_string(), a.act_layers.to_string()),
+                (
+                    "act_layers",
+                    saved.n_encoder_layers.to_string(),
+                    a.act_layers.to_string(),
+                ),
                 ("batch", saved_tc.batch_size.to_string(), a.batch.to_string()),
                 ("lr", saved_tc.lr.to_string(), a.lr.to_string()),
             ],
         )?;
         if done >= a.steps {
-            return Err(format!("--steps {}: the saved run has already done {done} steps", a.steps));
+            return Err(format!(
+                "--steps {}: the saved run has already done {done} steps",
+                a.steps
+            ));
         }
         ActRun::resume(&ds, &a.out, None).map_err(err)?
     } else {
@@ -96,7 +103,12 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
         "seconds_this_run": secs,
         "parameters": policy.num_params(), "loss": losses,
     });
-    write_loss(&a.out, &loss_json, &losses, &format!("ACT on {} (L1 + KL)", a.dataset.display()))?;
+    write_loss(
+        &a.out,
+        &loss_json,
+        &losses,
+        &format!("ACT on {} (L1 + KL)", a.dataset.display()),
+    )?;
     Ok(format!(
         "trained ACT ({} parameters) {} steps{} (batch {batch}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
         policy.num_params(),

@@ -39,7 +39,16 @@ fn refused(args: &[&str], needle: &str) -> String {
 }
 
 /// The tiny Diffusion Policy settings of the end-to-end tests.
-const TINY: [&str; 8] = ["--batch", "4", "--horizon", "16", "--down-dims", "16,32", "--inference-steps", "2"];
+const TINY: [&str; 8] = [
+    "--batch",
+    "4",
+    "--horizon",
+    "16",
+    "--down-dims",
+    "16,32",
+    "--inference-steps",
+    "2",
+];
 
 /// A 3000-frame U-maze dataset, made once for the tests that train.
 fn dataset() -> String {
@@ -47,7 +56,18 @@ fn dataset() -> String {
     DS.get_or_init(|| {
         let d = std::env::temp_dir().join(format!("rail-robust-{}-dataset", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
-        let (code, _, err) = rail(&["data", "maze", "--maze", "u", "--steps", "3000", "--seed", "4", "--out", &s(&d)]);
+        let (code, _, err) = rail(&[
+            "data",
+            "maze",
+            "--maze",
+            "u",
+            "--steps",
+            "3000",
+            "--seed",
+            "4",
+            "--out",
+            &s(&d),
+        ]);
         assert_eq!(code, 0, "{err}");
         s(&d)
     })
@@ -76,7 +96,10 @@ fn numeric_options_out_of_range_exit_2_naming_the_option() {
         (&["bench", "verify", "--partitions", "0"], "--partitions"),
         (&["bench", "verify", "--iters", "0"], "--iters"),
         (&["bench", "policy", "--checkpoint", "x", "--iters", "0"], "--iters"),
-        (&["verify", "--scene", "x", "--plan", "y", "--partitions", "33"], "--partitions"),
+        (
+            &["verify", "--scene", "x", "--plan", "y", "--partitions", "33"],
+            "--partitions",
+        ),
         (&["verify", "--scene", "x", "--plan", "y", "--refine", "7"], "--refine"),
         (&["maze", "eval", "--episodes", "0"], "--episodes"),
         (&["maze", "eval", "--episodes", "1000000000"], "--episodes"),
@@ -87,18 +110,36 @@ fn numeric_options_out_of_range_exit_2_naming_the_option() {
         (&["maze", "eval", "--speed-limit", "inf"], "--speed-limit"),
         (&["maze", "eval", "--wall-margin=-0.1"], "--wall-margin"),
         (&["maze", "eval", "--inference-steps", "0"], "--inference-steps"),
-        (&["maze", "plot", "--heatmap-episodes", "1000000000"], "--heatmap-episodes"),
+        (
+            &["maze", "plot", "--heatmap-episodes", "1000000000"],
+            "--heatmap-episodes",
+        ),
         (&["data", "maze", "--steps", "0", "--out", "x"], "--steps"),
         (&["data", "maze", "--steps", "1e12", "--out", "x"], "--steps"),
-        (&["train", "--dataset", "x", "--out", "y", "--down-dims", "0"], "--down-dims"),
-        (&["train", "--dataset", "x", "--out", "y", "--down-dims", "100000"], "--down-dims"),
+        (
+            &["train", "--dataset", "x", "--out", "y", "--down-dims", "0"],
+            "--down-dims",
+        ),
+        (
+            &["train", "--dataset", "x", "--out", "y", "--down-dims", "100000"],
+            "--down-dims",
+        ),
         (&["train", "--dataset", "x", "--out", "y", "--steps", "0"], "--steps"),
         (&["train", "--dataset", "x", "--out", "y", "--batch", "0"], "--batch"),
-        (&["train", "--dataset", "x", "--out", "y", "--batch", "100000"], "--batch"),
-        (&["train", "--dataset", "x", "--out", "y", "--horizon", "100000"], "--horizon"),
+        (
+            &["train", "--dataset", "x", "--out", "y", "--batch", "100000"],
+            "--batch",
+        ),
+        (
+            &["train", "--dataset", "x", "--out", "y", "--horizon", "100000"],
+            "--horizon",
+        ),
         (&["train", "--dataset", "x", "--out", "y", "--lr", "0"], "--lr"),
         (&["train", "--dataset", "x", "--out", "y", "--lr", "inf"], "--lr"),
-        (&["train", "--dataset", "x", "--out", "y", "--dim-model", "0"], "--dim-model"),
+        (
+            &["train", "--dataset", "x", "--out", "y", "--dim-model", "0"],
+            "--dim-model",
+        ),
         (&["train", "--dataset", "x", "--out", "y", "--plans", "1"], "--plans"),
     ];
     for (args, needle) in cases {
@@ -107,7 +148,10 @@ fn numeric_options_out_of_range_exit_2_naming_the_option() {
     // Every option's help states its range or its choices.
     let (code, help, _) = rail(&["maze", "eval", "--help"]);
     assert_eq!(code, 0);
-    assert!(help.contains("1..=1000000") && help.contains("[default: 100]"), "{help}");
+    assert!(
+        help.contains("1..=1000000") && help.contains("[default: 100]"),
+        "{help}"
+    );
 }
 
 #[test]
@@ -116,7 +160,15 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
     let dir = scratch("sizes");
     let ds = dataset();
     refused(
-        &["train", "--dataset", &ds, "--out", &s(&dir.join("ck")), "--batch", "4096"],
+        &[
+            "train",
+            "--dataset",
+            &ds,
+            "--out",
+            &s(&dir.join("ck")),
+            "--batch",
+            "4096",
+        ],
         "exceeds the 3000 dataset frames",
     );
     // What the machine cannot hold is refused with the estimate, before anything is written
@@ -124,7 +176,10 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
     let d = dir.join("d");
     if rail_cli::limits::available_disk(&dir).is_some_and(|a| (a as f64) < rail_cli::data::disk_bytes(1_000_000_000)) {
         let t0 = std::time::Instant::now();
-        refused(&["data", "maze", "--steps", "1000000000", "--out", &s(&d)], "--steps 1000000000 needs about");
+        refused(
+            &["data", "maze", "--steps", "1000000000", "--out", &s(&d)],
+            "--steps 1000000000 needs about",
+        );
         assert!(t0.elapsed().as_secs() < 10);
         assert!(!d.exists());
     }
@@ -132,8 +187,17 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
     if rail_cli::limits::available_memory().is_some_and(|a| (a as f64) < wide) {
         let err = refused(
             &[
-                "train", "--dataset", &ds, "--out", &s(&dir.join("w")), "--down-dims", "4096,4096,4096,4096",
-                "--batch", "3000", "--horizon", "1024",
+                "train",
+                "--dataset",
+                &ds,
+                "--out",
+                &s(&dir.join("w")),
+                "--down-dims",
+                "4096,4096,4096,4096",
+                "--batch",
+                "3000",
+                "--horizon",
+                "1024",
             ],
             "--down-dims 4096,4096,4096,4096 with --batch 3000 and --horizon 1024 needs about",
         );
@@ -146,16 +210,104 @@ fn sizes_beyond_memory_are_refused_before_allocating() {
 fn options_that_do_not_apply_are_refused() {
     let ck = s(&root().join("models/diffusion-medium"));
     let cases: &[(&[&str], &str)] = &[
-        (&["maze", "eval", "--policy", "expert", "--checkpoint", &ck], "--checkpoint does not apply to --policy expert"),
-        (&["maze", "eval", "--policy", "backup", "--noise", "0.3"], "--noise does not apply"),
-        (&["maze", "eval", "--policy", "diffusion", "--checkpoint", &ck, "--guidance-scale", "1"], "--guidance-scale"),
-        (&["maze", "eval", "--policy", "act", "--checkpoint", &ck, "--inference-steps", "5"], "--inference-steps"),
-        (&["maze", "plot", "--policy", "expert", "--checkpoint", &ck], "--checkpoint does not apply"),
-        (&["train", "--policy", "act", "--dataset", "x", "--out", "y", "--down-dims", "16,32"], "--down-dims does not apply to --policy act"),
-        (&["train", "--policy", "diffusion", "--dataset", "x", "--out", "y", "--base", "z"], "--base does not apply"),
-        (&["train", "--policy", "diffusion", "--dataset", "x", "--out", "y", "--dim-model", "64"], "--dim-model"),
-        (&["train", "--policy", "guided", "--dataset", "x", "--out", "y", "--horizon", "16"], "--horizon"),
-        (&["train", "--policy", "expert", "--dataset", "x", "--out", "y"], "--policy"),
+        (
+            &["maze", "eval", "--policy", "expert", "--checkpoint", &ck],
+            "--checkpoint does not apply to --policy expert",
+        ),
+        (
+            &["maze", "eval", "--policy", "backup", "--noise", "0.3"],
+            "--noise does not apply",
+        ),
+        (
+            &[
+                "maze",
+                "eval",
+                "--policy",
+                "diffusion",
+                "--checkpoint",
+                &ck,
+                "--guidance-scale",
+                "1",
+            ],
+            "--guidance-scale",
+        ),
+        (
+            &[
+                "maze",
+                "eval",
+                "--policy",
+                "act",
+                "--checkpoint",
+                &ck,
+                "--inference-steps",
+                "5",
+            ],
+            "--inference-steps",
+        ),
+        (
+            &["maze", "plot", "--policy", "expert", "--checkpoint", &ck],
+            "--checkpoint does not apply",
+        ),
+        (
+            &[
+                "train",
+                "--policy",
+                "act",
+                "--dataset",
+                "x",
+                "--out",
+                "y",
+                "--down-dims",
+                "16,32",
+            ],
+            "--down-dims does not apply to --policy act",
+        ),
+        (
+            &[
+                "train",
+                "--policy",
+                "diffusion",
+                "--dataset",
+                "x",
+                "--out",
+                "y",
+                "--base",
+                "z",
+            ],
+            "--base does not apply",
+        ),
+        (
+            &[
+                "train",
+                "--policy",
+                "diffusion",
+                "--dataset",
+                "x",
+                "--out",
+                "y",
+                "--dim-model",
+                "64",
+            ],
+            "--dim-model",
+        ),
+        (
+            &[
+                "train",
+                "--policy",
+                "guided",
+                "--dataset",
+                "x",
+                "--out",
+                "y",
+                "--horizon",
+                "16",
+            ],
+            "--horizon",
+        ),
+        (
+            &["train", "--policy", "expert", "--dataset", "x", "--out", "y"],
+            "--policy",
+        ),
     ];
     for (args, needle) in cases {
         refused(args, needle);
@@ -176,7 +328,18 @@ fn outputs_are_written_whole_never_overwritten_and_checked_first() {
     let report = dir.join("r.json");
     let eval = |extra: &[&str]| {
         let r = s(&report);
-        let mut args = vec!["maze", "eval", "--maze", "u", "--episodes", "2", "--max-steps", "30", "--out", &r];
+        let mut args = vec![
+            "maze",
+            "eval",
+            "--maze",
+            "u",
+            "--episodes",
+            "2",
+            "--max-steps",
+            "30",
+            "--out",
+            &r,
+        ];
         args.extend(extra);
         rail(&args)
     };
@@ -202,7 +365,14 @@ fn outputs_are_written_whole_never_overwritten_and_checked_first() {
     // take hours).
     let t0 = std::time::Instant::now();
     refused(
-        &["maze", "eval", "--episodes", "1000000", "--out", &s(&dir.join("no/such/dir/r.json"))],
+        &[
+            "maze",
+            "eval",
+            "--episodes",
+            "1000000",
+            "--out",
+            &s(&dir.join("no/such/dir/r.json")),
+        ],
         "cannot be written",
     );
     refused(&["audit", "--cases", "10000000", "--out", &s(&dir)], "is a directory");
@@ -210,7 +380,14 @@ fn outputs_are_written_whole_never_overwritten_and_checked_first() {
     // Figures are complete SVG documents, and no temporary file is left anywhere.
     let figs = dir.join("figs");
     let (code, _, err) = rail(&[
-        "maze", "plot", "--maze", "u", "--heatmap-episodes", "2", "--out-dir", &s(&figs),
+        "maze",
+        "plot",
+        "--maze",
+        "u",
+        "--heatmap-episodes",
+        "2",
+        "--out-dir",
+        &s(&figs),
     ]);
     assert_eq!(code, 0, "{err}");
     for f in ["episode-0.svg", "interventions.svg"] {
@@ -218,7 +395,16 @@ fn outputs_are_written_whole_never_overwritten_and_checked_first() {
         assert!(svg.trim_end().ends_with("</svg>"), "{f}");
     }
     // A dataset is renamed into place whole.
-    let (code, _, err) = rail(&["data", "maze", "--maze", "u", "--steps", "500", "--out", &s(&dir.join("ds"))]);
+    let (code, _, err) = rail(&[
+        "data",
+        "maze",
+        "--maze",
+        "u",
+        "--steps",
+        "500",
+        "--out",
+        &s(&dir.join("ds")),
+    ]);
     assert_eq!(code, 0, "{err}");
     assert!(dir.join("ds/meta/info.json").is_file());
     for d in [&dir, &figs] {
@@ -258,7 +444,10 @@ fn a_closed_stdout_ends_the_program_quietly() {
     ];
     for args in runs {
         let (code, err) = with_closed_stdout(args);
-        assert!(!err.contains("panicked") && !err.contains("Broken pipe"), "{args:?}: {err}");
+        assert!(
+            !err.contains("panicked") && !err.contains("Broken pipe"),
+            "{args:?}: {err}"
+        );
         assert_ne!(code, Some(101), "{args:?}: {err}");
     }
     let _ = std::fs::remove_dir_all(&dir);
@@ -269,8 +458,18 @@ fn missing_and_damaged_checkpoints_are_named_in_one_short_line() {
     let dir = scratch("checkpoints");
     let eval = |ck: &Path| {
         rail(&[
-            "maze", "eval", "--maze", "u", "--policy", "diffusion", "--checkpoint", &s(ck), "--episodes", "1",
-            "--max-steps", "20",
+            "maze",
+            "eval",
+            "--maze",
+            "u",
+            "--policy",
+            "diffusion",
+            "--checkpoint",
+            &s(ck),
+            "--episodes",
+            "1",
+            "--max-steps",
+            "20",
         ])
     };
     let (code, _, err) = eval(&dir.join("missing"));
@@ -287,7 +486,11 @@ fn missing_and_damaged_checkpoints_are_named_in_one_short_line() {
         let (code, _, err) = eval(&ck);
         std::fs::write(ck.join("config.json"), &config).unwrap();
         assert_eq!(code, 2, "{err}");
-        assert!(err.len() < 600 && err.lines().count() == 1, "{} bytes: {err}", err.len());
+        assert!(
+            err.len() < 600 && err.lines().count() == 1,
+            "{} bytes: {err}",
+            err.len()
+        );
         err
     };
     let err = damage(&|j| j["config"]["down_dims"] = serde_json::json!([16, 64]));
@@ -318,8 +521,18 @@ fn diverging_training_stops_and_keeps_the_last_good_checkpoint() {
     if ck.join("config.json").exists() {
         assert!(err.contains("last good checkpoint"), "{err}");
         let (code, _, err) = rail(&[
-            "maze", "eval", "--maze", "u", "--policy", "diffusion", "--checkpoint", &s(&ck), "--episodes", "1",
-            "--max-steps", "20",
+            "maze",
+            "eval",
+            "--maze",
+            "u",
+            "--policy",
+            "diffusion",
+            "--checkpoint",
+            &s(&ck),
+            "--episodes",
+            "1",
+            "--max-steps",
+            "20",
         ]);
         assert_eq!(code, 0, "{err}");
     }

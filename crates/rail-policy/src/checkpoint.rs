@@ -41,7 +41,11 @@ pub(crate) fn mismatch_summary(result: &ApplyResult) -> Option<String> {
         .iter()
         .map(|e| match e {
             ApplyError::ShapeMismatch { path, expected, found } => {
-                format!("{path} has shape {:?}, the config implies {:?}", found.as_slice(), expected.as_slice())
+                format!(
+                    "{path} has shape {:?}, the config implies {:?}",
+                    found.as_slice(),
+                    expected.as_slice()
+                )
             }
             ApplyError::DTypeMismatch { path, expected, found } => {
                 format!("{path} has dtype {found:?}, expected {expected:?}")
@@ -60,7 +64,11 @@ pub(crate) fn mismatch_summary(result: &ApplyResult) -> Option<String> {
     Some(format!(
         "does not match config.json ({shape} tensors of another shape, {missing} missing, {unused} unexpected): {}{}",
         problems.join("; "),
-        if more > 0 { format!("; and {more} more") } else { String::new() }
+        if more > 0 {
+            format!("; and {more} more")
+        } else {
+            String::new()
+        }
     ))
 }
 
@@ -135,8 +143,14 @@ pub(crate) fn write_then_rename(
     write: impl FnOnce(&Path) -> Result<(), PolicyError>,
 ) -> Result<(), PolicyError> {
     // The extension is kept: the stores add theirs to a path that lacks it.
-    let stem = path.file_stem().map(|n| n.to_string_lossy().into_owned()).unwrap_or_default();
-    let ext = path.extension().map(|e| format!(".{}", e.to_string_lossy())).unwrap_or_default();
+    let stem = path
+        .file_stem()
+        .map(|n| n.to_string_lossy().into_owned())
+        .unwrap_or_default();
+    let ext = path
+        .extension()
+        .map(|e| format!(".{}", e.to_string_lossy()))
+        .unwrap_or_default();
     let tmp = path.with_file_name(format!(".{stem}.tmp-{}{ext}", std::process::id()));
     let result = write(&tmp).and_then(|()| Ok(std::fs::rename(&tmp, path)?));
     if result.is_err() {

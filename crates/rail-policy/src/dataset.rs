@@ -428,10 +428,7 @@ impl DatasetWriter {
 fn flat_vector_column(values: Vec<f32>, dim: usize) -> ArrayRef {
     let field = Arc::new(Field::new("item", DataType::Float32, true));
     let values: ArrayRef = Arc::new(Float32Array::from(values));
-    Arc::new(
-        FixedSizeListArray::try_new(field, dim as i32, values, None)
-            .expect("the buffers hold whole rows"),
-    )
+    Arc::new(FixedSizeListArray::try_new(field, dim as i32, values, None).expect("the buffers hold whole rows"))
 }
 
 fn read_batches(path: &Path) -> Result<Vec<RecordBatch>, DatasetError> {

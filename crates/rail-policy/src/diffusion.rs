@@ -642,7 +642,8 @@ fn check_norms(c: &DiffusionConfig, obs: &MinMaxNormalizer, act: &MinMaxNormaliz
         )));
     }
     for (name, n) in [("obs_normalizer", obs), ("action_normalizer", act)] {
-        if let Some(i) = (0..n.dim()).find(|&i| !(n.min[i].is_finite() && n.max[i].is_finite() && n.min[i] <= n.max[i])) {
+        if let Some(i) = (0..n.dim()).find(|&i| !(n.min[i].is_finite() && n.max[i].is_finite() && n.min[i] <= n.max[i]))
+        {
             return Err(PolicyError::Config(format!(
                 "{name}: dimension {i} has min {} and max {} (finite, min <= max required)",
                 n.min[i], n.max[i]
@@ -1269,7 +1270,10 @@ mod tests {
         assert!(matches!(DiffusionPolicy::load(&dir), Err(PolicyError::NotFound(_))));
         std::fs::remove_dir_all(&dir).unwrap();
         let err = DiffusionPolicy::load(&dir).unwrap_err();
-        assert!(matches!(err, PolicyError::NotFound(_)) && err.to_string().ends_with("not found"), "{err}");
+        assert!(
+            matches!(err, PolicyError::NotFound(_)) && err.to_string().ends_with("not found"),
+            "{err}"
+        );
     }
 
     fn toy_dataset() -> Dataset {
@@ -1407,7 +1411,8 @@ mod tests {
         };
         let dir = temp_dir("damaged");
         let mut run = DiffusionRun::new(&ds, cfg, tc, 1).unwrap();
-        run.run_until(2, |_, _| {}, Some((2, |r: &DiffusionRun| r.save(&dir)))).unwrap();
+        run.run_until(2, |_, _| {}, Some((2, |r: &DiffusionRun| r.save(&dir))))
+            .unwrap();
         DiffusionPolicy::load(&dir).unwrap();
         let config = std::fs::read_to_string(dir.join(CONFIG_FILE)).unwrap();
         let with = |edit: &dyn Fn(&mut serde_json::Value)| {
@@ -1474,9 +1479,16 @@ mod tests {
         let PolicyError::Diverged { step, .. } = err else {
             panic!("{err}")
         };
-        let err = PolicyError::Diverged { step, detail: String::new() };
+        let err = PolicyError::Diverged {
+            step,
+            detail: String::new(),
+        };
         assert!(step < 50 && saved < step, "diverged at {step}, {saved} saves");
-        assert!(err.to_string().starts_with(&format!("training diverged at step {step}")), "{err}");
+        assert!(
+            err.to_string()
+                .starts_with(&format!("training diverged at step {step}")),
+            "{err}"
+        );
         assert!(run.losses.iter().all(|l| l.is_finite()));
         if saved > 0 {
             DiffusionPolicy::load(&dir).unwrap();

@@ -90,8 +90,13 @@ impl ClassifierConfig {
         );
         let have = (self.horizon, self.action_dim, self.cond_dim, self.num_train_timesteps);
         if want != have {
+            let show = |(h, a, c, t): (usize, usize, usize, usize)| {
+                format!("horizon {h}, action_dim {a}, cond_dim {c}, T {t}")
+            };
             return Err(PolicyError::Config(format!(
-                "classifier (horizon, action_dim, cond_dim, T) = {have:?} does not fit the base policy's {want:?}"
+                "the classifier ({}) does not fit the base policy ({})",
+                show(have),
+                show(want)
             )));
         }
         Ok(())

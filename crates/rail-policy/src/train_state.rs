@@ -99,8 +99,7 @@ pub(crate) fn read_state<T: DeserializeOwned>(dir: &Path) -> Result<T, PolicyErr
         }
         Err(e) => return Err(PolicyError::Checkpoint(format!("{}: {e}", path.display()))),
     };
-    serde_json::from_str(&text)
-        .map_err(|e| PolicyError::Checkpoint(format!("{} is corrupt: {e}", path.display())))
+    serde_json::from_str(&text).map_err(|e| PolicyError::Checkpoint(format!("{} is corrupt: {e}", path.display())))
 }
 
 /// Restores a trainer's raw weights (adopting the saved parameter ids) and optimiser state
