@@ -487,10 +487,7 @@ fn main() -> ExitCode {
 /// use.
 fn refuse_unused(given: &rail_cli::train::Given, policy: &str, names: &[&str]) -> Result<(), String> {
     match names.iter().find(|n| given.has(n)) {
-        Some(n) => Err(format!(
-            "--{} does not apply to --policy {policy}",
-            n.replace('_', "-")
-        )),
+        Some(n) => Err(format!("--{} does not apply to --policy {policy}", n.replace('_', "-"))),
         None => Ok(()),
     }
 }
@@ -652,10 +649,36 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
         Cmd::Train { policy, args, guided } => {
             // Each policy's own options; the others would be silently ignored.
             let unused: &[&str] = match policy {
-                TrainPolicy::Diffusion => &["dim_model", "act_layers", "base", "plans", "scale", "maze", "classifier_lr"],
-                TrainPolicy::Act => &["n_obs_steps", "inference_steps", "down_dims", "base", "plans", "scale", "maze", "classifier_lr"],
+                TrainPolicy::Diffusion => &[
+                    "dim_model",
+                    "act_layers",
+                    "base",
+                    "plans",
+                    "scale",
+                    "maze",
+                    "classifier_lr",
+                ],
+                TrainPolicy::Act => &[
+                    "n_obs_steps",
+                    "inference_steps",
+                    "down_dims",
+                    "base",
+                    "plans",
+                    "scale",
+                    "maze",
+                    "classifier_lr",
+                ],
                 // The guided checkpoint takes its architecture from --base; --lr is the classifier's --classifier-lr.
-                TrainPolicy::Guided => &["horizon", "n_obs_steps", "inference_steps", "down_dims", "dim_model", "act_layers", "lr", "save_every"],
+                TrainPolicy::Guided => &[
+                    "horizon",
+                    "n_obs_steps",
+                    "inference_steps",
+                    "down_dims",
+                    "dim_model",
+                    "act_layers",
+                    "lr",
+                    "save_every",
+                ],
             };
             refuse_unused(given, policy.name(), unused)?;
             if !args.resume {
