@@ -199,7 +199,14 @@ struct Scratch {
     joints: Vec<Interval>,
     cull: CullScratch,
     pairs: Vec<(usize, usize, bool)>,
+    sub_joints: Vec<Interval>,
+    sub_pairs: Vec<(usize, usize, bool)>,
+    flagged: Vec<bool>,
 }
+
+/// Sub-windows the cull alone re-examines before a zonotope is built: a cull costs about a
+/// microsecond, a link's polynomial zonotope tens of them.
+const SUB_CULLS: usize = 4;
 
 impl<'a> HeadPlanVerifier<'a> {
     /// A verifier for `scene`; the configuration must be in range ([`VerifierConfig::validate`])
@@ -248,6 +255,12 @@ impl<'a> HeadPlanVerifier<'a> {
         }
     }
 
+    /// Joint bounds on the window `[ta, tb]` of `step`, without the limit checks.
+    fn joint_intervals(&self, plan: &HeadPlan, step: usize, (ta, tb): (f64, f64), out: &mut Vec<Interval>) {
+        out.clear();
+        out.extend((0..plan.accel_bound.len()).map(|j| knot_interval(plan, step, j).position_bounds(ta, tb)));
+    }
+
     /// Check the window `[ta, tb]` of `step`: limits, then every link volume against every
     /// obstacle. A window with a possible conflict is bisected while `depth < refine`
     /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
@@ -293,6 +306,45 @@ impl<'a> HeadPlanVerifier<'a> {
                 }
             }
             scratch.pairs.retain(|p| !p.2 && !decided);
+            // The sub-windows cover the window and their joint boxes lie inside its box: a
+            // pair the cull clears on every one is clear, one that overlaps at a
+            // sub-window's mid configuration is a conflict.
+            if !scratch.pairs.is_empty() {
+                let mut survivors = std::mem::take(&mut scratch.pairs);
+                scratch.flagged.clear();
+                scratch.flagged.resize(survivors.len(), false);
+                for sub in 0..SUB_CULLS {
+                    let w = window.1 - window.0;
+                    let a = window.0 + w * sub as f64 / SUB_CULLS as f64;
+                    let b = if sub + 1 == SUB_CULLS { window.1 } else { window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64 };
+                    self.joint_intervals(plan, step, (a, b), &mut scratch.sub_joints);
+                    self.cull.flagged_pairs(
+                        robot,
+                        base,
+                        obstacles,
+                        &self.obstacle_hulls,
+                        &scratch.sub_joints,
+                        &mut scratch.cull,
+                        &mut scratch.sub_pairs,
+                    );
+                    for (p, flagged) in survivors.iter_mut().zip(scratch.flagged.iter_mut()) {
+                        if let Some(f) = scratch.sub_pairs.iter().find(|f| (f.0, f.1) == (p.0, p.1)) {
+                            *flagged = true;
+                            p.2 |= f.2;
+                        }
+                    }
+                }
+                let mut flags = scratch.flagged.iter();
+                survivors.retain(|_| *flags.next().unwrap());
+                for &(link, oi, at_mid) in &survivors {
+                    if at_mid && !decided {
+                        conf.push((link, oi));
+                        decided = stop_now;
+                    }
+                }
+                survivors.retain(|p| !p.2 && !decided);
+                scratch.pairs = survivors;
+            }
             if !scratch.pairs.is_empty() {
                 let pairs = &scratch.pairs;
                 let wanted = |l: usize| pairs.iter().any(|p| p.0 == l);
