@@ -55,6 +55,9 @@ pub struct ArmTaskConfig {
     pub samples_per_second: f64,
     /// Start and goal are at least this clear of every box (m).
     pub clearance: f64,
+    /// Where the backup planner centres K (see `ArmPlannerConfig::k_centres`); empty: the
+    /// fastest stop only, no NLP.
+    pub k_centres: Vec<f64>,
 }
 
 impl Default for ArmTaskConfig {
@@ -70,6 +73,7 @@ impl Default for ArmTaskConfig {
             accel_fraction: 0.5,
             samples_per_second: 2000.0,
             clearance: 0.06,
+            k_centres: ArmPlannerConfig::default().k_centres,
         }
     }
 }
@@ -231,6 +235,7 @@ fn planner_config(cfg: &ArmTaskConfig) -> ArmPlannerConfig {
     ArmPlannerConfig {
         dt: cfg.dt,
         plan_steps: cfg.action_horizon,
+        k_centres: cfg.k_centres.clone(),
         ..ArmPlannerConfig::default()
     }
 }

@@ -3,10 +3,32 @@
 use rail_arm::bench::{bench_plan, PlanBench};
 use rail_arm::{evaluate, ArmPolicyKind, ArmReport, ArmTaskConfig, FilterKind};
 
+/// `--k-centres`: `none` or a comma-separated list of numbers in [0, 1].
+pub fn parse_k_centres(text: &str) -> Result<Vec<f64>, String> {
+    if text.trim() == "none" {
+        return Ok(Vec::new());
+    }
+    text.split(',')
+        .enumerate()
+        .map(|(i, x)| match x.trim().parse::<f64>() {
+            Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
+            _ => Err(format!("--k-centres: item {i} ({x:?}) must be a number in [0, 1], or the whole value \"none\"")),
+        })
+        .collect()
+}
+
 /// Evaluate and format the one-line table.
-pub fn eval(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterKind, max_steps: usize) -> (ArmReport, String) {
+pub fn eval(
+    scenes: usize,
+    seed: u64,
+    policy: ArmPolicyKind,
+    filter: FilterKind,
+    max_steps: usize,
+    k_centres: Vec<f64>,
+) -> (ArmReport, String) {
     let cfg = ArmTaskConfig {
         max_steps,
+        k_centres,
         ..ArmTaskConfig::default()
     };
     let r = evaluate(scenes, seed, policy, filter, &cfg);

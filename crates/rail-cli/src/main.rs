@@ -283,6 +283,10 @@ enum ArmCmd {
         /// Control steps per episode (0.05 s each), 1..=100000
         #[arg(long, default_value_t = 400, value_parser = usize_in(1, 100_000))]
         max_steps: usize,
+        /// Where the backup planner centres K on the way from stopping (0) to the policy's
+        /// reference (1), tried in order, each in [0, 1]; "none": the fastest stop only
+        #[arg(long, default_value = "1,0.3")]
+        k_centres: String,
         /// Write the JSON report (with per-episode records) here; an existing file needs --force
         #[arg(long)]
         out: Option<PathBuf>,
@@ -916,10 +920,12 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                     policy,
                     filter,
                     max_steps,
+                    k_centres,
                     out,
                     force,
                 },
         } => {
+            let k_centres = arm_cmd::parse_k_centres(&k_centres)?;
             if let Some(out) = &out {
                 output::check_out_file("out", out, force)?;
             }
@@ -931,7 +937,7 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 FilterArg::Rail => rail_arm::FilterKind::Rail,
                 FilterArg::None => rail_arm::FilterKind::None,
             };
-            let (r, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps);
+            let (r, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps, k_centres);
             if let Some(out) = &out {
                 let json = serde_json::to_string_pretty(&r).expect("report serialises");
                 if let Err(e) = output::write_atomic(out, json.as_bytes()) {
