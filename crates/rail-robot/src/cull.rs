@@ -127,11 +127,30 @@ impl Cull {
         scratch: &mut CullScratch,
         out: &mut Vec<(usize, usize, bool)>,
     ) {
+        self.flagged_pairs_among(model, base, obstacles, obstacle_hulls, joints, None, scratch, out)
+    }
+
+    /// As [`Cull::flagged_pairs`], testing only the `(link, obstacle)` pairs of `among`
+    /// (when given): the others are left out of `out`.
+    #[allow(clippy::too_many_arguments)]
+    pub fn flagged_pairs_among(
+        &self,
+        model: &RobotModel,
+        base: &Pose,
+        obstacles: &[OrientedBox],
+        obstacle_hulls: &[[Interval; 3]],
+        joints: &[Interval],
+        among: Option<&[(usize, usize, bool)]>,
+        scratch: &mut CullScratch,
+        out: &mut Vec<(usize, usize, bool)>,
+    ) {
         out.clear();
+        let wanted = |li: usize, oi: usize| among.is_none_or(|a| a.iter().any(|p| (p.0, p.1) == (li, oi)));
+        let wanted_link = |li: usize| among.is_none_or(|a| a.iter().any(|p| p.0 == li));
         let all = |out: &mut Vec<(usize, usize, bool)>| {
             for (li, l) in model.links.iter().enumerate() {
                 if !l.volumes.is_empty() {
-                    out.extend((0..obstacles.len()).map(|o| (li, o, false)));
+                    out.extend((0..obstacles.len()).filter(|&o| wanted(li, o)).map(|o| (li, o, false)));
                 }
             }
         };
@@ -163,6 +182,9 @@ impl Cull {
         }
         debug_assert_eq!(scratch.rot.len(), n);
         for (li, l) in model.links.iter().enumerate() {
+            if !wanted_link(li) {
+                continue;
+            }
             let info = &self.links[li];
             for vol in &l.volumes {
                 let (r, t) = (scratch.rot[li], scratch.pos[li]);
@@ -186,11 +208,14 @@ impl Cull {
                 }
                 let grow = grow * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE;
                 if !grow.is_finite() {
-                    out.extend((0..obstacles.len()).map(|o| (li, o, false)));
+                    out.extend((0..obstacles.len()).filter(|&o| wanted(li, o)).map(|o| (li, o, false)));
                     continue;
                 }
                 let ext = axes.abs() * h + Vector3::repeat(grow);
                 for (oi, (obs, hull)) in obstacles.iter().zip(obstacle_hulls).enumerate() {
+                    if !wanted(li, oi) {
+                        continue;
+                    }
                     let apart_aabb = (0..3).any(|k| {
                         let s = decision_slack(4, c[k].abs() + ext[k] + hull[k].mag());
                         c[k] - ext[k] - s > hull[k].hi() || c[k] + ext[k] + s < hull[k].lo()

@@ -318,12 +318,13 @@ impl<'a> HeadPlanVerifier<'a> {
                     let a = window.0 + w * sub as f64 / SUB_CULLS as f64;
                     let b = if sub + 1 == SUB_CULLS { window.1 } else { window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64 };
                     self.joint_intervals(plan, step, (a, b), &mut scratch.sub_joints);
-                    self.cull.flagged_pairs(
+                    self.cull.flagged_pairs_among(
                         robot,
                         base,
                         obstacles,
                         &self.obstacle_hulls,
                         &scratch.sub_joints,
+                        Some(&survivors),
                         &mut scratch.cull,
                         &mut scratch.sub_pairs,
                     );
