@@ -6,6 +6,6 @@ out; errors are ``ValueError`` naming the field as ``rail verify`` names it; ver
 planning release the GIL. ``rail.lerobot.SafePolicy`` wraps a LeRobot policy.
 """
 
-from ._rail import ArmFilter, Robot, Scene, Verdict, __version__
+from ._rail import ArmFilter, MazeFilter, Robot, Scene, Verdict, __version__
 
-__all__ = ["ArmFilter", "Robot", "Scene", "Verdict", "__version__"]
+__all__ = ["ArmFilter", "MazeFilter", "Robot", "Scene", "Verdict", "__version__"]

@@ -222,3 +222,53 @@ class ArmFilter:
         ``info["intervened"]`` and ``info["reason"]`` say whether and why the policy's head
         was replaced. The first call after construction resets from its state
         (``info["reset"]``)."""
+
+class MazeFilter:
+    """The RAIL filter on the D4RL PointMaze ball (what ``rail maze eval --filter rail``
+    runs): a plan of forces is executed for ``action_horizon`` steps only if that head keeps
+    the ball clear of the inflated walls and within the speed limit in continuous time *and*
+    a certified backup plan to rest exists after it; otherwise the stored backup is executed.
+    Thread-safe: calls are serialised, each with the GIL released."""
+
+    def __init__(
+        self,
+        maze: str | os.PathLike[str] = "medium",
+        action_horizon: int = 16,
+        wall_margin: float = 0.1,
+        speed_limit: float | None = 5.0,
+    ) -> None:
+        """``maze``: ``"u"``, ``"medium"``, ``"large"`` or a layout file (``#`` wall, ``O``
+        free, ``G`` goal; row index = x, column index = y, 1 m cells centred at integer
+        coordinates), as ``rail maze --maze``. The runtime specification: walls inflated by
+        ``wall_margin`` (m, 0..=10), ``||v|| <= speed_limit`` (m/s, (0, 1000], None: none)."""
+    @property
+    def action_horizon(self) -> int: ...
+    @property
+    def dt(self) -> float:
+        """Seconds per action (0.01: the simulator's step)."""
+    @property
+    def wall_margin(self) -> float: ...
+    @property
+    def speed_limit(self) -> float | None: ...
+    @property
+    def interventions(self) -> int:
+        """Re-plans in which the filter intervened since the last reset."""
+    def predict(self, state: ArrayLike, actions: ArrayLike) -> np.ndarray:
+        """The filter's model of the ball: states (len(actions), 4) after each action (forces
+        in [-1, 1]^2) from ``state`` = ``[x, y, vx, vy]``; MuJoCo's point-mass step up to
+        floating-point order. Walls are not simulated (a rollout may pass through them)."""
+    def reset(self, state: ArrayLike) -> bool:
+        """Start an episode at ``[x, y, vx, vy]``: plan a first backup; whether one was found."""
+    def filter(self, state: ArrayLike, plan: ArrayLike) -> tuple[np.ndarray, MazeFilterInfo]:
+        """Filter the policy's plan (H, 2) of forces at ``state``, H >= action_horizon.
+        Returns ``(actions, info)``: (action_horizon, 2) forces to execute, the policy's head
+        if certified with a backup after it, else the stored backup's. The first call after
+        construction resets from its state (``info["reset"]``)."""
+
+class MazeFilterInfo(TypedDict):
+    intervened: bool
+    reason: Literal["head_unsafe", "no_backup_after_head"] | None
+    backup_left: int
+    replan: int
+    reset: bool
+    elapsed_us: int

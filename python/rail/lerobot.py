@@ -2,7 +2,8 @@
 
 ``SafePolicy(policy, filter, state_fn)`` wraps anything with LeRobot's policy methods
 (``predict_action_chunk(batch)``, ``select_action(batch)``, ``reset()``): every chunk the
-policy predicts goes through ``filter.filter`` (a :class:`rail.ArmFilter`) before it enters
+policy predicts goes through ``filter.filter`` (a :class:`rail.ArmFilter` or
+:class:`rail.MazeFilter`) before it enters
 the action queue, and ``select_action`` keeps LeRobot's contract, one action (batch, action
 dim) per call, a new chunk when the queue is empty. PyTorch tensors in and out (same dtype
 and device as the policy's), NumPy arrays in and out otherwise; torch is never imported by
@@ -49,13 +50,14 @@ def _like(out: np.ndarray, ref: Any) -> Any:
 
 
 class SafePolicy:
-    """``policy`` filtered by ``filter`` (a :class:`rail.ArmFilter`).
+    """``policy`` filtered by ``filter`` (a :class:`rail.ArmFilter` or :class:`rail.MazeFilter`).
 
-    ``state_fn(batch) -> (q, qd)``: the robot's measured joint positions and velocities
-    (n_joints,) in the batch the policy is given (arrays or tensors). ``joints``: which
-    columns of the policy's action are the joint positions the filter sees (a slice or index
-    list; default all, so the action dimension must be n_joints); other columns (a gripper)
-    pass through from the policy's chunk, also when the filter replaces the joint targets.
+    ``state_fn(batch)``: the robot's measured state in the batch the policy is given (arrays
+    or tensors): a tuple ``(q, qd)`` of joint positions and velocities for an ArmFilter, the
+    array ``[x, y, vx, vy]`` for a MazeFilter. ``joints``: which columns of the policy's
+    action the filter sees (a slice or index list; default all: joint positions for an arm,
+    the two forces for the maze); other columns (a gripper) pass through from the policy's
+    chunk, also when the filter replaces the rest.
     Batches must hold one environment (batch size 1): the filter guards one robot.
 
     Attributes after a chunk: ``last_info`` (the filter's info dict), ``interventions``
@@ -63,12 +65,12 @@ class SafePolicy:
     Other attributes (``config``, ``to``, ...) are the wrapped policy's.
     """
 
-    def __init__(self, policy: Any, filter: Any, state_fn: Callable[[Any], tuple[Any, Any]], joints: Any = None):
+    def __init__(self, policy: Any, filter: Any, state_fn: Callable[[Any], Any], joints: Any = None):
         for name in ("predict_action_chunk", "reset"):
             if not callable(getattr(policy, name, None)):
                 raise ValueError(f"policy: has no method {name}() (expected a LeRobot policy)")
         if not callable(state_fn):
-            raise ValueError("state_fn: must be callable: state_fn(batch) -> (q, qd)")
+            raise ValueError("state_fn: must be callable: state_fn(batch) -> (q, qd) or state")
         self.policy = policy
         self.filter = filter
         self.state_fn = state_fn
@@ -92,9 +94,11 @@ class SafePolicy:
         self._queue.clear()
         self._needs_reset = True
 
-    def _state(self, batch: Any) -> tuple[np.ndarray, np.ndarray]:
-        q, qd = self.state_fn(batch)
-        return _to_numpy(q, "state_fn: q").reshape(-1), _to_numpy(qd, "state_fn: qd").reshape(-1)
+    def _state(self, batch: Any) -> tuple[np.ndarray, ...]:
+        st = self.state_fn(batch)
+        if isinstance(st, tuple):  # (q, qd) for an ArmFilter
+            return tuple(_to_numpy(x, f"state_fn[{i}]").reshape(-1) for i, x in enumerate(st))
+        return (_to_numpy(st, "state_fn").reshape(-1),)  # [x, y, vx, vy] for a MazeFilter
 
     def predict_action_chunk(self, batch: Any, **kwargs: Any) -> Any:
         """The policy's chunk, filtered: (1, action_horizon, action_dim) (or without the
@@ -109,12 +113,12 @@ class SafePolicy:
             a = a[0]
         if a.ndim != 2:
             raise ValueError(f"predict_action_chunk: expected shape (1, horizon, action_dim), got {a.shape}")
-        q, qd = self._state(batch)
-        plan_q = a[:, self.joints]
+        state = self._state(batch)
+        plan = a[:, self.joints]
         if self._needs_reset:
-            self.filter.reset(q, qd)
+            self.filter.reset(*state)
             self._needs_reset = False
-        actions, info = self.filter.filter(q, qd, plan_q)
+        actions, info = self.filter.filter(*state, plan)
         out = a[: actions.shape[0]].copy()
         out[:, self.joints] = actions
         self.last_info = info

@@ -2,7 +2,8 @@
 //!
 //! The Python extension `rail._rail` (re-exported by the package `rail`, python/rail): thin
 //! bindings over rail-robot (scenes, URDF robots, head-plan verification), rail-plan (the
-//! ARMTD backup planner) and rail-filter (the RAIL loop) through rail-arm's SafetyModel.
+//! ARMTD backup planner) and rail-filter (the RAIL loop) through rail-arm's and rail-maze's
+//! SafetyModels.
 //! Nothing is computed here that the crates do not compute for the CLI:
 //!
 //! - inputs are NumPy float64 arrays (anything `numpy.asarray` takes), shape-checked, and
@@ -16,6 +17,7 @@
 
 mod convert;
 mod filter;
+mod maze;
 
 use convert::{known_keys, mat2, panic_error, required, robot_error, value_error, vec1};
 use pyo3::exceptions::{PyFileNotFoundError, PyOSError};
@@ -652,5 +654,6 @@ fn _rail(m: &Bound<'_, PyModule>) -> PyResult<()> {
     m.add_class::<Scene>()?;
     m.add_class::<Verdict>()?;
     m.add_class::<filter::ArmFilter>()?;
+    m.add_class::<maze::MazeFilter>()?;
     Ok(())
 }
