@@ -12,6 +12,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let mut w = World::new(seed)?;
         let d = demonstrate(&mut w)?;
         tr.merge(&d.tracking);
+        if let Ok(dir) = std::env::var("RAIL_DEMO_SVG_DIR") {
+            std::fs::create_dir_all(&dir)?;
+            std::fs::write(
+                format!("{dir}/demo-{seed}.svg"),
+                rail_mujoco::demo::demonstration_svg(&w, &d),
+            )?;
+        }
         if seed == 0 {
             for r in &d.segments {
                 println!(

@@ -57,6 +57,8 @@ pub struct Demonstration {
     pub place: Option<[f64; 2]>,
     /// Tracking of the whole episode.
     pub tracking: crate::sim::Tracking,
+    /// Per control step: whether the monitor found it in violation.
+    pub step_violations: Vec<bool>,
     /// Tracking and violations per segment (approach, descend, grasp, lift, carry, ...).
     pub segments: Vec<crate::script::SegmentReport>,
 }
@@ -114,6 +116,7 @@ pub fn demonstrate(world: &mut World) -> Result<Demonstration, MujocoError> {
         place,
         tracking,
         segments: s.report(),
+        step_violations: std::mem::take(&mut s.step_violations),
     })
 }
 
@@ -238,4 +241,27 @@ pub fn demonstrate_seeds(seeds: &[u64]) -> Vec<Result<Demonstration, MujocoError
             demonstrate(&mut w)
         })
         .collect()
+}
+
+/// The picture of a demonstration (see [`crate::picture`]).
+pub fn demonstration_svg(world: &World, d: &Demonstration) -> String {
+    let path: Vec<crate::picture::PathPoint> = d
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| crate::picture::PathPoint {
+            grip: [f.state[0], f.state[1], f.state[2]],
+            can: [f.state[9], f.state[10], f.state[11]],
+            phase: f.phase,
+            violation: d.step_violations.get(k).copied().unwrap_or(false),
+        })
+        .collect();
+    let title = format!(
+        "seed {}: {}, {} of {} steps in violation",
+        d.seed,
+        if d.success { "success" } else { "no success" },
+        d.violating_steps,
+        d.steps
+    );
+    crate::picture::episode_svg(&title, &world.obstacles(), &path)
 }

@@ -18,6 +18,7 @@ pub mod layout;
 pub mod mjcf;
 pub mod monitor;
 pub mod obstacles;
+pub mod picture;
 #[cfg(feature = "mujoco")]
 pub mod script;
 #[cfg(feature = "mujoco")]

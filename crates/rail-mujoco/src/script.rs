@@ -30,6 +30,8 @@ pub struct Script<'a> {
     /// The observation before each action (when recording).
     pub frames: Vec<crate::sim::Frame>,
     pub record: bool,
+    /// Per control step: whether the monitor found it in violation.
+    pub step_violations: Vec<bool>,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -48,6 +50,7 @@ impl<'a> Script<'a> {
             actions: Vec::new(),
             frames: Vec::new(),
             record: false,
+            step_violations: Vec::new(),
         }
     }
 
@@ -65,7 +68,9 @@ impl<'a> Script<'a> {
                 f.phase = phase;
                 self.frames.push(f);
             }
+            let v0 = self.monitor.violating_steps();
             tr.merge(&self.world.step(&q, gripper, phase, Some(&mut self.monitor))?);
+            self.step_violations.push(self.monitor.violating_steps() > v0);
             self.actions.push((q, gripper));
         }
         self.segments

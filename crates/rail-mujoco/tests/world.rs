@@ -197,6 +197,18 @@ fn demonstrator_picks_and_places_safely() {
         assert!(d.frames[first_place..].iter().all(|f| f.phase == Phase::Place));
     }
     assert_eq!(kept, 10);
+    // The picture of the last one parses and shows the can's path ending in bin 2.
+    let mut w = World::new(109).unwrap();
+    let d = demonstrate(&mut w).unwrap();
+    assert_eq!(d.step_violations.len(), d.steps);
+    let svg = rail_mujoco::demo::demonstration_svg(&w, &d);
+    let doc = roxmltree::Document::parse(&svg).unwrap();
+    assert_eq!(
+        doc.descendants()
+            .filter(|n| n.attribute("class") == Some("grip"))
+            .count(),
+        4
+    );
     assert_eq!(state_names().len(), STATE_DIM);
     assert_eq!(joint_names().len(), 14);
     assert_eq!(action_names().len(), 8);
