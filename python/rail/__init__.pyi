@@ -1,7 +1,8 @@
 """rail: make learned robot policies safe to execute.
 
 Continuous-time verification of head plans (RAIL, paper Sec. V) and the RAIL filter (Alg. 1
-and 2) with the ARMTD backup planner, from the repository's Rust crates (no maths in Python).
+and 2) with the ARMTD backup planner on an arm and the point-mass planner on the PointMaze
+ball, from the repository's Rust crates (no maths in Python).
 
 - Arrays: anything ``numpy.asarray(x, dtype=float64)`` accepts; shapes are checked.
 - Errors: ``ValueError`` whose message starts with the field, named as ``rail verify`` names
@@ -9,9 +10,9 @@ and 2) with the ARMTD backup planner, from the repository's Rust crates (no math
   ``[3].dt: ...`` in a batch); a missing file is ``FileNotFoundError``. A bug inside rail is a
   ``RuntimeError``, never a crash.
 - Threads: verification and planning release the GIL; every object may be shared between
-  threads (scenes are immutable; an ArmFilter serialises its calls).
+  threads (scenes are immutable; the filters serialise their calls).
 - Pickling: ``Robot`` and ``Scene`` pickle (a URDF robot by its absolute path); ``Verdict``
-  and ``ArmFilter`` do not.
+  and the filters do not.
 """
 
 import os

@@ -54,6 +54,7 @@ def test_the_gil_is_released_while_verifying(random_batch):
     # Holding the GIL, the spinner would get at most one switch interval (5 ms) of the call.
     held_bound = rate * 0.005
     assert elapsed > 0.1, "the batch is too short to tell"
+    print(f"spinner: {during} increments during {elapsed:.3f} s; free rate {rate:.0f}/s; bound if held {held_bound:.0f}")
     assert during > 4 * held_bound, (during, rate, elapsed)
 
 
