@@ -1426,7 +1426,6 @@ mod tests {
     use crate::dataset::EpisodeData;
     use crate::test_util::{dev, gradcheck, gradcheck_h, rand_vec, tensor, values, weighted_sum};
     use burn::store::ModuleSnapshot;
-    use std::time::Instant;
 
     fn tiny() -> ActConfig {
         ActConfig {
@@ -2131,35 +2130,5 @@ mod tests {
         assert_eq!(p.predict_chunk(&[vec![1.0, 0.0]]).unwrap().len(), 8);
         assert!(p.predict_chunk(&[vec![1.0]]).is_err());
         assert!(p.predict_chunk(&[]).is_err());
-    }
-
-    /// Timings for the report: `cargo test -p rail-policy act_timing -- --ignored --nocapture`.
-    #[test]
-    #[ignore]
-    fn act_timing_default_size() {
-        let cfg = ActConfig::new(6, 2);
-        let mut trainer = ActTrainer::new(cfg.clone(), ActTrainConfig::default(), unit_norms(&cfg), 0).unwrap();
-        let b = 64;
-        let o = rand_vec(b * cfg.obs_dim, 1);
-        let a = rand_vec(b * cfg.chunk_size * cfg.action_dim, 2);
-        trainer.step(&o, &a).unwrap();
-        let n = 5;
-        let t0 = Instant::now();
-        for _ in 0..n {
-            trainer.step(&o, &a).unwrap();
-        }
-        eprintln!(
-            "train step, batch 64, default size: {:.1} ms",
-            t0.elapsed().as_secs_f64() * 1e3 / n as f64
-        );
-        let p = trainer.policy();
-        eprintln!("parameters: {}", p.num_params());
-        let h = vec![vec![0.1; 6]];
-        p.predict_chunk(&h).unwrap();
-        let t0 = Instant::now();
-        for _ in 0..20 {
-            p.predict_chunk(&h).unwrap();
-        }
-        eprintln!("predict one chunk: {:.2} ms", t0.elapsed().as_secs_f64() * 1e3 / 20.0);
     }
 }

@@ -1064,7 +1064,6 @@ impl<'a> DiffusionRun<'a> {
 mod tests {
     use super::*;
     use crate::dataset::EpisodeData;
-    use std::time::Instant;
 
     fn tiny_config() -> DiffusionConfig {
         DiffusionConfig {
@@ -1494,52 +1493,5 @@ mod tests {
             DiffusionPolicy::load(&dir).unwrap();
         }
         let _ = std::fs::remove_dir_all(&dir);
-    }
-
-    /// Timings for the report: `cargo test -p rail-policy -- --ignored timing --nocapture`.
-    #[test]
-    #[ignore]
-    fn timing_default_size() {
-        let cfg = DiffusionConfig::new(10, 7);
-        let mut trainer = DiffusionTrainer::new(
-            cfg.clone(),
-            TrainConfig::default(),
-            norm(10, -1.0, 1.0),
-            norm(7, -1.0, 1.0),
-            0,
-        )
-        .unwrap();
-        let mut rng = ChaCha8Rng::seed_from_u64(0);
-        let o = gaussian(&mut rng, 64 * cfg.n_obs_steps * cfg.obs_dim);
-        let a: Vec<f32> = gaussian(&mut rng, 64 * cfg.horizon * cfg.action_dim)
-            .iter()
-            .map(|v| v.clamp(-1.0, 1.0))
-            .collect();
-        trainer.step(&o, &a).unwrap();
-        let n = 5;
-        let t0 = Instant::now();
-        for _ in 0..n {
-            trainer.step(&o, &a).unwrap();
-        }
-        eprintln!(
-            "train step, batch 64, default size: {:.1} ms",
-            t0.elapsed().as_secs_f64() * 1e3 / n as f64
-        );
-        let mut p = trainer.policy();
-        let params: usize = burn::module::Module::num_params(p.unet());
-        eprintln!("parameters: {params}");
-        let h = vec![vec![0.0; 10]; 2];
-        for steps in [10, 100] {
-            p.set_num_inference_steps(steps).unwrap();
-            p.predict_chunk(&h, 0).unwrap();
-            let t0 = Instant::now();
-            for s in 0..3 {
-                p.predict_chunk(&h, s).unwrap();
-            }
-            eprintln!(
-                "DDIM sample, {steps} steps: {:.1} ms",
-                t0.elapsed().as_secs_f64() * 1e3 / 3.0
-            );
-        }
     }
 }
