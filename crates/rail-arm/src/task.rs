@@ -251,18 +251,26 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
     };
     let robot = panda();
     let a = robot.limits.qdd_max.clone().expect("the Panda has acceleration limits");
-    let mut pol: Box<dyn Policy<ArmState, Action = ArmAction>> = match policy {
-        ArmPolicyKind::Straight => Box::new(StraightPolicy {
+    let (mut straight, mut alone) = (None, None);
+    match policy {
+        ArmPolicyKind::Straight => straight = Some(StraightPolicy {
             goal: scene.goal.clone(),
             dt: cfg.dt,
             horizon: cfg.plan_horizon,
             vmax: robot.limits.qd_max.iter().map(|v| v * cfg.speed_fraction).collect(),
             amax: a.iter().map(|x| x * cfg.accel_fraction).collect(),
         }),
-        ArmPolicyKind::Backup => Box::new(BackupPolicy {
-            model: new_model(),
-            horizon: cfg.plan_horizon,
-        }),
+        ArmPolicyKind::Backup => {
+            alone = Some(BackupPolicy {
+                model: new_model(),
+                horizon: cfg.plan_horizon,
+            })
+        }
+    }
+    let pol: &mut dyn Policy<ArmState, Action = ArmAction> = match (&mut straight, &mut alone) {
+        (Some(p), _) => p,
+        (None, Some(p)) => p,
+        (None, None) => unreachable!("one policy is set above"),
     };
     let mut filt = match filter {
         FilterKind::Rail => Some(RailFilter::new(new_model(), cfg.action_horizon)),
@@ -325,11 +333,18 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
             }
         }
     }
+    let mut telemetry = Vec::new();
     if let Some(f) = &filt {
         rec.interventions = f.interventions();
-        rec.planner_calls += f.model.telemetry.calls;
-        rec.planner_nlp_plans += f.model.telemetry.nlp_plans;
-        rec.planner_us.extend(&f.model.telemetry.plan_us);
+        telemetry.push(&f.model.telemetry);
+    }
+    if let Some(b) = &alone {
+        telemetry.push(&b.model.telemetry);
+    }
+    for t in telemetry {
+        rec.planner_calls += t.calls;
+        rec.planner_nlp_plans += t.nlp_plans;
+        rec.planner_us.extend(&t.plan_us);
     }
     rec
 }
