@@ -8,10 +8,19 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     let t = std::time::Instant::now();
     let mut tr = rail_mujoco::sim::Tracking::default();
     let mut steps = 0;
+    let mut worst = (0.0, 0, String::new(), 0, 0.0);
     for seed in 0..n {
         let mut w = World::new(seed)?;
         let d = demonstrate(&mut w)?;
         tr.merge(&d.tracking);
+        for r in &d.segments {
+            for j in 0..7 {
+                let ratio = r.tracking.peak_acc_joint[j] / rail_mujoco::sim::QDD_MAX[j];
+                if ratio > worst.0 {
+                    worst = (ratio, seed, r.label.clone(), j + 1, r.tracking.peak_acc_joint[j]);
+                }
+            }
+        }
         if let Ok(dir) = std::env::var("RAIL_DEMO_SVG_DIR") {
             std::fs::create_dir_all(&dir)?;
             std::fs::write(
@@ -55,6 +64,10 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         tr.rms_error(),
         tr.peak_acc_joint.map(|a| (a * 100.0).round() / 100.0),
         steps as f64 / n as f64
+    );
+    println!(
+        "largest peak |qdd| relative to its limit: {:.2} (seed {}, segment {}, joint {}: {:.2} rad/s^2)",
+        worst.0, worst.1, worst.2, worst.3, worst.4
     );
     println!(
         "{ok}/{n} safe and successful ({succ} successful, {safe} without violation); {:.0} ms per episode",

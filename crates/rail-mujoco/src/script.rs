@@ -15,6 +15,50 @@ pub const GRASP_Z: f64 = 0.875;
 /// Height of the grip site when carrying.
 pub const CARRY_Z: f64 = 1.0;
 
+/// Scripted motions use at most this fraction of each joint's speed and acceleration limit
+/// (measured on their 20 Hz targets), leaving the rest to tracking.
+pub const PACE: f64 = 0.5;
+/// The longest scripted segment (100 s).
+pub const MAX_SEGMENT_STEPS: usize = 2000;
+
+/// The targets `make(n)` gives for `n` steps (at least 1), with `n` raised until their finite
+/// differences (from `prev`, the last target) keep within [`PACE`] of the joint speed and
+/// acceleration limits; an error beyond [`MAX_SEGMENT_STEPS`].
+fn paced(
+    prev: &[f64; 7],
+    n: usize,
+    mut make: impl FnMut(usize) -> Result<Vec<[f64; 7]>, MujocoError>,
+) -> Result<Vec<[f64; 7]>, MujocoError> {
+    use crate::controller::CONTROL_DT;
+    use crate::sim::{QDD_MAX, QD_MAX};
+    let mut n = n.max(1);
+    loop {
+        let t = make(n)?;
+        let mut ratio: f64 = 0.0;
+        let mut q = vec![*prev];
+        q.extend_from_slice(&t);
+        // The motion starts and ends at rest: pad both ends.
+        q.insert(0, *prev);
+        q.push(*t.last().unwrap_or(prev));
+        for k in 1..q.len() - 1 {
+            for j in 0..7 {
+                let v = (q[k + 1][j] - q[k][j]).abs() / CONTROL_DT;
+                let a = (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / (CONTROL_DT * CONTROL_DT);
+                ratio = ratio.max(v / (PACE * QD_MAX[j])).max((a / (PACE * QDD_MAX[j])).sqrt());
+            }
+        }
+        if ratio <= 1.0 {
+            return Ok(t);
+        }
+        if n >= MAX_SEGMENT_STEPS {
+            return Err(MujocoError::Simulator(format!(
+                "a scripted segment needs more than {MAX_SEGMENT_STEPS} steps to keep within the joint limits"
+            )));
+        }
+        n = ((n as f64 * ratio).ceil() as usize).clamp(n + 1, MAX_SEGMENT_STEPS);
+    }
+}
+
 fn smooth(s: f64) -> f64 {
     0.5 - 0.5 * (std::f64::consts::PI * s).cos()
 }
@@ -88,12 +132,15 @@ impl<'a> Script<'a> {
         phase: Phase,
     ) -> Result<(), MujocoError> {
         let start = self.world.q();
-        let targets = (1..=n.max(1))
-            .map(|k| {
-                let s = smooth(k as f64 / n.max(1) as f64);
-                std::array::from_fn(|j| start[j] + s * (goal[j] - start[j]))
-            })
-            .collect();
+        let prev = self.actions.last().map(|a| a.0).unwrap_or(start);
+        let targets = paced(&prev, n, |n| {
+            Ok((1..=n)
+                .map(|k| {
+                    let s = smooth(k as f64 / n as f64);
+                    std::array::from_fn(|j| start[j] + s * (goal[j] - start[j]))
+                })
+                .collect())
+        })?;
         self.run(label, targets, gripper, phase)
     }
 
@@ -140,19 +187,25 @@ impl<'a> Script<'a> {
         phase: Phase,
     ) -> Result<[f64; 7], MujocoError> {
         let (start, _) = self.world.grip_site();
-        let mut seed = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
-        let mut targets = Vec::with_capacity(n);
-        for k in 1..=n.max(1) {
-            let s = smooth(k as f64 / n.max(1) as f64);
-            let p = std::array::from_fn(|i| start[i] + s * (goal[i] - start[i]));
-            seed = self.world.ik_tilted(
-                p,
-                yaw[0] + s * (yaw[1] - yaw[0]),
-                tilt[0] + s * (tilt[1] - tilt[0]),
-                &seed,
-            )?;
-            targets.push(seed);
-        }
+        let seed0 = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
+        let world = &mut *self.world;
+        let targets = paced(&seed0, n, |n| {
+            let mut seed = seed0;
+            let mut t = Vec::with_capacity(n);
+            for k in 1..=n {
+                let s = smooth(k as f64 / n as f64);
+                let p = std::array::from_fn(|i| start[i] + s * (goal[i] - start[i]));
+                seed = world.ik_tilted(
+                    p,
+                    yaw[0] + s * (yaw[1] - yaw[0]),
+                    tilt[0] + s * (tilt[1] - tilt[0]),
+                    &seed,
+                )?;
+                t.push(seed);
+            }
+            Ok(t)
+        })?;
+        let seed = *targets.last().unwrap_or(&seed0);
         self.run(label, targets, gripper, phase)?;
         Ok(seed)
     }

@@ -17,6 +17,8 @@ use std::time::Instant;
 
 /// Joint speed limits the monitor checks (Panda datasheet, ../shared/specs/environments.md).
 pub const QD_MAX: [f64; 7] = [2.175, 2.175, 2.175, 2.175, 2.61, 2.61, 2.61];
+/// Joint acceleration limits (Panda datasheet), for pacing scripted motions.
+pub const QDD_MAX: [f64; 7] = [15.0, 7.5, 10.0, 12.5, 15.0, 20.0, 20.0];
 /// Widest opening of each finger (m), robosuite's finger joint range.
 pub const FINGER_OPEN: f64 = 0.04;
 

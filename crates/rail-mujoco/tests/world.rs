@@ -241,3 +241,31 @@ fn parallel_demonstrations_equal_sequential_ones() {
         assert_eq!(p.frames, seq.frames);
     }
 }
+
+#[test]
+fn scripted_moves_are_paced_within_the_joint_limits() {
+    use rail_mujoco::script::PACE;
+    use rail_mujoco::sim::{QDD_MAX, QD_MAX};
+    let mut w = World::new(0).unwrap();
+    let start = w.q();
+    let mut goal = start;
+    goal[0] += 1.0;
+    goal[3] += 0.5;
+    let mut s = Script::new(&mut w);
+    // Asked to do it in 2 steps (0.1 s): stretched until the targets keep within the pace.
+    s.joint_move("fast", &goal, 2, FINGER_OPEN, Phase::Pick).unwrap();
+    let n = s.actions.len();
+    assert!(n > 2, "not stretched: {n} steps");
+    let mut q = vec![start, start];
+    q.extend(s.actions.iter().map(|a| a.0));
+    q.push(goal);
+    for k in 1..q.len() - 1 {
+        for j in 0..7 {
+            let v = (q[k + 1][j] - q[k][j]).abs() / 0.05;
+            let a = (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / 0.0025;
+            assert!(v <= PACE * QD_MAX[j] + 1e-9, "step {k} joint {j}: speed {v}");
+            assert!(a <= PACE * QDD_MAX[j] + 1e-9, "step {k} joint {j}: acceleration {a}");
+        }
+    }
+    assert_eq!(s.monitor.violating_steps(), 0, "{:?}", s.monitor.events());
+}
