@@ -128,9 +128,34 @@ class SafePolicy:
             out = out[None]
         return _like(out, chunk)
 
+    def _observe(self, batch: Any) -> None:
+        """Keep a LeRobot policy's observation history filled, as its own ``select_action``
+        does (LeRobot's ``predict_action_chunk`` reads ``policy._queues`` and fills nothing):
+        every observation key the policy queues is appended, the first one repeated until
+        the queue is full (``lerobot.policies.utils.populate_queues``); images are stacked
+        into ``observation.images`` first, as LeRobot does."""
+        queues = getattr(self.policy, "_queues", None)
+        if not isinstance(queues, dict) or not isinstance(batch, dict):
+            return
+        image_features = getattr(getattr(self.policy, "config", None), "image_features", None)
+        if image_features:
+            import torch  # the batch holds tensors: torch is already imported
+
+            batch = dict(batch)
+            batch["observation.images"] = torch.stack([batch[k] for k in image_features], dim=-4)
+        for key, value in batch.items():
+            q = queues.get(key)
+            if key == "action" or q is None or not hasattr(q, "maxlen"):
+                continue
+            q.append(value)
+            while q.maxlen is not None and len(q) < q.maxlen:
+                q.append(value)
+
     def select_action(self, batch: Any, **kwargs: Any) -> Any:
-        """One action (1, action_dim) per call, as LeRobot's ``select_action``: a filtered
-        chunk is predicted when the queue is empty."""
+        """One action (1, action_dim) per call, as LeRobot's ``select_action``: the policy's
+        observation history is updated, and a filtered chunk is predicted when the queue is
+        empty."""
+        self._observe(batch)
         if not self._queue:
             chunk = self.predict_action_chunk(batch, **kwargs)
             if chunk.ndim == 2:

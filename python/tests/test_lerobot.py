@@ -150,3 +150,36 @@ def test_torch_tensors_in_and_out():
                                    joints=slice(0, 7))
     a = safe.select_action({"observation.state": torch.tensor(batch_of(np.array(PANDA_HOME), np.zeros(7))["observation.state"])})
     assert isinstance(a, torch.Tensor) and a.dtype == torch.float32 and a.shape == (1, 8)
+
+
+def test_lerobot_observation_queues_are_filled():
+    """LeRobot's predict_action_chunk reads the observation history that its select_action
+    fills (policy._queues); SafePolicy fills it the same way on every select_action."""
+    from collections import deque
+
+    class Queued(FakePolicy):
+        def __init__(self, delta):
+            super().__init__(delta)
+            self.reset()
+
+        def reset(self):
+            super().reset()
+            self._queues = {"observation.state": deque(maxlen=2), "action": deque(maxlen=TA)}
+
+        def predict_action_chunk(self, batch):
+            q = self._queues["observation.state"]
+            assert len(q) == 2 and q[-1] is batch["observation.state"], "history not filled"
+            return super().predict_action_chunk(batch)
+
+    policy = Queued([0.2] + [0] * 6)
+    safe = rail.lerobot.SafePolicy(policy, rail.ArmFilter(rail.Scene(), DT, TA), state_fn, joints=slice(0, 7))
+    safe.reset()
+    q, qd = np.array(PANDA_HOME), np.zeros(7)
+    first = batch_of(q, qd)
+    safe.select_action(first)
+    hist = policy._queues["observation.state"]
+    assert list(hist) == [first["observation.state"]] * 2  # the first observation repeated
+    second = batch_of(q + 0.01, qd)
+    safe.select_action(second)
+    assert hist[0] is first["observation.state"] and hist[1] is second["observation.state"]
+    assert len(policy._queues["action"]) == 0  # the action queue is SafePolicy's own
