@@ -16,7 +16,8 @@ pub const GRASP_Z: f64 = 0.875;
 pub const CARRY_Z: f64 = 1.0;
 
 /// Scripted motions use at most this fraction of each joint's speed and acceleration limit
-/// (measured on their 20 Hz targets), leaving the rest to tracking.
+/// (speed from the 20 Hz targets' differences, acceleration as the controller's cubic through
+/// them peaks: 4 times their second difference / dt^2), leaving the rest to tracking.
 pub const PACE: f64 = 0.5;
 /// The longest scripted segment (100 s).
 pub const MAX_SEGMENT_STEPS: usize = 2000;
@@ -43,7 +44,9 @@ fn paced(
         for k in 1..q.len() - 1 {
             for j in 0..7 {
                 let v = (q[k + 1][j] - q[k][j]).abs() / CONTROL_DT;
-                let a = (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / (CONTROL_DT * CONTROL_DT);
+                // The controller's cubic between targets peaks at 4 times the second
+                // difference (q'' at the start of a step is 4 (d_k - d_(k-1)) / T^2).
+                let a = 4.0 * (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / (CONTROL_DT * CONTROL_DT);
                 ratio = ratio.max(v / (PACE * QD_MAX[j])).max((a / (PACE * QDD_MAX[j])).sqrt());
             }
         }
@@ -131,8 +134,9 @@ impl<'a> Script<'a> {
         gripper: f64,
         phase: Phase,
     ) -> Result<(), MujocoError> {
-        let start = self.world.q();
-        let prev = self.actions.last().map(|a| a.0).unwrap_or(start);
+        // From the last target (where the controller is heading), not the measured joints.
+        let start = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
+        let prev = start;
         let targets = paced(&prev, n, |n| {
             Ok((1..=n)
                 .map(|k| {
@@ -186,8 +190,9 @@ impl<'a> Script<'a> {
         gripper: f64,
         phase: Phase,
     ) -> Result<[f64; 7], MujocoError> {
-        let (start, _) = self.world.grip_site();
+        // From the grip site of the last target (where the controller is heading).
         let seed0 = self.actions.last().map(|a| a.0).unwrap_or_else(|| self.world.q());
+        let (start, _) = self.world.grip_site_at(&seed0);
         let world = &mut *self.world;
         let targets = paced(&seed0, n, |n| {
             let mut seed = seed0;

@@ -514,6 +514,22 @@ impl World {
         crate::obstacles::scene_json(&ROBOT_BASE, &self.obstacles())
     }
 
+    /// The grip site's position and orientation (row-major) at arm configuration `q` (a scratch
+    /// copy of the state; the world is not touched).
+    pub fn grip_site_at(&mut self, q: &[f64; 7]) -> ([f64; 3], [f64; 9]) {
+        {
+            let qpos = self.scratch.qpos_mut();
+            for j in 0..7 {
+                qpos[self.arm_qpos[j]] = q[j];
+            }
+        }
+        self.scratch.kinematics();
+        (
+            self.scratch.site_xpos()[self.grip_site],
+            self.scratch.site_xmat()[self.grip_site],
+        )
+    }
+
     /// Joint angles that put the grip site at `pos` with its z axis pointing down and its x
     /// axis at angle `yaw` about the world z axis: damped least squares on MuJoCo's site
     /// Jacobian (a scratch copy of the state; the world is not touched), starting from `seed`.

@@ -262,7 +262,8 @@ fn scripted_moves_are_paced_within_the_joint_limits() {
     for k in 1..q.len() - 1 {
         for j in 0..7 {
             let v = (q[k + 1][j] - q[k][j]).abs() / 0.05;
-            let a = (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / 0.0025;
+            // The peak of the controller's cubic through the targets.
+            let a = 4.0 * (q[k + 1][j] - 2.0 * q[k][j] + q[k - 1][j]).abs() / 0.0025;
             assert!(v <= PACE * QD_MAX[j] + 1e-9, "step {k} joint {j}: speed {v}");
             assert!(a <= PACE * QDD_MAX[j] + 1e-9, "step {k} joint {j}: acceleration {a}");
         }
