@@ -42,7 +42,7 @@ pub fn eval(
     );
     let us = |x: Option<u64>| x.map_or("-".to_string(), |v| v.to_string());
     let text = format!(
-        "arm: Panda, {} boxes, {scenes} scenes, seed {seed}, max {max_steps} steps of {} s\n{:<14} {:>8} {:>8} {:>8} {:>9} {:>14} {:>16} {:>13}\n{:<14} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14.1} {:>16} {:>13}",
+        "arm: Panda, {} boxes, {scenes} scenes, seed {seed}, max {max_steps} steps of {} s\n{:<14} {:>8} {:>8} {:>8} {:>9} {:>14} {:>18} {:>19} {:>13}\n{:<14} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14.1} {:>18} {:>19} {:>13}",
         cfg.n_boxes,
         cfg.dt,
         "method",
@@ -52,6 +52,7 @@ pub fn eval(
         "Horizon",
         "interventions",
         "filter us p50/p99",
+        "planner us p50/p99",
         "planner NLP %",
         method,
         r.success_rate,
@@ -60,6 +61,7 @@ pub fn eval(
         r.mean_horizon,
         r.interventions_per_episode,
         format!("{}/{}", us(r.filter_step_us_median), us(r.filter_step_us_p99)),
+        format!("{}/{}", us(r.planner_us_median), us(r.planner_us_p99)),
         r.planner_nlp_rate.map_or("-".to_string(), |v| format!("{v:.1}")),
     );
     (r, text)
