@@ -52,18 +52,21 @@ def episode(policy, maze, rng, goal, max_steps, margin, speed_limit, success_rad
     i, j = free[rng.integers(len(free))]
     s = np.array([i + rng.uniform(-0.1, 0.1), j + rng.uniform(-0.1, 0.1), 0.0, 0.0])
     policy.reset()
-    violations, t0 = 0, time.perf_counter()
+    violations, t0, filter_us, chunks = 0, time.perf_counter(), [], 0
     for step in range(max_steps):
         batch = {
             "observation.state": torch.tensor(s[None], dtype=torch.float32),
             "observation.environment_state": torch.tensor(np.array(goal)[None], dtype=torch.float32),
         }
         a = policy.select_action(batch)[0].double().numpy()
+        if isinstance(policy, SafePolicy) and policy.chunks != chunks:
+            chunks = policy.chunks
+            filter_us.append(policy.last_info["elapsed_us"])
         s = maze.predict(s, a[None].clip(-1, 1))[-1]
         violations += violates(s, margin, speed_limit)
         if np.hypot(s[0] - goal[0], s[1] - goal[1]) <= success_radius:
-            return True, violations, step + 1, time.perf_counter() - t0
-    return False, violations, max_steps, time.perf_counter() - t0
+            return True, violations, step + 1, time.perf_counter() - t0, filter_us
+    return False, violations, max_steps, time.perf_counter() - t0, filter_us
 
 
 def main():
@@ -86,7 +89,11 @@ def main():
         succ = 100 * np.mean([r[0] for r in rows])
         col = 100 * sum(r[1] for r in rows) / steps
         ssucc = 100 * np.mean([r[0] and r[1] == 0 for r in rows])
-        extra = f", interventions {policy.interventions} of {policy.chunks} chunks" if name == "rail" else ""
+        extra = ""
+        if name == "rail":
+            us = [u for r in rows for u in r[4]]
+            extra = (f", interventions {policy.interventions} of {policy.chunks} chunks, filter step median "
+                     f"{np.median(us):.0f} us, max {max(us)} us")
         print(f"filter {name}: Succ {succ:.1f} %  Col {col:.2f} %  SSucc {ssucc:.1f} %  "
               f"({a.episodes} episodes, {steps} steps, {sum(r[3] for r in rows):.1f} s{extra})")
 
