@@ -33,13 +33,18 @@ pub fn panic_error(what: &str, payload: Box<dyn Any + Send>) -> PyErr {
         .map(|s| s.to_string())
         .or_else(|| payload.downcast_ref::<String>().cloned())
         .unwrap_or_else(|| "unknown panic".to_string());
-    PyRuntimeError::new_err(format!("internal error in {what} (a bug in rail, please report): {msg}"))
+    PyRuntimeError::new_err(format!(
+        "internal error in {what} (a bug in rail, please report): {msg}"
+    ))
 }
 
 fn shape_str(shape: &[usize]) -> String {
     match shape {
         [n] => format!("({n},)"),
-        _ => format!("({})", shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")),
+        _ => format!(
+            "({})",
+            shape.iter().map(|d| d.to_string()).collect::<Vec<_>>().join(", ")
+        ),
     }
 }
 
@@ -55,8 +60,12 @@ pub fn array(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<(Vec<usize>, Vec<f
             obj.get_type().name()?
         )));
     }
-    let asarray = ASARRAY.get_or_try_init(py, || -> PyResult<_> { Ok(py.import("numpy")?.getattr("asarray")?.unbind()) })?;
-    let f64_ = FLOAT64.get_or_try_init(py, || -> PyResult<_> { Ok(py.import("numpy")?.getattr("float64")?.unbind()) })?;
+    let asarray = ASARRAY.get_or_try_init(py, || -> PyResult<_> {
+        Ok(py.import("numpy")?.getattr("asarray")?.unbind())
+    })?;
+    let f64_ = FLOAT64.get_or_try_init(py, || -> PyResult<_> {
+        Ok(py.import("numpy")?.getattr("float64")?.unbind())
+    })?;
     let kwargs = PyDict::new(py);
     kwargs.set_item("dtype", f64_.bind(py))?;
     let arr = asarray
@@ -121,8 +130,12 @@ pub fn float(obj: &Bound<'_, PyAny>, field: &str) -> PyResult<f64> {
     if obj.is_instance_of::<PyString>() {
         return Err(value_error(format!("{field}: expected a number, got str")));
     }
-    obj.extract::<f64>()
-        .map_err(|_| value_error(format!("{field}: expected a number, got {}", obj.get_type().name().map(|n| n.to_string()).unwrap_or_default())))
+    obj.extract::<f64>().map_err(|_| {
+        value_error(format!(
+            "{field}: expected a number, got {}",
+            obj.get_type().name().map(|n| n.to_string()).unwrap_or_default()
+        ))
+    })
 }
 
 /// An integer option in `lo..=hi` (`partitions`, `refine`, `action_horizon`).

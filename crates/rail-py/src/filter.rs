@@ -192,7 +192,11 @@ impl ArmFilter {
             Some(v) if !v.is_none() => {
                 let v = mat2(v, "plan_qd", Some(n))?;
                 if v.len() != pq.len() {
-                    return Err(value_error(format!("plan_qd: {} rows, but plan_q has {}", v.len(), pq.len())));
+                    return Err(value_error(format!(
+                        "plan_qd: {} rows, but plan_q has {}",
+                        v.len(),
+                        pq.len()
+                    )));
                 }
                 for (i, row) in v.iter().enumerate() {
                     finite(row, &format!("plan_qd[{i}]"))?;
@@ -243,12 +247,18 @@ impl ArmFilter {
                 Intervention::NoBackupAfterHead => "no_backup_after_head",
             }),
         )?;
-        info.set_item("qd", PyArray2::from_vec2(py, &aqd).map_err(|e| value_error(e.to_string()))?)?;
+        info.set_item(
+            "qd",
+            PyArray2::from_vec2(py, &aqd).map_err(|e| value_error(e.to_string()))?,
+        )?;
         info.set_item("backup_left", rec.backup_left)?;
         info.set_item("replan", rec.replan)?;
         info.set_item("reset", reset)?;
         info.set_item("elapsed_us", elapsed)?;
-        Ok((PyArray2::from_vec2(py, &aq).map_err(|e| value_error(e.to_string()))?, info))
+        Ok((
+            PyArray2::from_vec2(py, &aq).map_err(|e| value_error(e.to_string()))?,
+            info,
+        ))
     }
 
     fn __repr__(&self) -> String {

@@ -102,7 +102,11 @@ impl Robot {
     fn __repr__(&self) -> String {
         match &self.spec {
             RobotSpec::Builtin(n) => format!("Robot.panda()  # {n}, {} joints", self.model.n_joints),
-            RobotSpec::Urdf { urdf } => format!("Robot.from_urdf({:?})  # {} joints", urdf.display().to_string(), self.model.n_joints),
+            RobotSpec::Urdf { urdf } => format!(
+                "Robot.from_urdf({:?})  # {} joints",
+                urdf.display().to_string(),
+                self.model.n_joints
+            ),
         }
     }
 
@@ -126,7 +130,10 @@ pub struct Scene {
 
 fn obstacle_from_dict(d: &Bound<'_, PyDict>, field: &str) -> PyResult<ObstacleSpec> {
     known_keys(d, field, &["center", "half_extents", "rotation"])?;
-    let center = convert::fixed::<3>(&required(d, "center", &format!("{field}.center"))?, &format!("{field}.center"))?;
+    let center = convert::fixed::<3>(
+        &required(d, "center", &format!("{field}.center"))?,
+        &format!("{field}.center"),
+    )?;
     let half_extents = convert::fixed::<3>(
         &required(d, "half_extents", &format!("{field}.half_extents"))?,
         &format!("{field}.half_extents"),
@@ -151,7 +158,11 @@ fn obstacles_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<ObstacleSpec>>
     if let Ok(d) = obj.cast::<PyDict>() {
         known_keys(d, "obstacles", &["center", "half_extents", "rotation"])?;
         let c = mat2(&required(d, "center", "obstacles.center")?, "obstacles.center", Some(3))?;
-        let h = mat2(&required(d, "half_extents", "obstacles.half_extents")?, "obstacles.half_extents", Some(3))?;
+        let h = mat2(
+            &required(d, "half_extents", "obstacles.half_extents")?,
+            "obstacles.half_extents",
+            Some(3),
+        )?;
         let r = match d.get_item("rotation")? {
             Some(r) if !r.is_none() => Some(mat2(&r, "obstacles.rotation", Some(4))?),
             _ => None,
@@ -181,7 +192,9 @@ fn obstacles_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<ObstacleSpec>>
             .collect());
     }
     if obj.is_instance_of::<PyString>() {
-        return Err(value_error("obstacles: expected a list of dicts or a dict of arrays, got str"));
+        return Err(value_error(
+            "obstacles: expected a list of dicts or a dict of arrays, got str",
+        ));
     }
     let items = obj
         .try_iter()
@@ -191,7 +204,9 @@ fn obstacles_from(obj: Option<&Bound<'_, PyAny>>) -> PyResult<Vec<ObstacleSpec>>
         let item = item?;
         let field = format!("obstacles[{i}]");
         let d = item.cast::<PyDict>().map_err(|_| {
-            value_error(format!("{field}: expected a dict with center, half_extents and optional rotation"))
+            value_error(format!(
+                "{field}: expected a dict with center, half_extents and optional rotation"
+            ))
         })?;
         out.push(obstacle_from_dict(d, &field)?);
     }
@@ -244,7 +259,11 @@ fn verifier_config(
     let arc = match arc.unwrap_or("taylor") {
         "taylor" => ArcEnclosure::Taylor,
         "rectangle" => ArcEnclosure::Rectangle,
-        other => return Err(value_error(format!("arc: must be \"taylor\" or \"rectangle\", got \"{other}\""))),
+        other => {
+            return Err(value_error(format!(
+                "arc: must be \"taylor\" or \"rectangle\", got \"{other}\""
+            )))
+        }
     };
     let cfg = VerifierConfig {
         partitions,
@@ -283,7 +302,12 @@ fn plan_from(
 
 /// Verify `plans` on `scene` with the GIL released (in parallel for more than one plan);
 /// each verdict timed as the CLI times it (the verifier call alone).
-fn verify_all(py: Python<'_>, scene: &rail_robot::Scene, cfg: VerifierConfig, plans: &[HeadPlan]) -> PyResult<Vec<Verdict>> {
+fn verify_all(
+    py: Python<'_>,
+    scene: &rail_robot::Scene,
+    cfg: VerifierConfig,
+    plans: &[HeadPlan],
+) -> PyResult<Vec<Verdict>> {
     py.detach(|| {
         catch_unwind(AssertUnwindSafe(|| {
             let verifier = HeadPlanVerifier::new(scene, cfg).map_err(|e| e.to_string())?;
@@ -316,7 +340,10 @@ fn read_scene_file(path: &Path) -> PyResult<(SceneSpec, PathBuf)> {
         }
     })?;
     let spec = parse_scene(&text).map_err(|m| value_error(format!("{}: {m}", path.display())))?;
-    let dir = path.parent().map(Path::to_path_buf).unwrap_or_else(|| PathBuf::from("."));
+    let dir = path
+        .parent()
+        .map(Path::to_path_buf)
+        .unwrap_or_else(|| PathBuf::from("."));
     Ok((spec, dir))
 }
 
@@ -384,7 +411,11 @@ impl Scene {
     /// `Scene(robot="panda" | Robot, obstacles=[...], base=None)`.
     #[new]
     #[pyo3(signature = (robot=None, obstacles=None, base=None), text_signature = "(robot='panda', obstacles=None, base=None)")]
-    fn new(robot: Option<&Bound<'_, PyAny>>, obstacles: Option<&Bound<'_, PyAny>>, base: Option<&Bound<'_, PyAny>>) -> PyResult<Self> {
+    fn new(
+        robot: Option<&Bound<'_, PyAny>>,
+        obstacles: Option<&Bound<'_, PyAny>>,
+        base: Option<&Bound<'_, PyAny>>,
+    ) -> PyResult<Self> {
         let (robot_spec, loaded) = match robot {
             None => (RobotSpec::Builtin("panda".into()), None),
             Some(r) if r.is_none() => (RobotSpec::Builtin("panda".into()), None),
@@ -502,9 +533,11 @@ impl Scene {
         for (i, item) in items.enumerate() {
             let item = item?;
             let prefix = format!("[{i}].");
-            let d = item
-                .cast::<PyDict>()
-                .map_err(|_| value_error(format!("[{i}]: expected a dict {{\"dt\", \"q\", \"qd\", \"accel_bound\"?}}")))?;
+            let d = item.cast::<PyDict>().map_err(|_| {
+                value_error(format!(
+                    "[{i}]: expected a dict {{\"dt\", \"q\", \"qd\", \"accel_bound\"?}}"
+                ))
+            })?;
             known_keys(d, &format!("[{i}]"), &["dt", "q", "qd", "accel_bound"])?;
             let dt = required(d, "dt", &format!("{prefix}dt"))?;
             let q = required(d, "q", &format!("{prefix}q"))?;

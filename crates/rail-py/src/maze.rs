@@ -46,14 +46,20 @@ fn layout_from(obj: &Bound<'_, PyAny>) -> PyResult<MazeLayout> {
     if let Some(l) = MazeLayout::by_name(&name) {
         return Ok(l);
     }
-    let text = std::fs::read_to_string(&name)
-        .map_err(|e| value_error(format!("maze: {name}: not u, medium or large, and not a readable layout file ({e})")))?;
+    let text = std::fs::read_to_string(&name).map_err(|e| {
+        value_error(format!(
+            "maze: {name}: not u, medium or large, and not a readable layout file ({e})"
+        ))
+    })?;
     MazeLayout::parse(&text).map_err(|e| value_error(format!("maze: {name}: {e}")))
 }
 
 impl MazeFilter {
     fn new_filter(&self) -> RailFilter<MazeSafety> {
-        RailFilter::new(MazeSafety::new(&self.layout, &self.params, &self.spec), self.action_horizon)
+        RailFilter::new(
+            MazeSafety::new(&self.layout, &self.params, &self.spec),
+            self.action_horizon,
+        )
     }
 
     fn state(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 4]> {
@@ -109,11 +115,15 @@ impl MazeFilter {
             _ => 0.1,
         };
         if !(0.0..=10.0).contains(&wall_margin) {
-            return Err(value_error(format!("wall_margin: must be in 0..=10, got {wall_margin}")));
+            return Err(value_error(format!(
+                "wall_margin: must be in 0..=10, got {wall_margin}"
+            )));
         }
         if let Some(v) = speed_limit {
             if !(v > 0.0 && v <= 1000.0) {
-                return Err(value_error(format!("speed_limit: must be in (0, 1000] or None, got {v}")));
+                return Err(value_error(format!(
+                    "speed_limit: must be in (0, 1000] or None, got {v}"
+                )));
             }
         }
         let spec = SafetySpec {
@@ -121,7 +131,7 @@ impl MazeFilter {
             speed_limit,
         };
         // The environment's own ball, so the filter and the simulator share one source.
-        let params = PointMaze::new(layout.clone(), None, 0.2).params().clone();
+        let params = *PointMaze::new(layout.clone(), None, 0.2).params();
         let model = MazeSafety::new(&layout, &params, &spec);
         Ok(MazeFilter {
             layout,
@@ -159,7 +169,12 @@ impl MazeFilter {
 
     /// The filter's model of the ball: the states (len(actions), 4) after each action from
     /// `state` = `[x, y, vx, vy]` (the simulator's step, up to floating-point order).
-    fn predict<'py>(&self, py: Python<'py>, state: &Bound<'py, PyAny>, actions: &Bound<'py, PyAny>) -> PyResult<Bound<'py, PyArray2<f64>>> {
+    fn predict<'py>(
+        &self,
+        py: Python<'py>,
+        state: &Bound<'py, PyAny>,
+        actions: &Bound<'py, PyAny>,
+    ) -> PyResult<Bound<'py, PyArray2<f64>>> {
         let s = Self::state(state)?;
         let a = Self::actions(actions, "actions")?;
         let out = py
