@@ -20,6 +20,10 @@
 //! assert!(verdict.safe);
 //! ```
 
+// Rounding rule 5: decisions are written as negated comparisons ("not certainly within")
+// on purpose, so that a NaN, for which every comparison is false, lands on the safe side.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod bounds;
 pub mod cull;
 pub mod error;

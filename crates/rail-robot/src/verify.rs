@@ -265,6 +265,7 @@ impl<'a> HeadPlanVerifier<'a> {
     /// obstacle. A window with a possible conflict is bisected while `depth < refine`
     /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
     /// stands for it). Findings go to `conf` (link, obstacle) and `viol` (joint, kind).
+    #[allow(clippy::too_many_arguments)]
     fn check_window(
         &self,
         plan: &HeadPlan,
@@ -280,7 +281,7 @@ impl<'a> HeadPlanVerifier<'a> {
         // Above the leaves any finding triggers a bisection, so the first one is enough.
         let leaf = depth >= self.cfg.refine;
         let stop_now = !leaf || self.cfg.stop_at_first;
-        if !(stop_now && viol.len() > n_viol) && !self.scene.obstacles.is_empty() {
+        if (!stop_now || viol.len() <= n_viol) && !self.scene.obstacles.is_empty() {
             let (robot, base, obstacles) = (&self.scene.robot, &self.scene.base, &self.scene.obstacles);
             // Only the pairs the cull cannot clear get polynomial zonotopes (issue 10).
             self.cull.flagged_pairs(

@@ -7,6 +7,10 @@
 //! ([`obb`]). Every enclosure is sound under the floating-point rule of [`rounding`].
 //! Knows no robot.
 
+// Rounding rule 5: decisions are written as negated comparisons ("not certainly within")
+// on purpose, so that a NaN, for which every comparison is false, lands on the safe side.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
+
 pub mod arc;
 pub mod interval;
 pub mod matpz;

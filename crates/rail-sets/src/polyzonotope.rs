@@ -203,7 +203,7 @@ impl<const D: usize> SparsePolyZonotope<D> {
     pub fn is_finite(&self) -> bool {
         self.center.is_finite()
             && self.dep.coeffs.iter().all(|c| c.is_finite())
-            && self.indep.iter().all(|h| Coef::is_finite(h))
+            && self.indep.iter().all(Coef::is_finite)
             && self.rem.is_finite()
     }
 }
