@@ -116,24 +116,10 @@ impl Cull {
     /// configuration in the window. `overlaps_at_mid`: the link box at the mid
     /// configuration itself meets the obstacle (no separating axis among the 15), so any
     /// enclosure of the window meets it too and the exact test would only confirm it.
+    /// With `among`, only those `(link, obstacle)` pairs are tested (the others are left out
+    /// of `out`).
     #[allow(clippy::too_many_arguments)]
     pub fn flagged_pairs(
-        &self,
-        model: &RobotModel,
-        base: &Pose,
-        obstacles: &[OrientedBox],
-        obstacle_hulls: &[[Interval; 3]],
-        joints: &[Interval],
-        scratch: &mut CullScratch,
-        out: &mut Vec<(usize, usize, bool)>,
-    ) {
-        self.flagged_pairs_among(model, base, obstacles, obstacle_hulls, joints, None, scratch, out)
-    }
-
-    /// As [`Cull::flagged_pairs`], testing only the `(link, obstacle)` pairs of `among`
-    /// (when given): the others are left out of `out`.
-    #[allow(clippy::too_many_arguments)]
-    pub fn flagged_pairs_among(
         &self,
         model: &RobotModel,
         base: &Pose,
@@ -304,7 +290,7 @@ mod tests {
             let hulls: Vec<_> = obstacles.iter().map(|o| o.aabb()).collect();
             let cull = Cull::new(&m, &base);
             let mut out = Vec::new();
-            cull.flagged_pairs(&m, &base, &obstacles, &hulls, &joints, &mut CullScratch::default(), &mut out);
+            cull.flagged_pairs(&m, &base, &obstacles, &hulls, &joints, None, &mut CullScratch::default(), &mut out);
             for (oi, o) in obstacles.iter().enumerate() {
                 if point_in_obb(&p, o) {
                     prop_assert!(out.iter().any(|f| (f.0, f.1) == (li, oi)), "link {} obstacle {oi} missed", m.links[li].name);
@@ -324,11 +310,11 @@ mod tests {
         let cull = Cull::new(&m, &base);
         let mut out = Vec::new();
         let mut s = CullScratch::default();
-        cull.flagged_pairs(&m, &base, &far, &hulls, &joints, &mut s, &mut out);
+        cull.flagged_pairs(&m, &base, &far, &hulls, &joints, None, &mut s, &mut out);
         assert!(out.is_empty(), "{out:?}");
         let mut wide = joints.clone();
         wide[0] = Interval::ENTIRE;
-        cull.flagged_pairs(&m, &base, &far, &hulls, &wide, &mut s, &mut out);
+        cull.flagged_pairs(&m, &base, &far, &hulls, &wide, None, &mut s, &mut out);
         assert_eq!(out.len(), 9, "every link with a volume is flagged: {out:?}");
         // The growth is real: a box 0.3 m beyond the hand is culled at rest, not when joint 1
         // may turn by 0.5 rad.
@@ -338,16 +324,16 @@ mod tests {
         let obs = vec![OrientedBox::axis_aligned(near, Vector3::repeat(0.02)).unwrap()];
         let hulls: Vec<_> = obs.iter().map(|o| o.aabb()).collect();
         let still: Vec<Interval> = q.iter().map(|&x| Interval::point(x)).collect();
-        cull.flagged_pairs(&m, &base, &obs, &hulls, &still, &mut s, &mut out);
+        cull.flagged_pairs(&m, &base, &obs, &hulls, &still, None, &mut s, &mut out);
         assert!(!out.iter().any(|f| (f.0, f.1) == (hand, 0)), "{out:?}");
         let mut turning = still.clone();
         turning[0] = Interval::centered(q[0], 0.5);
-        cull.flagged_pairs(&m, &base, &obs, &hulls, &turning, &mut s, &mut out);
+        cull.flagged_pairs(&m, &base, &obs, &hulls, &turning, None, &mut s, &mut out);
         assert!(out.contains(&(hand, 0, false)), "{out:?}");
         // A box on the hand overlaps at mid: confirmed without a zonotope.
         let on = vec![OrientedBox::axis_aligned(poses[hand].apply(&Vector3::zeros()), Vector3::repeat(0.01)).unwrap()];
         let hulls: Vec<_> = on.iter().map(|o| o.aabb()).collect();
-        cull.flagged_pairs(&m, &base, &on, &hulls, &turning, &mut s, &mut out);
+        cull.flagged_pairs(&m, &base, &on, &hulls, &turning, None, &mut s, &mut out);
         assert!(out.contains(&(hand, 0, true)), "{out:?}");
     }
 }

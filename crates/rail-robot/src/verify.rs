@@ -290,6 +290,7 @@ impl<'a> HeadPlanVerifier<'a> {
                 obstacles,
                 &self.obstacle_hulls,
                 &scratch.joints,
+                None,
                 &mut scratch.cull,
                 &mut scratch.pairs,
             );
@@ -319,7 +320,7 @@ impl<'a> HeadPlanVerifier<'a> {
                     let a = window.0 + w * sub as f64 / SUB_CULLS as f64;
                     let b = if sub + 1 == SUB_CULLS { window.1 } else { window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64 };
                     self.joint_intervals(plan, step, (a, b), &mut scratch.sub_joints);
-                    self.cull.flagged_pairs_among(
+                    self.cull.flagged_pairs(
                         robot,
                         base,
                         obstacles,
@@ -368,23 +369,7 @@ impl<'a> HeadPlanVerifier<'a> {
                 }
             }
         }
-        self.bisect_if_needed(plan, step, window, depth, scratch, conf, viol, (n_conf, n_viol));
-    }
-
-    /// Above the leaves, a window with a finding is replaced by its two halves.
-    #[allow(clippy::too_many_arguments)]
-    fn bisect_if_needed(
-        &self,
-        plan: &HeadPlan,
-        step: usize,
-        window: (f64, f64),
-        depth: usize,
-        scratch: &mut Scratch,
-        conf: &mut Vec<(usize, usize)>,
-        viol: &mut Vec<(usize, ViolationKind)>,
-        (n_conf, n_viol): (usize, usize),
-    ) {
-        let leaf = depth >= self.cfg.refine;
+        // Above the leaves, a window with a finding is replaced by its two halves.
         if !leaf && (conf.len() > n_conf || viol.len() > n_viol) {
             conf.truncate(n_conf);
             viol.truncate(n_viol);
