@@ -41,3 +41,28 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, InputError> {
         }
     })
 }
+
+/// One object or an array of objects (then `batch`), parsed straight into the typed schema
+/// (the first non-blank byte says which); errors carry the JSON path of the bad field.
+pub fn one_or_many<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(Vec<T>, bool), InputError> {
+    let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
+    let batch = text.trim_start().starts_with('[');
+    let de = &mut serde_json::Deserializer::from_str(&text);
+    let items: Vec<T> = if batch {
+        serde_path_to_error::deserialize(de)
+    } else {
+        serde_path_to_error::deserialize::<_, T>(de).map(|p| vec![p])
+    }
+    .map_err(|e| {
+        let p = e.path().to_string();
+        if p == "." || p == "?" || p.is_empty() {
+            InputError::new(path, format!("invalid JSON: {}", e.inner()))
+        } else {
+            InputError::new(path, format!("{p}: {}", e.inner()))
+        }
+    })?;
+    if items.is_empty() {
+        return Err(InputError::new(path, "an empty array: give at least one"));
+    }
+    Ok((items, batch))
+}

@@ -1,7 +1,7 @@
 //! `rail plan`: ARMTD backup plans for arm states, JSON in, JSON out. Every plan printed
 //! with `"found": true` was certified by the same verifier `rail verify` runs.
 
-use crate::input::{read_json, InputError};
+use crate::input::{one_or_many, read_json, InputError};
 use crate::verify_cmd::load_scene;
 use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, ArmTarget};
 use rail_robot::PlanSpec;
@@ -34,29 +34,6 @@ pub struct PlanOut {
     pub elapsed_us: u64,
 }
 
-/// One object or an array of objects (then `batch`).
-fn one_or_many<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(Vec<T>, bool), InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let batch = text.trim_start().starts_with('[');
-    let de = &mut serde_json::Deserializer::from_str(&text);
-    let items: Vec<T> = if batch {
-        serde_path_to_error::deserialize(de)
-    } else {
-        serde_path_to_error::deserialize::<_, T>(de).map(|p| vec![p])
-    }
-    .map_err(|e| {
-        let p = e.path().to_string();
-        if p == "." || p == "?" || p.is_empty() {
-            InputError::new(path, format!("invalid JSON: {}", e.inner()))
-        } else {
-            InputError::new(path, format!("{p}: {}", e.inner()))
-        }
-    })?;
-    if items.is_empty() {
-        return Err(InputError::new(path, "an empty array: give at least one"));
-    }
-    Ok((items, batch))
-}
 
 /// The reference plan's configuration at `t_p` (its knot nearest to `t_p`, the last one if it
 /// is shorter).

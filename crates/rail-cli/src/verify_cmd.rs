@@ -1,6 +1,6 @@
 //! `rail verify`: certify head plans against a scene, JSON in, JSON out.
 
-use crate::input::{read_json, InputError};
+use crate::input::{one_or_many, read_json, InputError};
 use rail_robot::{HeadPlan, HeadPlanVerifier, PlanSpec, Scene, SceneSpec, Verdict, VerifierConfig};
 use serde::Serialize;
 use rayon::prelude::*;
@@ -69,22 +69,7 @@ pub fn load_scene(path: &Path) -> Result<Scene, InputError> {
 /// One plan or an array of plans, each validated against the robot. Parsed straight into
 /// the typed schema (no intermediate JSON tree): the first non-blank byte says which.
 pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), InputError> {
-    let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let batch = text.trim_start().starts_with('[');
-    let de = &mut serde_json::Deserializer::from_str(&text);
-    let specs: Vec<PlanSpec> = if batch {
-        serde_path_to_error::deserialize(de)
-    } else {
-        serde_path_to_error::deserialize::<_, PlanSpec>(de).map(|p| vec![p])
-    }
-    .map_err(|e| {
-        let p = e.path().to_string();
-        if p == "." || p == "?" || p.is_empty() {
-            InputError::new(path, format!("invalid JSON: {}", e.inner()))
-        } else {
-            InputError::new(path, format!("{p}: {}", e.inner()))
-        }
-    })?;
+    let (specs, batch) = one_or_many::<PlanSpec>(path)?;
     let mut plans = Vec::with_capacity(specs.len());
     for (i, spec) in specs.iter().enumerate() {
         let prefix = if batch { format!("[{i}].") } else { String::new() };
