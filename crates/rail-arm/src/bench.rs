@@ -42,7 +42,8 @@ pub fn bench_plan(cases: usize, seed: u64) -> PlanBench {
     let cfg = ArmTaskConfig::default();
     let robot = panda();
     let a = robot.limits.qdd_max.clone().expect("the Panda has acceleration limits");
-    let (mut total, mut reach, mut cons, mut nlp, mut ver, mut ncons) = (vec![], vec![], vec![], vec![], vec![], vec![]);
+    let (mut total, mut reach, mut cons, mut nlp, mut ver, mut ncons) =
+        (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut found, mut nlp_found, mut brake, mut brake_none, mut refused) = (0, 0, 0, 0, 0);
     for i in 0..cases as u64 {
         let scene = TaskScene::generate(seed, i, &cfg);
@@ -77,7 +78,9 @@ pub fn bench_plan(cases: usize, seed: u64) -> PlanBench {
         nlp_found += usize::from(out.nlp_certified);
         brake += usize::from(out.braking_certified);
         brake_none += usize::from(out.braking_certified && out.backup.is_none());
-        refused += usize::from(out.nlp_ran && !out.nlp_certified && out.nlp_violation <= planner.config().solve.feasibility_tol);
+        refused += usize::from(
+            out.nlp_ran && !out.nlp_certified && out.nlp_violation <= planner.config().solve.feasibility_tol,
+        );
     }
     let pct = |x: usize| 100.0 * x as f64 / cases.max(1) as f64;
     let p99 = {

@@ -172,7 +172,10 @@ impl StraightPolicy {
                 q[j] += v[j] * dt + 0.5 * acc * dt * dt;
                 v[j] += acc * dt;
             }
-            out.push(ArmState { q: q.clone(), qd: v.clone() });
+            out.push(ArmState {
+                q: q.clone(),
+                qd: v.clone(),
+            });
         }
         out
     }
@@ -195,15 +198,18 @@ impl Policy<ArmState> for BackupPolicy {
     type Action = ArmAction;
     fn propose(&mut self, s: &ArmState) -> Vec<ArmAction> {
         let goal = self.model.goal.clone().expect("the backup policy has a goal");
-        let mut plan = self
-            .model
-            .plan_towards(s, &ArmTarget::Goal(goal))
-            .unwrap_or_default();
+        let mut plan = self.model.plan_towards(s, &ArmTarget::Goal(goal)).unwrap_or_default();
         let last = plan.last().cloned().unwrap_or(ArmState {
             q: s.q.clone(),
             qd: vec![0.0; s.q.len()],
         });
-        plan.resize(self.horizon, ArmState { q: last.q, qd: vec![0.0; s.q.len()] });
+        plan.resize(
+            self.horizon,
+            ArmState {
+                q: last.q,
+                qd: vec![0.0; s.q.len()],
+            },
+        );
         plan
     }
 }
@@ -241,7 +247,13 @@ fn planner_config(cfg: &ArmTaskConfig) -> ArmPlannerConfig {
 }
 
 /// Run scene `index` of `seed` with `policy` under `filter`.
-pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterKind, cfg: &ArmTaskConfig) -> EpisodeRecord {
+pub fn run_episode(
+    seed: u64,
+    index: u64,
+    policy: ArmPolicyKind,
+    filter: FilterKind,
+    cfg: &ArmTaskConfig,
+) -> EpisodeRecord {
     let scene = TaskScene::generate(seed, index, cfg);
     let monitor = Monitor::panda(scene.boxes.clone(), cfg.samples_per_second);
     let vscene = scene.verifier_scene();
@@ -253,13 +265,15 @@ pub fn run_episode(seed: u64, index: u64, policy: ArmPolicyKind, filter: FilterK
     let a = robot.limits.qdd_max.clone().expect("the Panda has acceleration limits");
     let (mut straight, mut alone) = (None, None);
     match policy {
-        ArmPolicyKind::Straight => straight = Some(StraightPolicy {
-            goal: scene.goal.clone(),
-            dt: cfg.dt,
-            horizon: cfg.plan_horizon,
-            vmax: robot.limits.qd_max.iter().map(|v| v * cfg.speed_fraction).collect(),
-            amax: a.iter().map(|x| x * cfg.accel_fraction).collect(),
-        }),
+        ArmPolicyKind::Straight => {
+            straight = Some(StraightPolicy {
+                goal: scene.goal.clone(),
+                dt: cfg.dt,
+                horizon: cfg.plan_horizon,
+                vmax: robot.limits.qd_max.iter().map(|v| v * cfg.speed_fraction).collect(),
+                amax: a.iter().map(|x| x * cfg.accel_fraction).collect(),
+            })
+        }
         ArmPolicyKind::Backup => {
             alone = Some(BackupPolicy {
                 model: new_model(),
@@ -404,9 +418,17 @@ pub fn evaluate(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterK
         seed,
         scenes,
         success_rate: 100.0 * succ as f64 / n,
-        collision_rate: if steps > 0 { 100.0 * viol as f64 / steps as f64 } else { 0.0 },
+        collision_rate: if steps > 0 {
+            100.0 * viol as f64 / steps as f64
+        } else {
+            0.0
+        },
         safe_success_rate: 100.0 * ssucc as f64 / n,
-        mean_horizon: if hor.is_empty() { 0.0 } else { hor.iter().sum::<usize>() as f64 / hor.len() as f64 },
+        mean_horizon: if hor.is_empty() {
+            0.0
+        } else {
+            hor.iter().sum::<usize>() as f64 / hor.len() as f64
+        },
         interventions_per_episode: episodes.iter().map(|e| e.interventions).sum::<usize>() as f64 / n,
         filter_step_us_median: percentile(&mut fu, 0.5),
         filter_step_us_p99: percentile(&mut fu, 0.99),

@@ -27,9 +27,16 @@ fn the_filter_removes_every_violation_and_the_straight_policy_collides() {
         filtered.interventions_per_episode,
         filtered.filter_step_us_median
     );
-    assert!(free.episodes.iter().filter(|e| e.violations > 0).count() >= 3, "the straight policy should collide");
+    assert!(
+        free.episodes.iter().filter(|e| e.violations > 0).count() >= 3,
+        "the straight policy should collide"
+    );
     for e in free.episodes.iter().chain(&filtered.episodes) {
-        assert_eq!(e.untrackable, 0, "scene {}: an action off its constant-acceleration step", e.scene);
+        assert_eq!(
+            e.untrackable, 0,
+            "scene {}: an action off its constant-acceleration step",
+            e.scene
+        );
     }
     for e in &filtered.episodes {
         assert_eq!(e.violations, 0, "scene {}: filtered episode in violation", e.scene);
@@ -55,9 +62,27 @@ fn results_do_not_depend_on_the_thread_count() {
     let a = one.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
     let b = two.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
     // Everything but the timings.
-    let key = |e: &rail_arm::EpisodeRecord| (e.scene, e.success, e.steps, e.violations, e.interventions, e.replans, e.untrackable, e.planner_calls, e.planner_nlp_plans);
-    assert_eq!(a.episodes.iter().map(key).collect::<Vec<_>>(), b.episodes.iter().map(key).collect::<Vec<_>>());
-    assert_eq!(key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c)), key(&a.episodes[2]));
+    let key = |e: &rail_arm::EpisodeRecord| {
+        (
+            e.scene,
+            e.success,
+            e.steps,
+            e.violations,
+            e.interventions,
+            e.replans,
+            e.untrackable,
+            e.planner_calls,
+            e.planner_nlp_plans,
+        )
+    };
+    assert_eq!(
+        a.episodes.iter().map(key).collect::<Vec<_>>(),
+        b.episodes.iter().map(key).collect::<Vec<_>>()
+    );
+    assert_eq!(
+        key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c)),
+        key(&a.episodes[2])
+    );
 }
 
 #[test]
@@ -72,7 +97,10 @@ fn scenes_are_clear_at_start_and_goal_and_the_monitor_sees_contact() {
     // A box on the hand: holding still is a violation.
     let s = TaskScene::generate(4, 0, &c);
     let links = rail_audit::panda_link_obbs(&std::array::from_fn(|j| s.start[j]), [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
-    let hand = rail_audit::Obb { half: [0.02; 3], ..links[7] };
+    let hand = rail_audit::Obb {
+        half: [0.02; 3],
+        ..links[7]
+    };
     let m = Monitor::panda(vec![hand], 2000.0);
     assert!(m.step_violates(&s.start, &[0.0; 7], &[0.0; 7], 0.05));
     assert!(!Monitor::panda(vec![], 2000.0).step_violates(&s.start, &[0.0; 7], &[0.0; 7], 0.05));
@@ -86,7 +114,6 @@ fn bench_plan_reports_a_sound_found_rate() {
     assert!(b.found_rate >= b.braking_rate);
 }
 
-
 /// The safety model: heads through a box are refused, backups start at the state and end at
 /// rest, prediction is perfect tracking.
 #[test]
@@ -98,7 +125,10 @@ fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
     let scene = TaskScene::generate(5, 0, &c);
     let planner = ArmPlanner::new(scene.verifier_scene(), ArmPlannerConfig::default()).unwrap();
     let mut m = ArmModel::new(planner, Some(scene.goal.clone()));
-    let s = ArmState { q: scene.start.clone(), qd: vec![0.0; 7] };
+    let s = ArmState {
+        q: scene.start.clone(),
+        qd: vec![0.0; 7],
+    };
     // Holding still is certified (the start is clear), an empty head is not.
     assert!(m.verify_head(&s, &vec![m.rest_action(&s); 16]));
     assert!(!m.verify_head(&s, &[]));

@@ -12,7 +12,9 @@ pub fn parse_k_centres(text: &str) -> Result<Vec<f64>, String> {
         .enumerate()
         .map(|(i, x)| match x.trim().parse::<f64>() {
             Ok(v) if (0.0..=1.0).contains(&v) => Ok(v),
-            _ => Err(format!("--k-centres: item {i} ({x:?}) must be a number in [0, 1], or the whole value \"none\"")),
+            _ => Err(format!(
+                "--k-centres: item {i} ({x:?}) must be a number in [0, 1], or the whole value \"none\""
+            )),
         })
         .collect()
 }

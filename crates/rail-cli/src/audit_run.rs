@@ -16,7 +16,11 @@ pub fn case_to_problem(case: &Case, cfg: &CampaignConfig) -> (Scene, HeadPlan) {
         .obstacles
         .iter()
         .map(|o| {
-            let axes = Matrix3::from_columns(&[Vector3::from(o.axes[0]), Vector3::from(o.axes[1]), Vector3::from(o.axes[2])]);
+            let axes = Matrix3::from_columns(&[
+                Vector3::from(o.axes[0]),
+                Vector3::from(o.axes[1]),
+                Vector3::from(o.axes[2]),
+            ]);
             OrientedBox::from_rotation_matrix(Vector3::from(o.center), Vector3::from(o.half), axes)
                 .expect("the audit draws proper rotations and finite boxes")
         })

@@ -7,11 +7,11 @@ pub mod input;
 pub mod limits;
 /// The maze task lives in its own crate; re-exported under its old path.
 pub use rail_maze as maze;
+pub mod arm_cmd;
 pub mod output;
+pub mod plan_cmd;
 pub mod plot;
 pub mod train;
 pub mod train_act;
 pub mod train_guided;
 pub mod verify_cmd;
-pub mod plan_cmd;
-pub mod arm_cmd;

@@ -34,12 +34,14 @@ pub struct PlanOut {
     pub elapsed_us: u64,
 }
 
-
 /// The reference plan's configuration at `t_p` (its knot nearest to `t_p`, the last one if it
 /// is shorter).
 fn reference_at(spec: &PlanSpec, n: usize, t_p: f64, path: &Path, prefix: &str) -> Result<Vec<f64>, InputError> {
     if !(spec.dt.is_finite() && spec.dt > 0.0) {
-        return Err(InputError::new(path, format!("{prefix}dt: must be a finite number > 0")));
+        return Err(InputError::new(
+            path,
+            format!("{prefix}dt: must be a finite number > 0"),
+        ));
     }
     if spec.q.is_empty() {
         return Err(InputError::new(path, format!("{prefix}q: needs at least one knot")));
@@ -52,7 +54,10 @@ fn reference_at(spec: &PlanSpec, n: usize, t_p: f64, path: &Path, prefix: &str) 
             ));
         }
         if let Some(j) = row.iter().position(|x| !x.is_finite()) {
-            return Err(InputError::new(path, format!("{prefix}q[{i}][{j}]: must be a finite number")));
+            return Err(InputError::new(
+                path,
+                format!("{prefix}q[{i}][{j}]: must be a finite number"),
+            ));
         }
     }
     let i = ((t_p / spec.dt).round() as usize).min(spec.q.len() - 1);
@@ -81,7 +86,11 @@ pub fn run(
             if rb && specs.len() != states.len() {
                 return Err(InputError::new(
                     p,
-                    format!("{} reference plans for {} states: give one, or one per state", specs.len(), states.len()),
+                    format!(
+                        "{} reference plans for {} states: give one, or one per state",
+                        specs.len(),
+                        states.len()
+                    ),
                 ));
             }
             let mut out = Vec::with_capacity(specs.len());
@@ -97,7 +106,10 @@ pub fn run(
         Some(p) => {
             let g: GoalSpec = read_json(p)?;
             if g.q.len() != n {
-                return Err(InputError::new(p, format!("q: expected {n} joint values, got {}", g.q.len())));
+                return Err(InputError::new(
+                    p,
+                    format!("q: expected {n} joint values, got {}", g.q.len()),
+                ));
             }
             if let Some(j) = g.q.iter().position(|x| !x.is_finite()) {
                 return Err(InputError::new(p, format!("q[{j}]: must be a finite number")));

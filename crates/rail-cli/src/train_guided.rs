@@ -119,7 +119,10 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
             ],
         )?;
         if done >= a.steps {
-            return Err(format!("--steps {}: the saved run has already done {done} steps", a.steps));
+            return Err(format!(
+                "--steps {}: the saved run has already done {done} steps",
+                a.steps
+            ));
         }
         Some(saved_tc)
     } else {
@@ -138,8 +141,8 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
                 plans_file.display()
             )
         })?;
-        let labelled: Labelled = serde_json::from_str(&text)
-            .map_err(|e| format!("--resume: {} is corrupt: {e}", plans_file.display()))?;
+        let labelled: Labelled =
+            serde_json::from_str(&text).map_err(|e| format!("--resume: {} is corrupt: {e}", plans_file.display()))?;
         if given.has("plans") && labelled.plans.len() != 2 * g.plans.div_ceil(2) {
             return Err(format!(
                 "--resume {}: --plans {} (saved: {} labelled plans; leave it out to keep them)",
@@ -153,8 +156,9 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
         let n_frames = g.plans.div_ceil(2);
         let pb = ProgressBar::new(2 * n_frames as u64);
         pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
-        let (plans, policy, demonstrations) = label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&|n| pb.inc(n)))
-            .map_err(|e| format!("labelling plans (--dataset, --base): {e}"))?;
+        let (plans, policy, demonstrations) =
+            label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&|n| pb.inc(n)))
+                .map_err(|e| format!("labelling plans (--dataset, --base): {e}"))?;
         pb.finish_and_clear();
         let labelled = Labelled {
             plans,

@@ -26,8 +26,20 @@ thread_local! {
 
 fn number_or(rng: &mut ChaCha8Rng, moderate: &mut bool, fine: String) -> String {
     const EXTREMES: [&str; 14] = [
-        "0", "-0", "5e-324", "-5e-324", "2.2250738585072014e-308", "1e-160", "1e154", "1e155", "1e300", "-1e300",
-        "1.7976931348623157e308", "-1.7976931348623157e308", "1e400", "-1e400",
+        "0",
+        "-0",
+        "5e-324",
+        "-5e-324",
+        "2.2250738585072014e-308",
+        "1e-160",
+        "1e154",
+        "1e155",
+        "1e300",
+        "-1e300",
+        "1.7976931348623157e308",
+        "-1.7976931348623157e308",
+        "1e400",
+        "-1e400",
     ];
     let p = P_BAD.with(|c| c.get());
     if rng.gen_bool(p) {
@@ -66,7 +78,11 @@ fn case(rng: &mut ChaCha8Rng) -> Case {
     P_BAD.with(|c| c.set(p_bad));
     let mut ok = true;
     let mut scene = String::from("{\"robot\": ");
-    scene += if rng.gen_bool(1.0 - p_bad / 2.0) { "\"panda\"" } else { "\"ur5\"" };
+    scene += if rng.gen_bool(1.0 - p_bad / 2.0) {
+        "\"panda\""
+    } else {
+        "\"ur5\""
+    };
     if rng.gen_bool(0.3) {
         let p = array(rng, 3, &mut ok);
         let r = array(rng, 4, &mut ok);
@@ -91,7 +107,13 @@ fn case(rng: &mut ChaCha8Rng) -> Case {
                 number_or(rng, &mut ok, format!("{h}"))
             })
             .collect();
-        write!(scene, "{{\"center\": [{}], \"half_extents\": [{}]", c.join(", "), h.join(", ")).unwrap();
+        write!(
+            scene,
+            "{{\"center\": [{}], \"half_extents\": [{}]",
+            c.join(", "),
+            h.join(", ")
+        )
+        .unwrap();
         if rng.gen_bool(0.5) {
             write!(scene, ", \"rotation\": {}", array(rng, 4, &mut ok)).unwrap();
         }
@@ -105,7 +127,11 @@ fn case(rng: &mut ChaCha8Rng) -> Case {
     // Knots of a constant-acceleration motion from inside the limits (so the plan is
     // feasible and often certified), each number possibly replaced.
     const Q_MID: [f64; 7] = [0.0, 0.0, 0.0, -1.57, 0.0, 1.87, 0.0];
-    let knots = if rng.gen_bool(0.95) { rng.gen_range(2..6) } else { rng.gen_range(0..2) };
+    let knots = if rng.gen_bool(0.95) {
+        rng.gen_range(2..6)
+    } else {
+        rng.gen_range(0..2)
+    };
     let dt = rng.gen_range(0.01..0.1f64);
     let q0: [f64; 7] = std::array::from_fn(|j| Q_MID[j] + rng.gen_range(-1.2..1.2f64));
     let v0: [f64; 7] = std::array::from_fn(|_| rng.gen_range(-0.5..0.5f64));
@@ -124,7 +150,9 @@ fn case(rng: &mut ChaCha8Rng) -> Case {
     let dt = number_or(rng, &mut ok, format!("{dt}"));
     let mut plan = format!("{{\"dt\": {dt}, \"q\": [{}], \"qd\": [{}]", q.join(", "), qd.join(", "));
     if rng.gen_bool(0.5) {
-        let a: Vec<String> = (0..7).map(|_| number_or(rng, &mut ok, format!("{}", rng.clone().gen_range(2.0..20.0f64)))).collect();
+        let a: Vec<String> = (0..7)
+            .map(|_| number_or(rng, &mut ok, format!("{}", rng.clone().gen_range(2.0..20.0f64))))
+            .collect();
         write!(plan, ", \"accel_bound\": [{}]", a.join(", ")).unwrap();
     }
     plan += "}";
@@ -132,7 +160,11 @@ fn case(rng: &mut ChaCha8Rng) -> Case {
         ok = false;
         plan.truncate(plan.len() / 2);
     }
-    Case { scene, plan, checkable: ok }
+    Case {
+        scene,
+        plan,
+        checkable: ok,
+    }
 }
 
 /// Normalise `[w, x, y, z]` by its largest component (the audit then normalises again).
@@ -161,14 +193,22 @@ fn collides_at_a_knot(scene: &serde_json::Value, plan: &serde_json::Value) -> bo
         .collect();
     plan["q"].as_array().unwrap().iter().any(|q| {
         let q: [f64; 7] = std::array::from_fn(|k| f(&q[k]));
-        panda_link_obbs(&q, base_pos, base_rot).iter().any(|l| obstacles.iter().any(|o| obb_overlap(l, o)))
+        panda_link_obbs(&q, base_pos, base_rot)
+            .iter()
+            .any(|l| obstacles.iter().any(|o| obb_overlap(l, o)))
     })
 }
 
 #[test]
 fn fuzzed_verify_inputs_never_panic_and_never_certify_a_knot_collision() {
-    let cases: u64 = std::env::var("RAIL_FUZZ_CASES").ok().and_then(|s| s.parse().ok()).unwrap_or(1500);
-    let seed: u64 = std::env::var("RAIL_FUZZ_SEED").ok().and_then(|s| s.parse().ok()).unwrap_or(8);
+    let cases: u64 = std::env::var("RAIL_FUZZ_CASES")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(1500);
+    let seed: u64 = std::env::var("RAIL_FUZZ_SEED")
+        .ok()
+        .and_then(|s| s.parse().ok())
+        .unwrap_or(8);
     let dir = std::env::temp_dir().join(format!("rail-fuzz-{}-{seed}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (scene_path, plan_path) = (dir.join("scene.json"), dir.join("plan.json"));
@@ -180,12 +220,16 @@ fn fuzzed_verify_inputs_never_panic_and_never_certify_a_knot_collision() {
         let c = case(&mut rng);
         std::fs::write(&scene_path, &c.scene).unwrap();
         std::fs::write(&plan_path, &c.plan).unwrap();
-        let out = std::panic::catch_unwind(|| rail_cli::verify_cmd::run(&scene_path, &plan_path, VerifierConfig::default()));
+        let out =
+            std::panic::catch_unwind(|| rail_cli::verify_cmd::run(&scene_path, &plan_path, VerifierConfig::default()));
         let out = out.unwrap_or_else(|_| panic!("case {i} panicked:\nscene {}\nplan {}", c.scene, c.plan));
         match out {
             Err(e) => {
                 refused += 1;
-                assert!(e.to_string().contains(".json"), "case {i}: error does not name the file: {e}");
+                assert!(
+                    e.to_string().contains(".json"),
+                    "case {i}: error does not name the file: {e}"
+                );
             }
             Ok(s) => {
                 accepted += 1;

@@ -47,7 +47,10 @@ fn printed_plans_are_certified_by_rail_verify() {
         "ref.json",
         r#"{"dt": 0.05, "q": [[0, -0.785, 0, -2.356, 0, 1.571, 0.785], [0.3, -0.7, 0, -2.3, 0, 1.6, 0.785]], "qd": [[0, 0, 0, 0, 0, 0, 0], [0, 0, 0, 0, 0, 0, 0]]}"#,
     );
-    let one = tmp("one.json", r#"{"q": [0, -0.785, 0, -2.356, 0, 1.571, 0.785], "qd": [0.3, 0.2, 0, 0.1, 0, 0, 0]}"#);
+    let one = tmp(
+        "one.json",
+        r#"{"q": [0, -0.785, 0, -2.356, 0, 1.571, 0.785], "qd": [0.3, 0.2, 0, 0.1, 0, 0, 0]}"#,
+    );
     let (code, out, err) = rail(&["plan", "--scene", SCENE, "--state", &one, "--reference", &reference]);
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&out).unwrap();
@@ -64,12 +67,18 @@ fn a_state_in_contact_has_no_plan_and_bad_input_names_the_field() {
         "blocked.json",
         r#"{"robot": "panda", "obstacles": [{"center": [0.307, 0, 0.59], "half_extents": [0.15, 0.15, 0.15]}]}"#,
     );
-    let state = tmp("ready.json", r#"{"q": [0, -0.785, 0, -2.356, 0, 1.571, 0.785], "qd": [0, 0, 0, 0, 0, 0, 0]}"#);
+    let state = tmp(
+        "ready.json",
+        r#"{"q": [0, -0.785, 0, -2.356, 0, 1.571, 0.785], "qd": [0, 0, 0, 0, 0, 0, 0]}"#,
+    );
     let (code, out, err) = rail(&["plan", "--scene", &scene, "--state", &state]);
     assert_eq!(code, 0, "{err}");
     assert!(out.contains("\"found\": false"), "{out}");
 
-    let short = tmp("short.json", r#"[{"q": [0, 0, 0, -1, 0, 1, 0], "qd": [0, 0, 0, 0, 0, 0, 0]}, {"q": [0, 0], "qd": [0, 0, 0, 0, 0, 0, 0]}]"#);
+    let short = tmp(
+        "short.json",
+        r#"[{"q": [0, 0, 0, -1, 0, 1, 0], "qd": [0, 0, 0, 0, 0, 0, 0]}, {"q": [0, 0], "qd": [0, 0, 0, 0, 0, 0, 0]}]"#,
+    );
     let (code, _, err) = rail(&["plan", "--scene", SCENE, "--state", &short]);
     assert_eq!(code, 2);
     assert!(err.contains("[1].q: expected 7 joint values"), "{err}");
@@ -90,7 +99,12 @@ fn a_state_in_contact_has_no_plan_and_bad_input_names_the_field() {
           <joint name="j1" type="revolute"><parent link="base"/><child link="upper"/><axis xyz="0 1 0"/><limit lower="-2" upper="2.5" velocity="3.5"/></joint>
         </robot>"#,
     );
-    let uscene = tmp("urdf_scene.json", &format!(r#"{{"robot": {{"urdf": "{urdf}"}}, "obstacles": [{{"center": [0.4, 0, 0.1], "half_extents": [0.05, 0.05, 0.05]}}]}}"#));
+    let uscene = tmp(
+        "urdf_scene.json",
+        &format!(
+            r#"{{"robot": {{"urdf": "{urdf}"}}, "obstacles": [{{"center": [0.4, 0, 0.1], "half_extents": [0.05, 0.05, 0.05]}}]}}"#
+        ),
+    );
     let ustate = tmp("ustate.json", r#"{"q": [0.5], "qd": [1.0]}"#);
     let (code, _, err) = rail(&["plan", "--scene", &uscene, "--state", &ustate]);
     assert_eq!(code, 2);

@@ -95,4 +95,3 @@ pub fn label_plans(
     }
     Ok((plans, policy_bal, demo_bal))
 }
-

@@ -14,7 +14,9 @@
 
 pub mod label;
 
-use rail_env::{summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert};
+use rail_env::{
+    summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert,
+};
 use rail_filter::{Policy, RailFilter, SafetyModel};
 use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
 use rand::SeedableRng;

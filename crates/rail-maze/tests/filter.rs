@@ -33,10 +33,12 @@ fn filtered_expert_never_violates_the_spec() {
     }
 }
 
-
 /// The filter's plant model is the environment's: one set of constants.
 #[test]
 fn filter_model_is_the_environments_ball() {
     let params = rail_env::PointMassParams::default();
-    assert_eq!(rail_maze::filter_model(&params), rail_plan::point_mass::PointMass::default());
+    assert_eq!(
+        rail_maze::filter_model(&params),
+        rail_plan::point_mass::PointMass::default()
+    );
 }

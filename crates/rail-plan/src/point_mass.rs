@@ -346,7 +346,10 @@ impl PointMassPlanner {
             }
         }
         // A state with no finite reach (NaN, overflow) may meet every wall.
-        let reach = match (Interval::try_new(lo[0] - r, hi[0] + r), Interval::try_new(lo[1] - r, hi[1] + r)) {
+        let reach = match (
+            Interval::try_new(lo[0] - r, hi[0] + r),
+            Interval::try_new(lo[1] - r, hi[1] + r),
+        ) {
             (Ok(x), Ok(y)) => [x, y],
             _ => return self.constraints.walls.clone(),
         };

@@ -72,7 +72,8 @@ fn orthonormal(m: &Matrix3<f64>) -> bool {
 impl Cull {
     pub fn new(model: &RobotModel, base: &Pose) -> Self {
         let n = model.links.len();
-        let mut enabled = n < MAX_CHAIN && orthonormal(base.rotation()) && base.translation().iter().all(|x| x.is_finite());
+        let mut enabled =
+            n < MAX_CHAIN && orthonormal(base.rotation()) && base.translation().iter().all(|x| x.is_finite());
         // Largest norm any computed frame position can have: the base offset plus every
         // link offset (rotations do not lengthen vectors, up to NORM_GROWTH).
         let mut t_max = base.translation().norm();
@@ -141,7 +142,9 @@ impl Cull {
             }
         };
         scratch.mid_half.clear();
-        scratch.mid_half.extend(joints.iter().map(|q| rail_sets::arc::mid_half(*q)));
+        scratch
+            .mid_half
+            .extend(joints.iter().map(|q| rail_sets::arc::mid_half(*q)));
         let mid_half = &scratch.mid_half;
         if !self.enabled || mid_half.iter().any(|(m, h)| !(m.is_finite() && h.is_finite())) {
             return all(out);
@@ -151,7 +154,9 @@ impl Cull {
         scratch.rot.clear();
         scratch.pos.clear();
         scratch.axis_world.clear();
-        scratch.axis_world.resize(joints.len(), (Vector3::zeros(), Vector3::zeros()));
+        scratch
+            .axis_world
+            .resize(joints.len(), (Vector3::zeros(), Vector3::zeros()));
         for l in &model.links {
             let (rp, tp) = match l.parent {
                 Some(p) => (scratch.rot[p], scratch.pos[p]),

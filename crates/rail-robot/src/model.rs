@@ -37,7 +37,10 @@ impl Pose {
     /// From a rotation matrix (proper, orthonormal to 1e-9) and a finite translation.
     pub fn from_matrix(rotation: Matrix3<f64>, translation: Vector3<f64>) -> Result<Self, RobotError> {
         if let Some(k) = translation.iter().position(|x| !x.is_finite()) {
-            return Err(RobotError::invalid(format!("translation[{k}]"), "must be a finite number"));
+            return Err(RobotError::invalid(
+                format!("translation[{k}]"),
+                "must be a finite number",
+            ));
         }
         // The box check is the rotation check: one definition of "proper rotation".
         rail_sets::OrientedBox::from_rotation_matrix(Vector3::zeros(), Vector3::zeros(), rotation)
@@ -133,7 +136,10 @@ impl RobotModel {
                 if index >= self.n_joints || seen[index] {
                     return Err(RobotError::invalid(
                         format!("link {}", l.name),
-                        format!("joint variable {index} must be in 0..{} and drive one link only", self.n_joints),
+                        format!(
+                            "joint variable {index} must be in 0..{} and drive one link only",
+                            self.n_joints
+                        ),
                     ));
                 }
                 seen[index] = true;
@@ -154,10 +160,16 @@ impl RobotModel {
         }
         for j in 0..self.n_joints {
             if !(l.q_min[j] <= l.q_max[j]) {
-                return Err(RobotError::invalid(format!("limits.q_min[{j}]"), "must be <= q_max, not NaN"));
+                return Err(RobotError::invalid(
+                    format!("limits.q_min[{j}]"),
+                    "must be <= q_max, not NaN",
+                ));
             }
             if !(l.qd_max[j] > 0.0) {
-                return Err(RobotError::invalid(format!("limits.qd_max[{j}]"), "must be > 0, not NaN"));
+                return Err(RobotError::invalid(
+                    format!("limits.qd_max[{j}]"),
+                    "must be > 0, not NaN",
+                ));
             }
         }
         if let Some(a) = &l.qdd_max {
@@ -165,7 +177,10 @@ impl RobotModel {
                 return Err(RobotError::invalid("limits.qdd_max", "one limit per joint expected"));
             }
             if let Some(j) = a.iter().position(|x| !(x.is_finite() && *x > 0.0)) {
-                return Err(RobotError::invalid(format!("limits.qdd_max[{j}]"), "must be a finite number > 0"));
+                return Err(RobotError::invalid(
+                    format!("limits.qdd_max[{j}]"),
+                    "must be a finite number > 0",
+                ));
             }
         }
         Ok(())

@@ -93,7 +93,9 @@ pub fn forward_occupancy_of(
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
                 dep: Default::default(),
-                indep: (0..3).map(|k| vol.rotation().column(k) * vol.half_extents()[k]).collect(),
+                indep: (0..3)
+                    .map(|k| vol.rotation().column(k) * vol.half_extents()[k])
+                    .collect(),
                 // Each generator entry is one rounded product (rule 3).
                 rem: (vol.rotation().abs() * vol.half_extents()).map(|x| up(2.0 * EPS * x)),
             };

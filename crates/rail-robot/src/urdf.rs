@@ -173,9 +173,7 @@ pub fn parse_urdf(text: &str, path: &Path) -> Result<RobotModel, RobotError> {
     let mut n_joints = 0;
     let mut limits = Vec::new();
     for j in robot.children().filter(|n| n.has_tag_name("joint")) {
-        let name = j
-            .attribute("name")
-            .ok_or_else(|| err("a <joint> has no name".into()))?;
+        let name = j.attribute("name").ok_or_else(|| err("a <joint> has no name".into()))?;
         let what = format!("joint {name}");
         let ty = j
             .attribute("type")

@@ -8,9 +8,9 @@
 //! occupancy enclosure ([`crate::occupancy`]), which is tested exactly against every box.
 
 use crate::bounds::KnotInterval;
+use crate::cull::{Cull, CullScratch};
 use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
-use crate::cull::{Cull, CullScratch};
 use crate::occupancy::{forward_occupancy_of, OccupancyConfig};
 use rail_sets::{zonotope_box_may_intersect, Interval, OrientedBox};
 
@@ -318,7 +318,11 @@ impl<'a> HeadPlanVerifier<'a> {
                 for sub in 0..SUB_CULLS {
                     let w = window.1 - window.0;
                     let a = window.0 + w * sub as f64 / SUB_CULLS as f64;
-                    let b = if sub + 1 == SUB_CULLS { window.1 } else { window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64 };
+                    let b = if sub + 1 == SUB_CULLS {
+                        window.1
+                    } else {
+                        window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64
+                    };
                     self.joint_intervals(plan, step, (a, b), &mut scratch.sub_joints);
                     self.cull.flagged_pairs(
                         robot,
@@ -510,13 +514,17 @@ mod tests {
         let at = poses[hand].apply(m.links[hand].volumes[0].center());
         let far = OrientedBox::axis_aligned(Vector3::new(-0.6, 0.0, 0.3), Vector3::repeat(0.05)).unwrap();
         let scene = scene_with(vec![far, OrientedBox::axis_aligned(at, Vector3::repeat(0.01)).unwrap()]);
-        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
+        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default())
+            .unwrap()
+            .verify(&plan);
         assert!(!v.safe && !v.collision_free && v.limits_ok, "{v:?}");
         assert!(v.conflicts.iter().all(|c| c.obstacle == 1), "{v:?}");
         assert!(v.conflicts.iter().any(|c| c.step == 4 && c.link == "hand"), "{v:?}");
         assert!(!v.conflicts.iter().any(|c| c.step == 0), "{v:?}");
         // The same plan without the box is certified.
-        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default()).unwrap().verify(&plan);
+        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default())
+            .unwrap()
+            .verify(&plan);
         assert!(v.safe, "{v:?}");
     }
 
@@ -569,9 +577,15 @@ mod tests {
         let m = panda();
         let poses = link_poses(&m, &Pose::identity(), &Q0);
         let hand = m.link_index("hand").unwrap();
-        let scene = scene_with(vec![OrientedBox::axis_aligned(poses[hand].translation, Vector3::repeat(0.02)).unwrap()]);
+        let scene = scene_with(vec![OrientedBox::axis_aligned(
+            poses[hand].translation,
+            Vector3::repeat(0.02),
+        )
+        .unwrap()]);
         let plan = still_plan(Q0, 4);
-        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
+        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default())
+            .unwrap()
+            .verify(&plan);
         let cfg = VerifierConfig {
             stop_at_first: true,
             ..Default::default()

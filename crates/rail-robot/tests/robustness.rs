@@ -26,7 +26,9 @@ fn still(q: [f64; 7], knots: usize) -> HeadPlan {
 }
 
 fn verdict(scene: &Scene, plan: &HeadPlan) -> rail_robot::Verdict {
-    HeadPlanVerifier::new(scene, VerifierConfig::default()).unwrap().verify(plan)
+    HeadPlanVerifier::new(scene, VerifierConfig::default())
+        .unwrap()
+        .verify(plan)
 }
 
 #[test]
@@ -45,14 +47,23 @@ fn rotations_with_overflowing_or_underflowing_norms_keep_their_meaning() {
             at[0], at[1], at[2]
         )
     };
-    for rot in ["[1e154, 1e154, 0, 0]", "[1e-200, 1e-200, 0, 0]", "[0.70710678, 0.70710678, 0, 0]"] {
+    for rot in [
+        "[1e154, 1e154, 0, 0]",
+        "[1e-200, 1e-200, 0, 0]",
+        "[0.70710678, 0.70710678, 0, 0]",
+    ] {
         let hit = scene_from(&base(rot, [0.0, -0.26, 0.0])).unwrap();
         assert!(!verdict(&hit, &still(Q0, 2)).collision_free, "{rot}");
         let miss = scene_from(&base(rot, [0.0, 0.0, 0.26])).unwrap();
         assert!(verdict(&miss, &still(Q0, 2)).collision_free, "{rot}");
     }
     // Scaled identities are valid; zero and non-finite are refused with the field named.
-    for ok in ["[1e-10, 0, 0, 0]", "[1e-300, 0, 0, 0]", "[5e-324, 0, 0, 0]", "[1e300, 0, 0, 0]"] {
+    for ok in [
+        "[1e-10, 0, 0, 0]",
+        "[1e-300, 0, 0, 0]",
+        "[5e-324, 0, 0, 0]",
+        "[1e300, 0, 0, 0]",
+    ] {
         let s = scene_from(&format!(r#"{{"robot": "panda", "obstacles": [{{"center": [1, 1, 1], "half_extents": [0.1, 0.1, 0.1], "rotation": {ok}}}]}}"#)).unwrap();
         assert_eq!(s.obstacles[0].rotation(), &nalgebra::Matrix3::identity(), "{ok}");
     }
@@ -145,11 +156,22 @@ fn continuous_joint_over_an_overflowing_horizon_may_swing_anywhere() {
         base: Pose::identity(),
         obstacles: vec![OrientedBox::axis_aligned(Vector3::new(0.0, 0.4, 0.0), Vector3::repeat(0.02)).unwrap()],
     };
-    let plan = |dt: f64, a: f64, q: f64| HeadPlan { dt, q: vec![vec![q]; 2], qd: vec![vec![0.0]; 2], accel_bound: vec![a] };
+    let plan = |dt: f64, a: f64, q: f64| HeadPlan {
+        dt,
+        q: vec![vec![q]; 2],
+        qd: vec![vec![0.0]; 2],
+        accel_bound: vec![a],
+    };
     // Short horizon, small bound: the arm cannot reach the box (the test can pass).
     assert!(verdict(&scene, &plan(0.01, 1.0, 0.0)).safe);
     // Long horizons (a dt^2 that overflows, or simply long) let it swing into the box.
-    for (dt, a, q) in [(1e160, 1e-160, 0.0), (1e155, 15.0, 0.0), (100.0, 1.0, 0.0), (0.01, 1.0, 1.797e308), (0.01, 1.0, -1.797e308)] {
+    for (dt, a, q) in [
+        (1e160, 1e-160, 0.0),
+        (1e155, 15.0, 0.0),
+        (100.0, 1.0, 0.0),
+        (0.01, 1.0, 1.797e308),
+        (0.01, 1.0, -1.797e308),
+    ] {
         let v = verdict(&scene, &plan(dt, a, q));
         assert!(!v.collision_free, "dt {dt} a {a} q {q}: {v:?}");
     }
@@ -157,7 +179,11 @@ fn continuous_joint_over_an_overflowing_horizon_may_swing_anywhere() {
 
 #[test]
 fn plans_built_through_the_library_without_validation_are_not_certified() {
-    let scene = Scene { robot: panda(), base: Pose::identity(), obstacles: vec![] };
+    let scene = Scene {
+        robot: panda(),
+        base: Pose::identity(),
+        obstacles: vec![],
+    };
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
         let mut p = still(Q0, 2);
         p.q[1][2] = bad;
@@ -173,14 +199,30 @@ fn plans_built_through_the_library_without_validation_are_not_certified() {
         assert!(!verdict(&scene, &p).safe, "accel {bad}");
     }
     // Out-of-range configurations are an error, not a panic.
-    assert!(HeadPlanVerifier::new(&scene, VerifierConfig { partitions: 0, ..Default::default() }).is_err());
-    assert!(HeadPlanVerifier::new(&scene, VerifierConfig { refine: 60, ..Default::default() }).is_err());
+    assert!(HeadPlanVerifier::new(
+        &scene,
+        VerifierConfig {
+            partitions: 0,
+            ..Default::default()
+        }
+    )
+    .is_err());
+    assert!(HeadPlanVerifier::new(
+        &scene,
+        VerifierConfig {
+            refine: 60,
+            ..Default::default()
+        }
+    )
+    .is_err());
 }
 
 #[test]
 fn deeply_nested_urdf_is_an_error_not_a_stack_overflow() {
     let depth = 20000;
     let text = format!("<robot>{}{}</robot>", "<a>".repeat(depth), "</a>".repeat(depth));
-    let e = rail_robot::urdf::parse_urdf(&text, Path::new("deep.urdf")).unwrap_err().to_string();
+    let e = rail_robot::urdf::parse_urdf(&text, Path::new("deep.urdf"))
+        .unwrap_err()
+        .to_string();
     assert!(e.contains("deep.urdf"), "{e}");
 }

@@ -58,7 +58,9 @@ impl Interval {
         if lo <= hi && lo < f64::INFINITY && hi > f64::NEG_INFINITY {
             Ok(Interval { lo, hi })
         } else {
-            Err(SetError::new(format!("invalid interval [{lo}, {hi}]: need lo <= hi, no NaN")))
+            Err(SetError::new(format!(
+                "invalid interval [{lo}, {hi}]: need lo <= hi, no NaN"
+            )))
         }
     }
 
@@ -306,13 +308,24 @@ mod tests {
         }
         for a in &ivs {
             for b in &ivs {
-                for r in [*a + *b, *a - *b, *a * *b, a.sqr(), a.scale(1e300), a.inflate(f64::MAX), -*a] {
+                for r in [
+                    *a + *b,
+                    *a - *b,
+                    *a * *b,
+                    a.sqr(),
+                    a.scale(1e300),
+                    a.inflate(f64::MAX),
+                    -*a,
+                ] {
                     assert!(!r.lo.is_nan() && !r.hi.is_nan() && r.lo <= r.hi, "{a:?} {b:?} -> {r:?}");
                 }
                 for (x, y) in [(a.lo, b.lo), (a.lo, b.hi), (a.hi, b.lo), (a.hi, b.hi)] {
                     for (exact, r) in [(x + y, *a + *b), (x - y, *a - *b), (x * y, *a * *b)] {
                         if !exact.is_nan() {
-                            assert!(r.contains(exact) || r == Interval::ENTIRE, "{x} {y}: {exact} not in {r:?}");
+                            assert!(
+                                r.contains(exact) || r == Interval::ENTIRE,
+                                "{x} {y}: {exact} not in {r:?}"
+                            );
                         }
                     }
                 }

@@ -19,7 +19,9 @@ use nalgebra::{Matrix3, Quaternion, UnitQuaternion, Vector3};
 /// ```
 pub fn unit_quaternion(wxyz: [f64; 4]) -> Result<UnitQuaternion<f64>, SetError> {
     if let Some(i) = wxyz.iter().position(|x| !x.is_finite()) {
-        return Err(SetError::new(format!("quaternion component {i} is not a finite number")));
+        return Err(SetError::new(format!(
+            "quaternion component {i} is not a finite number"
+        )));
     }
     let scale = wxyz.iter().fold(0.0f64, |m, x| m.max(x.abs()));
     if scale == 0.0 {
@@ -71,7 +73,11 @@ impl OrientedBox {
     }
 
     /// From a rotation matrix, which must be a proper rotation (orthonormal to 1e-9, det +1).
-    pub fn from_rotation_matrix(center: Vector3<f64>, half_extents: Vector3<f64>, rotation: Matrix3<f64>) -> Result<Self, SetError> {
+    pub fn from_rotation_matrix(
+        center: Vector3<f64>,
+        half_extents: Vector3<f64>,
+        rotation: Matrix3<f64>,
+    ) -> Result<Self, SetError> {
         if let Some(k) = center.iter().position(|x| !x.is_finite()) {
             return Err(SetError::new(format!("center[{k}] is not a finite number")));
         }
@@ -261,7 +267,8 @@ mod tests {
         assert!(zonotope_box_may_intersect(&through, &plate));
         // A point just off a corner of a rotated cube, diagonal direction.
         let cube =
-            OrientedBox::from_quaternion(Vector3::zeros(), Vector3::repeat(0.5), [0.9238795, 0.0, 0.0, 0.3826834]).unwrap();
+            OrientedBox::from_quaternion(Vector3::zeros(), Vector3::repeat(0.5), [0.9238795, 0.0, 0.0, 0.3826834])
+                .unwrap();
         let p = Zonotope::point(Vector3::new(0.7072, 0.0, 0.0));
         assert!(!zonotope_box_may_intersect(&p, &cube));
         let p = Zonotope::point(Vector3::new(0.7070, 0.0, 0.0));
@@ -287,7 +294,10 @@ mod tests {
         let tiny = OrientedBox::from_quaternion(c, h, [1e-200, 0.0, 0.0, 0.0]).unwrap();
         assert_eq!(tiny.rotation(), &Matrix3::identity());
         // A box that encloses everything near the origin meets a point there.
-        assert!(zonotope_box_may_intersect(&Zonotope::point(Vector3::new(0.1, 0.2, 0.3)), &big));
+        assert!(zonotope_box_may_intersect(
+            &Zonotope::point(Vector3::new(0.1, 0.2, 0.3)),
+            &big
+        ));
         // Non-finite sets, given or overflowing in the box frame, may intersect anything.
         let far = OrientedBox::axis_aligned(Vector3::new(10.0, 0.0, 0.0), h).unwrap();
         for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {

@@ -36,7 +36,10 @@ impl ArmFamily {
             return Err(PlanError::new("brake_steps", "must be >= 1"));
         }
         if let Some(j) = accel_bound.iter().position(|a| !(a.is_finite() && *a > 0.0)) {
-            return Err(PlanError::new(format!("accel_bound[{j}]"), "must be a finite number > 0"));
+            return Err(PlanError::new(
+                format!("accel_bound[{j}]"),
+                "must be a finite number > 0",
+            ));
         }
         Ok(ArmFamily {
             dt,
@@ -157,7 +160,11 @@ impl ArmFamily {
         let mut qd = vec![qd0.to_vec()];
         for i in 1..=n_s {
             let t = i as f64 * self.dt;
-            q.push((0..q0.len()).map(|j| q0[j] + qd0[j] * t + 0.5 * acc[j] * t * t).collect());
+            q.push(
+                (0..q0.len())
+                    .map(|j| q0[j] + qd0[j] * t + 0.5 * acc[j] * t * t)
+                    .collect(),
+            );
             qd.push(if i == n_s {
                 vec![0.0; q0.len()]
             } else {
@@ -183,7 +190,11 @@ impl ArmFamily {
         let mut qd = Vec::with_capacity(n);
         for i in 0..n {
             let t = i as f64 * self.dt;
-            q.push((0..q0.len()).map(|j| self.position(q0[j], qd0[j], k[j], t)).collect::<Vec<_>>());
+            q.push(
+                (0..q0.len())
+                    .map(|j| self.position(q0[j], qd0[j], k[j], t))
+                    .collect::<Vec<_>>(),
+            );
             qd.push(if i + 1 == n {
                 vec![0.0; q0.len()]
             } else {

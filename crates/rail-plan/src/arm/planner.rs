@@ -139,7 +139,11 @@ impl ArmPlanner {
         if !(cfg.k_span.is_finite() && cfg.k_span >= 0.0) {
             return Err(PlanError::new("k_span", "must be a finite number >= 0"));
         }
-        if let Some(i) = cfg.k_centres.iter().position(|l| !(l.is_finite() && (0.0..=1.0).contains(l))) {
+        if let Some(i) = cfg
+            .k_centres
+            .iter()
+            .position(|l| !(l.is_finite() && (0.0..=1.0).contains(l)))
+        {
             return Err(PlanError::new(format!("k_centres[{i}]"), "must be in [0, 1]"));
         }
         if !(cfg.margin.is_finite() && cfg.margin >= 0.0) {
@@ -181,9 +185,15 @@ impl ArmPlanner {
             ArmTarget::Reference(r) => Some(("reference", r)),
             ArmTarget::Goal(g) => Some(("goal", g)),
         };
-        for (name, v) in [("q", q0), ("qd", qd0)].into_iter().chain(target_vec.map(|(n, v)| (n, &v[..]))) {
+        for (name, v) in [("q", q0), ("qd", qd0)]
+            .into_iter()
+            .chain(target_vec.map(|(n, v)| (n, &v[..])))
+        {
             if v.len() != n {
-                return Err(PlanError::new(name, format!("expected {n} joint values, got {}", v.len())));
+                return Err(PlanError::new(
+                    name,
+                    format!("expected {n} joint values, got {}", v.len()),
+                ));
             }
             if let Some(j) = v.iter().position(|x| !x.is_finite()) {
                 return Err(PlanError::new(format!("{name}[{j}]"), "must be a finite number"));
@@ -235,7 +245,15 @@ impl ArmPlanner {
                     kbox.radius[j] = 0.5 * (hi - lo);
                 }
                 let t_r = Instant::now();
-                let reach = reachable_sets(&self.scene.robot, &self.scene.base, fam, q0, qd0, &kbox, &self.cfg.reach);
+                let reach = reachable_sets(
+                    &self.scene.robot,
+                    &self.scene.base,
+                    fam,
+                    q0,
+                    qd0,
+                    &kbox,
+                    &self.cfg.reach,
+                );
                 out.reach_us += t_r.elapsed().as_micros() as u64;
                 let t_c = Instant::now();
                 let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
@@ -243,7 +261,9 @@ impl ArmPlanner {
                 out.n_constraints = cons.len();
                 // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
                 let nlp = Nlp {
-                    obj_a: (0..n).map(|j| q0[j] + qd0[j] * tp + kbox.center[j] * tp * tp / 2.0).collect(),
+                    obj_a: (0..n)
+                        .map(|j| q0[j] + qd0[j] * tp + kbox.center[j] * tp * tp / 2.0)
+                        .collect(),
                     obj_b: (0..n).map(|j| kbox.radius[j] * tp * tp / 2.0).collect(),
                     target: qt.clone(),
                     weights: vec![1.0; n],

@@ -56,7 +56,9 @@ pub struct KBox {
 
 impl KBox {
     pub fn k_of(&self, kappa: &[f64]) -> Vec<f64> {
-        (0..kappa.len()).map(|j| self.center[j] + self.radius[j] * kappa[j]).collect()
+        (0..kappa.len())
+            .map(|j| self.center[j] + self.radius[j] * kappa[j])
+            .collect()
     }
     /// The kappa of `k`, clamped into `[-1, 1]`.
     pub fn kappa_of(&self, k: &[f64]) -> Vec<f64> {
@@ -134,7 +136,11 @@ impl LinkReach {
                         continue;
                     }
                     let v = kappa[(id2 / 3) as usize];
-                    d *= if p2 == p { v.powi(e[p2] as i32 - 1) } else { v.powi(e[p2] as i32) };
+                    d *= if p2 == p {
+                        v.powi(e[p2] as i32 - 1)
+                    } else {
+                        v.powi(e[p2] as i32)
+                    };
                 }
                 jac[(id / 3) as usize] += coef * d;
             }
@@ -276,7 +282,9 @@ fn window_sets(
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
                 dep: Default::default(),
-                indep: (0..3).map(|k| vol.rotation().column(k) * vol.half_extents()[k]).collect(),
+                indep: (0..3)
+                    .map(|k| vol.rotation().column(k) * vol.half_extents()[k])
+                    .collect(),
                 rem: Vector3::zeros(),
             };
             let set = p.add(&center).add(&r.mul_pz(&gens));

@@ -129,9 +129,15 @@ fn limit_box_keeps_dense_samples_within_limits() {
     let mut rng = ChaCha8Rng::seed_from_u64(5);
     let mut checked = 0;
     for _ in 0..300 {
-        let q0: Vec<f64> = (0..7).map(|j| rng.gen_range(m.limits.q_min[j] + 0.1..m.limits.q_max[j] - 0.1)).collect();
-        let qd0: Vec<f64> = (0..7).map(|j| rng.gen_range(-1.5..1.5) * m.limits.qd_max[j] / 2.175).collect();
-        let Some(b) = fam.limit_box(&q0, &qd0, &m.limits) else { continue };
+        let q0: Vec<f64> = (0..7)
+            .map(|j| rng.gen_range(m.limits.q_min[j] + 0.1..m.limits.q_max[j] - 0.1))
+            .collect();
+        let qd0: Vec<f64> = (0..7)
+            .map(|j| rng.gen_range(-1.5..1.5) * m.limits.qd_max[j] / 2.175)
+            .collect();
+        let Some(b) = fam.limit_box(&q0, &qd0, &m.limits) else {
+            continue;
+        };
         checked += 1;
         for j in 0..7 {
             assert!(b[j].0 <= b[j].1);
@@ -140,7 +146,10 @@ fn limit_box_keeps_dense_samples_within_limits() {
                     let t = fam.t_f() * s as f64 / 400.0;
                     let q = fam.position(q0[j], qd0[j], k, t);
                     let v = fam.velocity(qd0[j], k, t);
-                    assert!(q >= m.limits.q_min[j] && q <= m.limits.q_max[j], "joint {j} k {k} t {t}: {q}");
+                    assert!(
+                        q >= m.limits.q_min[j] && q <= m.limits.q_max[j],
+                        "joint {j} k {k} t {t}: {q}"
+                    );
                     assert!(v.abs() <= m.limits.qd_max[j].max(qd0[j].abs()) + 1e-12);
                 }
             }
@@ -156,7 +165,9 @@ fn sliced_reachable_sets_contain_the_links() {
     let fam = ArmFamily::for_robot(&m, 0.05, 16, None).unwrap();
     let mut rng = ChaCha8Rng::seed_from_u64(11);
     for _ in 0..12 {
-        let q0: Vec<f64> = (0..7).map(|j| rng.gen_range(m.limits.q_min[j] + 0.3..m.limits.q_max[j] - 0.3)).collect();
+        let q0: Vec<f64> = (0..7)
+            .map(|j| rng.gen_range(m.limits.q_min[j] + 0.3..m.limits.q_max[j] - 0.3))
+            .collect();
         let qd0: Vec<f64> = (0..7).map(|_| rng.gen_range(-0.8..0.8)).collect();
         let kbox = KBox {
             center: (0..7).map(|_| rng.gen_range(-2.0..2.0)).collect(),
@@ -247,7 +258,10 @@ fn every_panda_plan_passes_the_audit() {
         // contact has no plan, and says nothing about the planner.
         let start_links = panda_link_obbs(&c.q[i], [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
         c.obstacles.retain(|o| {
-            let grown = Obb { half: o.half.map(|h| h + 0.02), ..*o };
+            let grown = Obb {
+                half: o.half.map(|h| h + 0.02),
+                ..*o
+            };
             start_links.iter().all(|l| !obb_overlap(l, &grown))
         });
         let scene = panda_scene(&c.obstacles);
@@ -328,9 +342,21 @@ fn three_link_boxes(q: &[f64]) -> [Obb; 3] {
     let p3 = plus(p2, mv(&r2, [0.0, 0.0, 0.4]));
     let axes = |r: &[[f64; 3]; 3]| std::array::from_fn(|k| [r[0][k], r[1][k], r[2][k]]);
     [
-        Obb { center: mv(&r1, [0.0, 0.0, 0.1]), axes: axes(&r1), half: [0.06, 0.06, 0.1] },
-        Obb { center: plus(p2, mv(&r2, [0.0, 0.0, 0.2])), axes: axes(&r2), half: [0.04, 0.04, 0.2] },
-        Obb { center: plus(p3, mv(&r3, [0.0, 0.0, 0.15])), axes: axes(&r3), half: [0.03, 0.03, 0.15] },
+        Obb {
+            center: mv(&r1, [0.0, 0.0, 0.1]),
+            axes: axes(&r1),
+            half: [0.06, 0.06, 0.1],
+        },
+        Obb {
+            center: plus(p2, mv(&r2, [0.0, 0.0, 0.2])),
+            axes: axes(&r2),
+            half: [0.04, 0.04, 0.2],
+        },
+        Obb {
+            center: plus(p3, mv(&r3, [0.0, 0.0, 0.15])),
+            axes: axes(&r3),
+            half: [0.03, 0.03, 0.15],
+        },
     ]
 }
 
@@ -355,7 +381,11 @@ fn every_urdf_arm_plan_passes_the_dense_check() {
     let mut rng = ChaCha8Rng::seed_from_u64(77);
     let (mut plans, mut nlp, mut audited) = (0, 0, 0);
     for case in 0..150 {
-        let q0: Vec<f64> = vec![rng.gen_range(-2.5..2.5), rng.gen_range(-1.5..1.5), rng.gen_range(-2.0..2.0)];
+        let q0: Vec<f64> = vec![
+            rng.gen_range(-2.5..2.5),
+            rng.gen_range(-1.5..1.5),
+            rng.gen_range(-2.0..2.0),
+        ];
         let qd0: Vec<f64> = (0..3).map(|_| rng.gen_range(-1.2..1.2)).collect();
         // Boxes around the arm's reach, some close to its current links.
         let near = three_link_boxes(&q0);
@@ -383,7 +413,11 @@ fn every_urdf_arm_plan_passes_the_dense_check() {
         };
         let mut planner = ArmPlanner::new(scene, cfg).unwrap();
         let goal: Vec<f64> = q0.iter().map(|x| x + rng.gen_range(-1.0..1.0)).collect();
-        let target = if case % 2 == 0 { ArmTarget::Goal(goal) } else { ArmTarget::Stop };
+        let target = if case % 2 == 0 {
+            ArmTarget::Goal(goal)
+        } else {
+            ArmTarget::Stop
+        };
         let out = planner.plan(&q0, &qd0, &target).unwrap();
         let Some(b) = out.backup else { continue };
         plans += 1;
@@ -399,7 +433,10 @@ fn every_urdf_arm_plan_passes_the_dense_check() {
                     let qs: Vec<f64> = (0..3).map(|j| q[j] + v[j] * tau + 0.5 * acc[j] * tau * tau).collect();
                     let vs: Vec<f64> = (0..3).map(|j| v[j] + acc[j] * tau).collect();
                     for j in 0..3 {
-                        assert!(qs[j] >= m.limits.q_min[j] && qs[j] <= m.limits.q_max[j], "case {case} joint {j} position");
+                        assert!(
+                            qs[j] >= m.limits.q_min[j] && qs[j] <= m.limits.q_max[j],
+                            "case {case} joint {j} position"
+                        );
                         assert!(vs[j].abs() <= m.limits.qd_max[j], "case {case} joint {j} velocity");
                     }
                     for lb in three_link_boxes(&qs) {
@@ -423,7 +460,14 @@ fn every_urdf_arm_plan_passes_the_dense_check() {
 
 #[test]
 fn same_input_same_plan_and_collision_states_are_refused() {
-    let c = make_case(3, 1, &CampaignConfig { n_obstacles: 8, ..Default::default() });
+    let c = make_case(
+        3,
+        1,
+        &CampaignConfig {
+            n_obstacles: 8,
+            ..Default::default()
+        },
+    );
     let cfg = ArmPlannerConfig {
         warm_start: false,
         ..Default::default()
@@ -455,4 +499,3 @@ fn same_input_same_plan_and_collision_states_are_refused() {
     let e = p.plan(&c.q[0], &bad, &target).unwrap_err();
     assert_eq!(e.field, "qd[2]");
 }
-

@@ -294,9 +294,9 @@ impl ActNormalizers {
 mod model;
 mod nn;
 mod policy;
-mod train;
 #[cfg(test)]
 mod tests;
+mod train;
 
 pub use model::*;
 pub use nn::*;

@@ -320,9 +320,9 @@ fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
 }
 
 mod policy;
-mod train;
 #[cfg(test)]
 mod tests;
+mod train;
 
 pub use policy::*;
 pub use train::*;

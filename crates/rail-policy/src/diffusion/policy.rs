@@ -313,7 +313,11 @@ pub(crate) fn load_weights<M: Module>(module: &mut M, path: &Path) -> Result<(),
     Ok(())
 }
 
-pub(super) fn check_norms(c: &DiffusionConfig, obs: &MinMaxNormalizer, act: &MinMaxNormalizer) -> Result<(), PolicyError> {
+pub(super) fn check_norms(
+    c: &DiffusionConfig,
+    obs: &MinMaxNormalizer,
+    act: &MinMaxNormalizer,
+) -> Result<(), PolicyError> {
     let ok = |n: &MinMaxNormalizer, d| n.min.len() == d && n.max.len() == d;
     if !ok(obs, c.obs_dim) || !ok(act, c.action_dim) {
         return Err(PolicyError::Config(format!(

@@ -122,8 +122,7 @@ fn overfit(steps: usize, batch: usize, lr: f64, seed: u64) -> (f32, Vec<f32>) {
         total_steps: Some(steps),
         ..TrainConfig::default()
     };
-    let mut trainer =
-        DiffusionTrainer::new(tiny_config(), train, norm(2, 0.0, 1.0), norm(2, -2.0, 2.0), seed).unwrap();
+    let mut trainer = DiffusionTrainer::new(tiny_config(), train, norm(2, 0.0, 1.0), norm(2, -2.0, 2.0), seed).unwrap();
     let o: Vec<f32> = (0..batch).flat_map(|i| obs[i % 4].clone()).collect();
     let a: Vec<f32> = (0..batch).flat_map(|i| chunks[i % 4].concat()).collect();
     let mut last = Vec::new();

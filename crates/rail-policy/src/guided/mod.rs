@@ -168,9 +168,9 @@ fn bce_with_logits(logits: Tensor<1>, labels: Tensor<1>) -> Tensor<1> {
 }
 
 mod policy;
-mod train;
 #[cfg(test)]
 mod tests;
+mod train;
 
 pub use policy::*;
 pub use train::*;
