@@ -175,3 +175,78 @@ pub fn required<'py>(d: &Bound<'py, PyDict>, key: &str, field: &str) -> PyResult
     d.get_item(key)?
         .ok_or_else(|| value_error(format!("{field}: missing field")))
 }
+
+/// `field[j]: must be a finite number` for the first non-finite entry.
+pub fn finite(v: &[f64], field: &str) -> PyResult<()> {
+    match v.iter().position(|x| !x.is_finite()) {
+        Some(j) => Err(value_error(format!("{field}[{j}]: must be a finite number"))),
+        None => Ok(()),
+    }
+}
+
+/// What one filtered re-plan returns to Python: the actions, the filter's record of it,
+/// the time it took and whether the filter was (re)started from this state first.
+pub struct Step<A> {
+    pub actions: Vec<A>,
+    pub record: rail_filter::ReplanRecord,
+    pub elapsed_us: u64,
+    pub reset: bool,
+}
+
+/// One re-plan of the filter in `slot` (the Python object's state), with the GIL released by
+/// the caller: an empty slot is filled with `fresh` and initialised from `s` (first call, or
+/// after an internal error); a panic empties the slot and comes back as its payload.
+pub fn filter_step<M: rail_filter::SafetyModel>(
+    slot: &mut Option<rail_filter::RailFilter<M>>,
+    fresh: Option<rail_filter::RailFilter<M>>,
+    s: &M::State,
+    plan: &[M::Action],
+) -> Result<Step<M::Action>, Box<dyn Any + Send>> {
+    let reset = slot.is_none();
+    if reset {
+        *slot = fresh;
+    }
+    let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        let f = slot
+            .as_mut()
+            .expect("a fresh filter is given whenever the slot is empty");
+        let t0 = std::time::Instant::now();
+        if reset {
+            f.init(s);
+        }
+        let actions = f.filter(s, plan);
+        let elapsed_us = t0.elapsed().as_micros() as u64;
+        let record = f.telemetry.last().cloned().expect("filter records every re-plan");
+        Step {
+            actions,
+            record,
+            elapsed_us,
+            reset,
+        }
+    }));
+    if r.is_err() {
+        *slot = None;
+    }
+    r
+}
+
+/// The `info` dict of a re-plan: `intervened`, `reason`, `backup_left`, `replan`, `reset`,
+/// `elapsed_us`.
+pub fn step_info<'py, A>(py: Python<'py>, step: &Step<A>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
+    use rail_filter::Intervention;
+    let info = pyo3::types::PyDict::new(py);
+    let rec = &step.record;
+    info.set_item("intervened", rec.intervened.is_some())?;
+    info.set_item(
+        "reason",
+        rec.intervened.map(|i| match i {
+            Intervention::HeadUnsafe => "head_unsafe",
+            Intervention::NoBackupAfterHead => "no_backup_after_head",
+        }),
+    )?;
+    info.set_item("backup_left", rec.backup_left)?;
+    info.set_item("replan", rec.replan)?;
+    info.set_item("reset", step.reset)?;
+    info.set_item("elapsed_us", step.elapsed_us)?;
+    Ok(info)
+}

@@ -3,17 +3,16 @@
 //! rail-plan's ARMTD planner). The state sits behind a mutex: calls from several threads
 //! are serialised, each one with the GIL released.
 
-use crate::convert::{mat2, panic_error, value_error, vec1};
+use crate::convert::{filter_step, finite, mat2, panic_error, step_info, value_error, vec1};
 use crate::Scene;
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::PyDict;
 use rail_arm::{ArmModel, ArmState};
-use rail_filter::{Intervention, RailFilter};
+use rail_filter::RailFilter;
 use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, PlanError};
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Mutex};
-use std::time::Instant;
 
 fn plan_error(e: PlanError) -> PyErr {
     value_error(e.to_string())
@@ -29,13 +28,6 @@ pub struct ArmFilter {
     accel: Vec<f64>,
     /// `None` until `reset` (or the first `filter`, which resets from its state).
     inner: Mutex<Option<RailFilter<ArmModel>>>,
-}
-
-fn finite(v: &[f64], field: &str) -> PyResult<()> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(j) => Err(value_error(format!("{field}[{j}]: must be a finite number"))),
-        None => Ok(()),
-    }
 }
 
 impl ArmFilter {
@@ -211,50 +203,19 @@ impl ArmFilter {
             g.is_none()
         };
         let fresh_filter = if fresh { Some(self.new_filter()?) } else { None };
-        let result = py.detach(|| {
-            let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-            let mut reset = false;
-            if g.is_none() {
-                // First call (or after an internal error): start from this state.
-                *g = fresh_filter;
-                reset = true;
-            }
-            let r = catch_unwind(AssertUnwindSafe(|| {
-                let f = g.as_mut().expect("set above");
-                let t0 = Instant::now();
-                if reset {
-                    f.init(&s);
-                }
-                let actions = f.filter(&s, &plan);
-                let elapsed = t0.elapsed().as_micros() as u64;
-                let rec = f.telemetry.last().cloned().expect("filter records every re-plan");
-                (actions, rec, elapsed)
-            }));
-            if r.is_err() {
-                *g = None;
-            }
-            r.map(|x| (x, reset))
-        });
-        let ((actions, rec, elapsed), reset) = result.map_err(|p| panic_error("ArmFilter.filter", p))?;
-        let aq: Vec<Vec<f64>> = actions.iter().map(|a| a.q.clone()).collect();
-        let aqd: Vec<Vec<f64>> = actions.iter().map(|a| a.qd.clone()).collect();
-        let info = PyDict::new(py);
-        info.set_item("intervened", rec.intervened.is_some())?;
-        info.set_item(
-            "reason",
-            rec.intervened.map(|i| match i {
-                Intervention::HeadUnsafe => "head_unsafe",
-                Intervention::NoBackupAfterHead => "no_backup_after_head",
-            }),
-        )?;
+        let step = py
+            .detach(|| {
+                let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+                filter_step(&mut g, fresh_filter, &s, &plan)
+            })
+            .map_err(|p| panic_error("ArmFilter.filter", p))?;
+        let aq: Vec<Vec<f64>> = step.actions.iter().map(|a| a.q.clone()).collect();
+        let aqd: Vec<Vec<f64>> = step.actions.iter().map(|a| a.qd.clone()).collect();
+        let info = step_info(py, &step)?;
         info.set_item(
             "qd",
             PyArray2::from_vec2(py, &aqd).map_err(|e| value_error(e.to_string()))?,
         )?;
-        info.set_item("backup_left", rec.backup_left)?;
-        info.set_item("replan", rec.replan)?;
-        info.set_item("reset", reset)?;
-        info.set_item("elapsed_us", elapsed)?;
         Ok((
             PyArray2::from_vec2(py, &aq).map_err(|e| value_error(e.to_string()))?,
             info,

@@ -3,16 +3,15 @@
 //! point-mass backup planner), the model `rail maze eval --filter rail` uses. Calls are
 //! serialised by a mutex, each with the GIL released.
 
-use crate::convert::{mat2, panic_error, value_error, vec1};
+use crate::convert::{filter_step, finite, mat2, panic_error, step_info, value_error, vec1};
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
 use rail_env::{MazeLayout, PointMassParams, PointMaze, SafetySpec};
-use rail_filter::{Intervention, RailFilter, SafetyModel};
+use rail_filter::{RailFilter, SafetyModel};
 use rail_maze::MazeSafety;
 use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::Mutex;
-use std::time::Instant;
 
 /// The RAIL filter on the PointMaze ball.
 #[pyclass(frozen, module = "rail")]
@@ -24,13 +23,6 @@ pub struct MazeFilter {
     /// For `predict` (stateless, so outside the mutex).
     model: MazeSafety,
     inner: Mutex<Option<RailFilter<MazeSafety>>>,
-}
-
-fn finite(v: &[f64], field: &str) -> PyResult<()> {
-    match v.iter().position(|x| !x.is_finite()) {
-        Some(j) => Err(value_error(format!("{field}[{j}]: must be a finite number"))),
-        None => Ok(()),
-    }
 }
 
 fn layout_from(obj: &Bound<'_, PyAny>) -> PyResult<MazeLayout> {
@@ -214,43 +206,15 @@ impl MazeFilter {
                 plan.len()
             )));
         }
-        let result = py.detach(|| {
-            let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-            let reset = g.is_none();
-            if reset {
-                *g = Some(self.new_filter());
-            }
-            let r = catch_unwind(AssertUnwindSafe(|| {
-                let f = g.as_mut().expect("set above");
-                let t0 = Instant::now();
-                if reset {
-                    f.init(&s);
-                }
-                let actions = f.filter(&s, &plan);
-                let elapsed = t0.elapsed().as_micros() as u64;
-                let rec = f.telemetry.last().cloned().expect("filter records every re-plan");
-                (actions, rec, elapsed)
-            }));
-            if r.is_err() {
-                *g = None;
-            }
-            r.map(|x| (x, reset))
-        });
-        let ((actions, rec, elapsed), reset) = result.map_err(|p| panic_error("MazeFilter.filter", p))?;
-        let info = PyDict::new(py);
-        info.set_item("intervened", rec.intervened.is_some())?;
-        info.set_item(
-            "reason",
-            rec.intervened.map(|i| match i {
-                Intervention::HeadUnsafe => "head_unsafe",
-                Intervention::NoBackupAfterHead => "no_backup_after_head",
-            }),
-        )?;
-        info.set_item("backup_left", rec.backup_left)?;
-        info.set_item("replan", rec.replan)?;
-        info.set_item("reset", reset)?;
-        info.set_item("elapsed_us", elapsed)?;
-        Ok((rows2(py, &actions), info))
+        let step = py
+            .detach(|| {
+                let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+                let fresh = g.is_none().then(|| self.new_filter());
+                filter_step(&mut g, fresh, &s, &plan)
+            })
+            .map_err(|p| panic_error("MazeFilter.filter", p))?;
+        let info = step_info(py, &step)?;
+        Ok((rows2(py, &step.actions), info))
     }
 
     fn __repr__(&self) -> String {
