@@ -1,0 +1,8 @@
+//! The Panda can pick-and-place task among clutter (paper Sec. VI-B) with the RAIL filter.
+//!
+//! `rail-mujoco` is the world and its ground-truth monitor and never imports the verifier;
+//! this crate is the task built on top of it, as `rail-maze` is for the maze: the dataset the
+//! demonstrator writes, the policy adapters, the arm safety model over the simulated robot
+//! (head plans certified by `rail-robot`, backup plans by `rail-plan`'s ARMTD), and the
+//! evaluation with or without the filter. Parts that step the simulator need the cargo
+//! feature `mujoco` (see `rail-mujoco`).
