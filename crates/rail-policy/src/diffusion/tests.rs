@@ -240,6 +240,83 @@ fn windows_pad_with_edge_frames() {
     );
 }
 
+/// Issue 14: training windows never execute padded actions. Every window end whose executed
+/// actions (`chunk[0..n_action_steps]`) would run past the episode is left out, and no other.
+#[test]
+fn training_windows_drop_the_ends_whose_executed_actions_are_padding() {
+    use rand::{Rng, SeedableRng};
+    let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(14);
+    // Episodes of 1..40 frames whose actions count up from a distinct offset, so a padded
+    // action is recognisable as a repeat.
+    let eps: Vec<EpisodeData> = (0..30)
+        .map(|e| {
+            let n = rng.gen_range(1..40);
+            EpisodeData {
+                observation: (0..n).map(|i| vec![i as f32, e as f32]).collect(),
+                action: (0..n).map(|i| vec![(1000 * e + i) as f32, 0.0]).collect(),
+                task: "toy".into(),
+            }
+        })
+        .collect();
+    let lens: Vec<usize> = eps.iter().map(|e| e.action.len()).collect();
+    let ds = crate::test_util::toy_dataset_of(eps);
+    for (horizon, n_action_steps) in [(32, 16), (16, 8), (8, 1), (8, 8)] {
+        let cfg = DiffusionConfig {
+            horizon,
+            n_obs_steps: 2,
+            n_action_steps,
+            ..tiny_config()
+        };
+        let drop = drop_n_last_frames(&cfg);
+        assert_eq!(drop, n_action_steps - 1);
+        let s = WindowSampler::for_training(&ds, &cfg).unwrap();
+        let all = WindowSampler::new(&ds, 2, horizon).unwrap();
+        assert_eq!(all.len(), lens.iter().sum::<usize>());
+        assert_eq!(s.len(), lens.iter().map(|n| n.saturating_sub(drop)).sum::<usize>());
+        let mut kept = 0;
+        for k in 0..all.len() {
+            let (mut o, mut a) = (Vec::new(), Vec::new());
+            all.window_into(k, &mut o, &mut a);
+            let exec: Vec<f32> = a.iter().step_by(2).take(n_action_steps).copied().collect();
+            if exec.windows(2).all(|w| w[1] == w[0] + 1.0) {
+                kept += 1; // no executed action is a repeat of the last one
+            }
+        }
+        assert_eq!(kept, s.len(), "horizon {horizon}, {n_action_steps} executed");
+        for k in 0..s.len() {
+            let (mut o, mut a) = (Vec::new(), Vec::new());
+            s.window_into(k, &mut o, &mut a);
+            let exec: Vec<f32> = a.iter().step_by(2).take(n_action_steps).copied().collect();
+            assert!(exec.windows(2).all(|w| w[1] == w[0] + 1.0), "window {k}: {exec:?}");
+        }
+    }
+    // LeRobot's count for its own windows (`horizon - n_action_steps - n_obs_steps + 1`) agrees
+    // at the CLI's 32 / 16 / 2 and LeRobot's defaults 16 / 8 / 2.
+    for (h, na) in [(32usize, 16usize), (16, 8)] {
+        let cfg = DiffusionConfig {
+            horizon: h,
+            n_obs_steps: 2,
+            n_action_steps: na,
+            ..tiny_config()
+        };
+        assert_eq!(drop_n_last_frames(&cfg), h - na - 2 + 1);
+    }
+    // A run trains on exactly these windows; a dataset of too-short episodes is an error.
+    let toy = toy_dataset();
+    let run = DiffusionRun::new(&toy, tiny_config(), TrainConfig::default(), 0).unwrap();
+    assert_eq!(run.windows(), 2 * (5 - 3));
+    let short = crate::test_util::toy_dataset_of(vec![EpisodeData {
+        observation: vec![vec![0.0, 0.0]; 3],
+        action: vec![vec![0.0, 0.0]; 3],
+        task: "toy".into(),
+    }]);
+    let e = DiffusionRun::new(&short, tiny_config(), TrainConfig::default(), 0)
+        .err()
+        .unwrap()
+        .to_string();
+    assert!(e.contains("no training window"), "{e}");
+}
+
 #[test]
 fn train_entry_point_runs() {
     let ds = toy_dataset();

@@ -175,6 +175,10 @@ impl DiffusionTrainer {
 /// actions starting at frame `i`, edges padded by repeating the episode's first/last frame (as
 /// LeRobot pads). Note: LeRobot's own diffusion windows start the actions `n_obs_steps - 1` frames
 /// earlier (at the first observation); here `chunk[0]` is the action at the current frame.
+///
+/// Training uses [`for_training`](Self::for_training), which leaves out the window ends whose
+/// executed actions would be padding (LeRobot's `drop_n_last_frames`); [`new`](Self::new) keeps
+/// every frame (for callers that want every demonstrated state, such as plan labelling).
 pub struct WindowSampler<'a> {
     dataset: &'a Dataset,
     frames: Vec<(usize, usize)>,
@@ -182,9 +186,37 @@ pub struct WindowSampler<'a> {
     horizon: usize,
 }
 
+/// Frames at the end of each episode that are not training-window ends for `config`: a window
+/// ending at frame `i` executes the actions of frames `i + action_start ..= i + action_start +
+/// n_action_steps - 1`, so the last `action_start + n_action_steps - 1` window ends of an
+/// episode would execute padded copies of its last action. For rail's windows (`action_start`
+/// 0) that is `n_action_steps - 1`: 15 with the CLI's horizon 32 and 16 executed actions, the
+/// same count as LeRobot's `horizon - n_action_steps - n_obs_steps + 1` for its own windows
+/// there (and at its defaults 16 / 8 / 2: 7).
+pub fn drop_n_last_frames(config: &DiffusionConfig) -> usize {
+    (config.action_start + config.n_action_steps).saturating_sub(1)
+}
+
 impl<'a> WindowSampler<'a> {
     /// All frames of all non-empty episodes are window ends.
     pub fn new(dataset: &'a Dataset, n_obs_steps: usize, horizon: usize) -> Result<Self, PolicyError> {
+        Self::dropping(dataset, n_obs_steps, horizon, 0)
+    }
+
+    /// The training windows of `config`: every frame but the last
+    /// [`drop_n_last_frames`]`(config)` of each episode is a window end, so no executed action of
+    /// a window is padding. An episode no longer than that contributes no window.
+    pub fn for_training(dataset: &'a Dataset, config: &DiffusionConfig) -> Result<Self, PolicyError> {
+        Self::dropping(dataset, config.n_obs_steps, config.horizon, drop_n_last_frames(config))
+    }
+
+    /// Window ends: every frame of every episode but its last `drop_last`.
+    pub fn dropping(
+        dataset: &'a Dataset,
+        n_obs_steps: usize,
+        horizon: usize,
+        drop_last: usize,
+    ) -> Result<Self, PolicyError> {
         let mut frames = Vec::new();
         for (e, ep) in dataset.episodes.iter().enumerate() {
             if ep.observation.len() != ep.action.len() {
@@ -192,10 +224,18 @@ impl<'a> WindowSampler<'a> {
                     "episode {e}: observation and action counts differ"
                 )));
             }
-            frames.extend((0..ep.action.len()).map(|i| (e, i)));
+            frames.extend((0..ep.action.len().saturating_sub(drop_last)).map(|i| (e, i)));
         }
         if frames.is_empty() {
-            return Err(PolicyError::Input("dataset has no frames".into()));
+            return Err(PolicyError::Input(if drop_last == 0 {
+                "dataset has no frames".into()
+            } else {
+                format!(
+                    "dataset has no training window: every episode has at most {drop_last} frames, the \
+                     executed actions ({}) would all be padding",
+                    drop_last + 1
+                )
+            }));
         }
         Ok(Self {
             dataset,
@@ -299,7 +339,7 @@ impl<'a> DiffusionRun<'a> {
             config.action_dim,
             frames().flat_map(|e| e.action.iter().map(Vec::as_slice)),
         )?;
-        let sampler = WindowSampler::new(dataset, config.n_obs_steps, config.horizon)?;
+        let sampler = WindowSampler::for_training(dataset, &config)?;
         let trainer = DiffusionTrainer::new(config, train, obs_norm, action_norm, seed)?;
         Ok(Self {
             trainer,
@@ -308,6 +348,11 @@ impl<'a> DiffusionRun<'a> {
             losses: Vec::new(),
             frames: crate::train_state::dataset_frames(dataset),
         })
+    }
+
+    /// Training windows the run draws from (see [`WindowSampler::for_training`]).
+    pub fn windows(&self) -> usize {
+        self.sampler.len()
     }
 
     /// Trains until `steps` optimiser steps are done in total, calling `progress(step, loss)`
@@ -401,7 +446,7 @@ impl<'a> DiffusionRun<'a> {
         trainer.step = st.step;
         Ok(Self {
             trainer,
-            sampler: WindowSampler::new(dataset, st.config.n_obs_steps, st.config.horizon)?,
+            sampler: WindowSampler::for_training(dataset, &st.config)?,
             rng: st.sampler_rng.restore()?,
             losses: st.losses,
             frames: st.dataset_frames,
