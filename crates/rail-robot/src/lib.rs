@@ -31,6 +31,7 @@ pub mod fk;
 pub mod model;
 pub mod occupancy;
 pub mod panda;
+pub mod robosuite_panda;
 pub mod scene;
 pub mod urdf;
 pub mod verify;
