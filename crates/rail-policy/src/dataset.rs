@@ -209,30 +209,74 @@ pub struct DatasetWriter {
     global: usize,
     obs_stats: RunningStats,
     act_stats: RunningStats,
+    /// Extra vector features (name, value names), their current file's values and statistics.
+    extra: Vec<(String, Vec<String>)>,
+    extra_vals: Vec<Vec<f32>>,
+    extra_stats: Vec<RunningStats>,
 }
 
 impl DatasetWriter {
     /// A writer into `dir` (created if missing).
     pub fn new(dir: &Path, meta: &DatasetMeta) -> Result<Self, DatasetError> {
+        Self::with_extra_features(dir, meta, Vec::new())
+    }
+
+    /// A writer with extra float32 vector features besides `observation.state` and `action`
+    /// (e.g. `("observation.joints", names)`): columns after `action`, with their statistics
+    /// and `info.json` entries; every episode then goes in with
+    /// [`push_with_extra`](Self::push_with_extra).
+    pub fn with_extra_features(
+        dir: &Path,
+        meta: &DatasetMeta,
+        extra: Vec<(String, Vec<String>)>,
+    ) -> Result<Self, DatasetError> {
+        const TAKEN: [&str; 7] = [
+            "observation.state",
+            "action",
+            "timestamp",
+            "frame_index",
+            "episode_index",
+            "index",
+            "task_index",
+        ];
+        for (k, (name, names)) in extra.iter().enumerate() {
+            if TAKEN.contains(&name.as_str()) || extra[..k].iter().any(|(n, _)| n == name) {
+                return Err(fmt(dir, format!("extra feature {name:?}: the name is taken")));
+            }
+            if names.is_empty() {
+                return Err(fmt(dir, format!("extra feature {name:?}: no values")));
+            }
+        }
         std::fs::create_dir_all(dir).map_err(io(dir))?;
         let (od, ad) = (meta.observation_names.len(), meta.action_names.len());
-        let schema = Arc::new(Schema::new(vec![
-            Field::new(
-                "observation.state",
-                DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), od as i32),
-                false,
-            ),
-            Field::new(
-                "action",
-                DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), ad as i32),
-                false,
-            ),
-            Field::new("timestamp", DataType::Float32, false),
-            Field::new("frame_index", DataType::Int64, false),
-            Field::new("episode_index", DataType::Int64, false),
-            Field::new("index", DataType::Int64, false),
-            Field::new("task_index", DataType::Int64, false),
-        ]));
+        let list = |d: usize| DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), d as i32);
+        let extra_fields = extra
+            .iter()
+            .map(|(name, names)| Field::new(name, list(names.len()), false));
+        let schema = Arc::new(Schema::new(
+            vec![
+                Field::new(
+                    "observation.state",
+                    DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), od as i32),
+                    false,
+                ),
+                Field::new(
+                    "action",
+                    DataType::FixedSizeList(Arc::new(Field::new("item", DataType::Float32, true)), ad as i32),
+                    false,
+                ),
+            ]
+            .into_iter()
+            .chain(extra_fields)
+            .chain([
+                Field::new("timestamp", DataType::Float32, false),
+                Field::new("frame_index", DataType::Int64, false),
+                Field::new("episode_index", DataType::Int64, false),
+                Field::new("index", DataType::Int64, false),
+                Field::new("task_index", DataType::Int64, false),
+            ])
+            .collect::<Vec<_>>(),
+        ));
         Ok(Self {
             dir: dir.to_path_buf(),
             meta: meta.clone(),
@@ -250,6 +294,9 @@ impl DatasetWriter {
             global: 0,
             obs_stats: RunningStats::new(od),
             act_stats: RunningStats::new(ad),
+            extra_vals: vec![Vec::new(); extra.len()],
+            extra_stats: extra.iter().map(|(_, n)| RunningStats::new(n.len())).collect(),
+            extra,
         })
     }
 
@@ -261,8 +308,46 @@ impl DatasetWriter {
     /// Appends one episode (a new data file starts once the current one would pass
     /// [`FRAMES_PER_FILE`]).
     pub fn push(&mut self, ep: &EpisodeData) -> Result<(), DatasetError> {
+        self.push_with_extra(ep, &[])
+    }
+
+    /// [`push`](Self::push) with the episode's values of every extra feature (in the order of
+    /// [`with_extra_features`](Self::with_extra_features), one row per frame).
+    pub fn push_with_extra(&mut self, ep: &EpisodeData, extra: &[Vec<Vec<f32>>]) -> Result<(), DatasetError> {
         let e = self.ep_rows.len();
         check_episode(&self.dir, &self.meta, e, ep)?;
+        if extra.len() != self.extra.len() {
+            return Err(fmt(
+                &self.dir,
+                format!(
+                    "episode {e}: {} extra features given, the dataset has {}",
+                    extra.len(),
+                    self.extra.len()
+                ),
+            ));
+        }
+        for ((name, names), rows) in self.extra.iter().zip(extra) {
+            if rows.len() != ep.observation.len() {
+                return Err(fmt(
+                    &self.dir,
+                    format!(
+                        "episode {e}: {} rows of {name} for {} frames",
+                        rows.len(),
+                        ep.observation.len()
+                    ),
+                ));
+            }
+            if let Some(r) = rows.iter().position(|v| v.len() != names.len()) {
+                return Err(fmt(
+                    &self.dir,
+                    format!(
+                        "episode {e} frame {r}: {name} has {} values, expected {}",
+                        rows[r].len(),
+                        names.len()
+                    ),
+                ));
+            }
+        }
         if !self.ts.is_empty() && self.ts.len() + ep.observation.len() > FRAMES_PER_FILE {
             self.flush()?;
             self.file_index += 1;
@@ -294,6 +379,12 @@ impl DatasetWriter {
             self.gi.push((self.global + f) as i64);
             self.ti.push(task as i64);
         }
+        for (k, rows) in extra.iter().enumerate() {
+            for v in rows {
+                self.extra_vals[k].extend_from_slice(v);
+                self.extra_stats[k].add(v);
+            }
+        }
         self.global += n;
         Ok(())
     }
@@ -304,15 +395,20 @@ impl DatasetWriter {
             return Ok(());
         }
         let (od, ad) = (self.meta.observation_names.len(), self.meta.action_names.len());
-        let cols: Vec<ArrayRef> = vec![
+        let mut cols: Vec<ArrayRef> = vec![
             flat_vector_column(std::mem::take(&mut self.obs), od),
             flat_vector_column(std::mem::take(&mut self.act), ad),
+        ];
+        for (k, (_, names)) in self.extra.iter().enumerate() {
+            cols.push(flat_vector_column(std::mem::take(&mut self.extra_vals[k]), names.len()));
+        }
+        cols.extend::<[ArrayRef; 5]>([
             Arc::new(Float32Array::from(std::mem::take(&mut self.ts))),
             Arc::new(Int64Array::from(std::mem::take(&mut self.fi))),
             Arc::new(Int64Array::from(std::mem::take(&mut self.ei))),
             Arc::new(Int64Array::from(std::mem::take(&mut self.gi))),
             Arc::new(Int64Array::from(std::mem::take(&mut self.ti))),
-        ];
+        ]);
         let batch = RecordBatch::try_new(self.schema.clone(), cols).map_err(|e| fmt(&self.dir, e))?;
         write_batch(
             &self
@@ -390,12 +486,15 @@ impl DatasetWriter {
         .map_err(|e| fmt(dir, e))?;
         write_batch(&dir.join("meta/tasks.parquet"), &batch)?;
         // meta/stats.json
-        let stats_json = json!({"observation.state": self.obs_stats.json(), "action": self.act_stats.json()});
+        let mut stats_json = json!({"observation.state": self.obs_stats.json(), "action": self.act_stats.json()});
+        for ((name, _), st) in self.extra.iter().zip(&self.extra_stats) {
+            stats_json[name.as_str()] = st.json();
+        }
         let p = dir.join("meta/stats.json");
         std::fs::write(&p, serde_json::to_string_pretty(&stats_json).unwrap()).map_err(io(&p))?;
         // meta/info.json
         let scalar = |dtype: &str| json!({"dtype": dtype, "shape": [1], "names": null});
-        let info = json!({
+        let mut info = json!({
             "codebase_version": "v3.0",
             "robot_type": meta.robot_type,
             "total_episodes": n,
@@ -418,6 +517,9 @@ impl DatasetWriter {
                 "task_index": scalar("int64"),
             }
         });
+        for (name, names) in &self.extra {
+            info["features"][name.as_str()] = json!({"dtype": "float32", "shape": [names.len()], "names": names});
+        }
         let p = dir.join("meta/info.json");
         std::fs::write(&p, serde_json::to_string_pretty(&info).unwrap()).map_err(io(&p))?;
         Ok((n, global))
@@ -491,6 +593,42 @@ fn names(info: &Value, feature: &str, path: &Path) -> Result<Vec<String>, Datase
         Some(a) => a.iter().map(|n| n.as_str().unwrap_or("").to_string()).collect(),
         None => (0..dim).map(|i| format!("{feature}_{i}")).collect(),
     })
+}
+
+/// The rows of one vector feature (e.g. an extra feature of
+/// [`DatasetWriter::with_extra_features`]) per episode, in index order.
+pub fn read_feature(dir: &Path, feature: &str) -> Result<Vec<Vec<Vec<f32>>>, DatasetError> {
+    let data = dir.join("data");
+    let mut files: Vec<PathBuf> = Vec::new();
+    let mut chunks: Vec<PathBuf> = std::fs::read_dir(&data)
+        .map_err(io(&data))?
+        .filter_map(|e| e.ok().map(|e| e.path()))
+        .collect();
+    chunks.sort();
+    for c in chunks {
+        let mut fs: Vec<PathBuf> = std::fs::read_dir(&c)
+            .map_err(io(&c))?
+            .filter_map(|e| e.ok().map(|e| e.path()))
+            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
+            .collect();
+        fs.sort();
+        files.extend(fs);
+    }
+    let mut out: Vec<Vec<Vec<f32>>> = Vec::new();
+    for path in &files {
+        for b in read_batches(path)? {
+            let rows = vector_rows(&b, feature, path)?;
+            let ei = column::<Int64Array>(&b, "episode_index", path)?;
+            for (r, row) in rows.into_iter().enumerate() {
+                let e = ei.value(r) as usize;
+                while out.len() <= e {
+                    out.push(Vec::new());
+                }
+                out[e].push(row);
+            }
+        }
+    }
+    Ok(out)
 }
 
 /// Read a LeRobotDataset v3.0 directory (the layout [`write_dataset`] writes; also data
@@ -635,6 +773,51 @@ mod tests {
         assert_eq!(stats["action"]["max"][1], 1.0);
         assert_eq!(stats["observation.state"]["count"][0], 12);
         let _ = std::fs::remove_dir_all(&dir);
+    }
+
+    #[test]
+    fn extra_features_round_trip_with_stats_and_info() {
+        let dir = std::env::temp_dir().join(format!("rail-dataset-extra-{}", std::process::id()));
+        let _ = std::fs::remove_dir_all(&dir);
+        let meta = DatasetMeta {
+            fps: 20.0,
+            robot_type: "toy".into(),
+            observation_names: vec!["x".into()],
+            action_names: vec!["u".into()],
+        };
+        let extra = vec![(
+            "observation.joints".to_string(),
+            vec!["q".to_string(), "qd".to_string()],
+        )];
+        let ep = |n: usize| EpisodeData {
+            observation: (0..n).map(|i| vec![i as f32]).collect(),
+            action: (0..n).map(|i| vec![-(i as f32)]).collect(),
+            task: "t".into(),
+        };
+        let joints = |n: usize| -> Vec<Vec<f32>> { (0..n).map(|i| vec![i as f32, 2.0 * i as f32]).collect() };
+        let mut w = DatasetWriter::with_extra_features(&dir, &meta, extra.clone()).unwrap();
+        // A missing or misshapen extra feature is refused.
+        assert!(w.push(&ep(2)).unwrap_err().to_string().contains("extra features"));
+        let e = w.push_with_extra(&ep(2), &[joints(3)]).unwrap_err().to_string();
+        assert!(e.contains("3 rows of observation.joints for 2 frames"), "{e}");
+        w.push_with_extra(&ep(3), &[joints(3)]).unwrap();
+        w.push_with_extra(&ep(2), &[joints(2)]).unwrap();
+        w.finish().unwrap();
+        let back = read_dataset(&dir).unwrap();
+        assert_eq!(back.episodes, vec![ep(3), ep(2)]);
+        assert_eq!(
+            read_feature(&dir, "observation.joints").unwrap(),
+            vec![joints(3), joints(2)]
+        );
+        assert_eq!(back.info["features"]["observation.joints"]["shape"][0], 2);
+        assert_eq!(back.info["features"]["observation.joints"]["names"][1], "qd");
+        let stats: Value =
+            serde_json::from_str(&std::fs::read_to_string(dir.join("meta/stats.json")).unwrap()).unwrap();
+        assert_eq!(stats["observation.joints"]["max"][1], 4.0);
+        assert_eq!(stats["observation.joints"]["count"][0], 5);
+        let taken = vec![("action".to_string(), vec!["a".to_string()])];
+        assert!(DatasetWriter::with_extra_features(&dir, &meta, taken).is_err());
+        std::fs::remove_dir_all(&dir).unwrap();
     }
 
     #[test]
