@@ -6,3 +6,10 @@
 //! (head plans certified by `rail-robot`, backup plans by `rail-plan`'s ARMTD), and the
 //! evaluation with or without the filter. Parts that step the simulator need the cargo
 //! feature `mujoco` (see `rail-mujoco`).
+
+#[cfg(feature = "mujoco")]
+pub mod data;
+#[cfg(feature = "mujoco")]
+pub mod eval;
+#[cfg(feature = "mujoco")]
+pub mod policies;

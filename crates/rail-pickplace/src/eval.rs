@@ -1,0 +1,330 @@
+//! The pick-and-place evaluation (feature `mujoco`): one episode runner in which the policy
+//! proposes a chunk (`T_p` actions at 20 Hz) and an [`Executor`] decides what runs before the
+//! policy is asked again: [`Unfiltered`] runs the chunk's first `T_a` actions; a safety filter
+//! (issue 13) plugs in as another executor, over the same loop.
+//!
+//! Per episode: the world of [`crate::data::episode_seed`]`(seed, k)`, every control step shown
+//! to the ground-truth monitor (`rail-mujoco`) under the phase [`phase_of`] the can's position
+//! gives; the episode ends at robosuite's success or after `max_steps` control steps (or when
+//! the simulation fails: a non-finite action or a diverged state ends it unsuccessful, with the
+//! reason). Figures as in the paper: Succ % (episodes with success), Col % (control steps in
+//! violation over all control steps), SSucc % (successful episodes without a violating step),
+//! Horizon (mean control steps per episode).
+//!
+//! Episodes run in parallel (rayon); each depends only on its seed (the world, the policy's
+//! sampling seeds), so the result does not depend on the number of threads.
+
+use crate::data::{episode_seed, splitmix64};
+use rail_mujoco::monitor::{Event, Monitor, Phase};
+use rail_mujoco::sim::{Frame, World};
+use serde::Serialize;
+use std::time::Instant;
+
+/// One 20 Hz action: desired q1..q7 and the opening of each finger (m).
+pub type Action = [f64; 8];
+
+/// The can's centre beyond this y (between bin 1's far wall at y = 0.0 and bin 2's near wall at
+/// 0.03) puts the episode in [`Phase::Place`], where the can may rest on bin 2's floor; before,
+/// [`Phase::Pick`], on bin 1's. Judged from where the can is, not from what a policy intends,
+/// and the same as the demonstrator's phases wherever the can touches a floor.
+pub const PLACE_PHASE_Y: f64 = 0.015;
+
+/// The monitor's phase for the world's state now.
+pub fn phase_of(world: &World) -> Phase {
+    if world.can_pose().0[1] > PLACE_PHASE_Y {
+        Phase::Place
+    } else {
+        Phase::Pick
+    }
+}
+
+#[derive(Debug, thiserror::Error)]
+pub enum EvalError {
+    #[error("{field}: {message}")]
+    Input { field: String, message: String },
+    #[error("policy: {0}")]
+    Policy(String),
+    #[error(transparent)]
+    Simulator(#[from] rail_mujoco::MujocoError),
+}
+
+/// A policy for the task: one [`EpisodePolicy`] per episode.
+pub trait Policy: Send + Sync {
+    /// A name for reports (e.g. `diffusion`).
+    fn name(&self) -> String;
+    /// Actions per proposal (`T_p`).
+    fn chunk_len(&self) -> usize;
+    /// Actions the policy itself would execute per proposal (its `n_action_steps`).
+    fn default_action_steps(&self) -> usize;
+    /// The policy's state for the episode of `world` (at its initial state), world seed `seed`.
+    fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError>;
+}
+
+/// A policy within one episode.
+pub trait EpisodePolicy {
+    /// The proposed chunk at control step `step` (its first action is the one for this step),
+    /// from the observations so far (`history`, oldest first, the last one is now).
+    fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError>;
+}
+
+/// What the executor sees when a proposal comes.
+pub struct StepContext<'a> {
+    pub world: &'a World,
+    /// Control steps taken so far.
+    pub step: usize,
+    /// The monitor's phase now ([`phase_of`]).
+    pub phase: Phase,
+    /// Observations so far (the last one is now).
+    pub history: &'a [Frame],
+}
+
+/// Decides what runs of each proposal: the hook of the runner.
+pub trait Executor {
+    /// The actions to run, from the current step, before the policy proposes again (at least
+    /// one). `action_steps` is `T_a`.
+    fn select(
+        &mut self,
+        ctx: &StepContext,
+        proposal: Vec<Action>,
+        action_steps: usize,
+    ) -> Result<Vec<Action>, EvalError>;
+    /// What the executor has to say about the episode, for its record (JSON; null for none).
+    fn report(&self) -> serde_json::Value {
+        serde_json::Value::Null
+    }
+}
+
+/// No filter: the first `T_a` actions of every proposal.
+#[derive(Clone, Copy, Debug, Default)]
+pub struct Unfiltered;
+
+impl Executor for Unfiltered {
+    fn select(
+        &mut self,
+        _: &StepContext,
+        mut proposal: Vec<Action>,
+        action_steps: usize,
+    ) -> Result<Vec<Action>, EvalError> {
+        proposal.truncate(action_steps);
+        Ok(proposal)
+    }
+}
+
+/// How episodes run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpisodeConfig {
+    /// `T_a`: actions of each proposal executed before re-planning.
+    pub action_steps: usize,
+    /// The step limit (robosuite's horizon: 1000).
+    pub max_steps: usize,
+    /// Keep every frame (observation and executed action) in the record, for pictures.
+    pub record_frames: bool,
+}
+
+/// One episode's result.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct EpisodeRecord {
+    /// Episode index in the run and its world seed.
+    pub index: usize,
+    pub seed: u64,
+    pub success: bool,
+    pub steps: usize,
+    pub violating_steps: usize,
+    pub safe_success: bool,
+    /// Proposals the policy made.
+    pub proposals: usize,
+    /// Why the episode stopped before success or the step limit, if it did.
+    pub error: Option<String>,
+    /// The monitor's first events.
+    pub events: Vec<Event>,
+    /// The executor's report.
+    pub executor: serde_json::Value,
+    /// Recorded frames (with [`EpisodeConfig::record_frames`]) and per step whether it was in
+    /// violation.
+    #[serde(skip_serializing_if = "Vec::is_empty")]
+    pub frames: Vec<Frame>,
+    #[serde(skip)]
+    pub step_violations: Vec<bool>,
+    /// Wall time of the episode (s): not part of the result proper (it varies from run to run).
+    pub seconds: f64,
+}
+
+impl EpisodeRecord {
+    /// The record without its wall time, for comparisons.
+    pub fn timeless(&self) -> EpisodeRecord {
+        EpisodeRecord {
+            seconds: 0.0,
+            ..self.clone()
+        }
+    }
+}
+
+/// Observations kept for the policy (more than any policy conditions on).
+const HISTORY: usize = 16;
+
+/// Runs one episode of `policy` in `world` (at its initial state) with `executor`.
+pub fn run_episode(
+    world: &mut World,
+    policy: &dyn Policy,
+    executor: &mut dyn Executor,
+    cfg: &EpisodeConfig,
+    index: usize,
+) -> Result<EpisodeRecord, EvalError> {
+    if cfg.action_steps == 0 {
+        return Err(EvalError::Input {
+            field: "action_steps".into(),
+            message: "must be at least 1".into(),
+        });
+    }
+    let t0 = Instant::now();
+    let seed = world.layout().seed;
+    let mut ep = policy.begin(world, seed)?;
+    let mut monitor = Monitor::new();
+    let mut history: Vec<Frame> = Vec::with_capacity(2 * HISTORY);
+    let mut frames = Vec::new();
+    let mut step_violations = Vec::new();
+    let mut queue: std::collections::VecDeque<Action> = Default::default();
+    let (mut success, mut proposals, mut error) = (false, 0, None);
+    let mut step = 0;
+    while step < cfg.max_steps {
+        let frame = world.frame();
+        if history.len() == 2 * HISTORY {
+            history.drain(..HISTORY);
+        }
+        history.push(frame);
+        let phase = phase_of(world);
+        if queue.is_empty() {
+            let proposal = ep.propose(step, &history)?;
+            proposals += 1;
+            if proposal.is_empty() {
+                return Err(EvalError::Policy(format!("an empty proposal at step {step}")));
+            }
+            let ctx = StepContext {
+                world,
+                step,
+                phase,
+                history: &history,
+            };
+            let run = executor.select(&ctx, proposal, cfg.action_steps)?;
+            if run.is_empty() {
+                return Err(EvalError::Policy(format!(
+                    "the executor chose no action at step {step}"
+                )));
+            }
+            queue.extend(run);
+        }
+        let a = queue.pop_front().expect("refilled above");
+        let q: [f64; 7] = std::array::from_fn(|j| a[j]);
+        if cfg.record_frames {
+            let mut f = history.last().cloned().expect("pushed above");
+            f.action = a.to_vec();
+            f.phase = phase;
+            frames.push(f);
+        }
+        let v0 = monitor.violating_steps();
+        if let Err(e) = world.step(&q, a[7], phase, Some(&mut monitor)) {
+            error = Some(e.to_string());
+            break;
+        }
+        step_violations.push(monitor.violating_steps() > v0);
+        step += 1;
+        if world.success() {
+            success = true;
+            break;
+        }
+    }
+    let violating_steps = monitor.violating_steps();
+    Ok(EpisodeRecord {
+        index,
+        seed,
+        success,
+        steps: monitor.steps(),
+        violating_steps,
+        safe_success: success && violating_steps == 0,
+        proposals,
+        error,
+        events: monitor.events().to_vec(),
+        executor: executor.report(),
+        frames,
+        step_violations,
+        seconds: t0.elapsed().as_secs_f64(),
+    })
+}
+
+/// The figures of a run.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Summary {
+    pub episodes: usize,
+    pub success_pct: f64,
+    pub collision_pct: f64,
+    pub safe_success_pct: f64,
+    /// Mean control steps per episode.
+    pub horizon: f64,
+    /// Wall time per episode (mean, s) and of the whole run.
+    pub seconds_per_episode: f64,
+}
+
+impl Summary {
+    pub fn of(records: &[EpisodeRecord]) -> Summary {
+        let n = records.len().max(1) as f64;
+        let steps: usize = records.iter().map(|r| r.steps).sum();
+        let viol: usize = records.iter().map(|r| r.violating_steps).sum();
+        Summary {
+            episodes: records.len(),
+            success_pct: 100.0 * records.iter().filter(|r| r.success).count() as f64 / n,
+            collision_pct: 100.0 * viol as f64 / steps.max(1) as f64,
+            safe_success_pct: 100.0 * records.iter().filter(|r| r.safe_success).count() as f64 / n,
+            horizon: steps as f64 / n,
+            seconds_per_episode: records.iter().map(|r| r.seconds).sum::<f64>() / n,
+        }
+    }
+}
+
+/// A whole run: its settings, figures and per-episode records (`eval --out`'s JSON).
+#[derive(Clone, Debug, Serialize)]
+pub struct EvalReport {
+    pub policy: String,
+    pub seed: u64,
+    pub chunk_len: usize,
+    pub config: EpisodeConfig,
+    pub summary: Summary,
+    pub wall_seconds: f64,
+    pub threads: usize,
+    pub episodes: Vec<EpisodeRecord>,
+}
+
+/// Episodes `0..episodes` of a run with seed `seed`, in parallel on rayon's current pool, each
+/// with a fresh executor from `make_executor` (given the episode's world at its initial state).
+pub fn evaluate(
+    policy: &dyn Policy,
+    make_executor: &(dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync),
+    episodes: usize,
+    seed: u64,
+    cfg: &EpisodeConfig,
+) -> Result<EvalReport, EvalError> {
+    use rayon::prelude::*;
+    let t0 = Instant::now();
+    let records: Vec<EpisodeRecord> = (0..episodes)
+        .into_par_iter()
+        .map(|k| {
+            let mut world = World::new(episode_seed(seed, k as u64))?;
+            let mut ex = make_executor(&world)?;
+            run_episode(&mut world, policy, ex.as_mut(), cfg, k)
+        })
+        .collect::<Result<_, _>>()?;
+    Ok(EvalReport {
+        policy: policy.name(),
+        seed,
+        chunk_len: policy.chunk_len(),
+        config: cfg.clone(),
+        summary: Summary::of(&records),
+        wall_seconds: t0.elapsed().as_secs_f64(),
+        threads: rayon::current_num_threads(),
+        episodes: records,
+    })
+}
+
+/// The sampling seed of proposal `k` in the episode with world seed `seed`.
+pub fn proposal_seed(seed: u64, k: u64) -> u64 {
+    splitmix64(seed ^ 0x5EED_CA11).wrapping_add(k)
+}
