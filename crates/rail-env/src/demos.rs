@@ -4,8 +4,13 @@ use crate::{dynamics, env::random_start, MazeLayout, PointMassParams, WaypointEx
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
-/// D4RL switches to a new goal within this distance (m) of the current goal cell's centre.
-pub const GOAL_SWITCH_RADIUS: f64 = 0.5;
+/// The demonstrator switches to a new goal within this distance (m) of the current goal cell's
+/// centre. D4RL switches at 0.5 m, so its data never shows the last approach: no frame lies
+/// within the 0.2 m success radius that the RAIL paper's evaluation asks for (issue 14). Here
+/// the switch comes at 0.1 m (the expert's waypoint radius, [`crate::expert::SWITCH_RADIUS`]),
+/// inside the success radius, so every goal-reaching segment ends with frames within 0.2 m of
+/// its goal (test `demonstrations_show_the_approach_inside_the_success_radius`).
+pub const GOAL_SWITCH_RADIUS: f64 = 0.1;
 
 /// One goal-reaching segment of a demonstration.
 #[derive(Clone, Debug, PartialEq, Serialize, Deserialize)]
@@ -25,7 +30,7 @@ pub struct Episode {
 /// Runs the expert with action noise `noise_sigma` for `steps` actions in one unbroken
 /// trajectory, as D4RL's `generate_maze2d_datasets.py` does, and cuts it into segments.
 /// The ball starts at [`random_start`]; whenever it comes within [`GOAL_SWITCH_RADIUS`] of
-/// the goal centre, or a segment reaches [`MazeLayout::default_max_steps`], a new goal is
+/// the goal centre, or a segment reaches [`MazeLayout::d4rl_max_steps`], a new goal is
 /// drawn uniformly from the free cells other than the current goal and the expert replans.
 /// The last segment may be cut short by the budget. Every draw comes from `rng`.
 pub fn generate_demonstrations<R: Rng + ?Sized>(
@@ -51,7 +56,7 @@ pub fn for_each_demonstration<R: Rng + ?Sized>(
 ) {
     let params = PointMassParams::default();
     let free = layout.free_cells();
-    let limit = layout.default_max_steps();
+    let limit = layout.d4rl_max_steps();
     let mut state = random_start(layout, rng);
     let start = MazeLayout::cell_of([state[0], state[1]]);
     let mut goal_cell = draw_goal(&free, (start.0 as usize, start.1 as usize), rng);

@@ -217,8 +217,26 @@ impl MazeLayout {
         (pos[0].round() as i64, pos[1].round() as i64)
     }
 
-    /// D4RL's episode limit: 300 (U), 600 (medium), 800 (large); other layouts get 800.
+    /// The evaluation's episode step limit, the RAIL paper's rather than D4RL's: U 300, medium
+    /// 1000, large 2000, other layouts 2000. The paper does not print its limit, but its Tables
+    /// I-II report mean horizons of successful episodes above D4RL's limits (backup planner 691
+    /// steps on medium, 921 on large; D4RL: 600 and 800), and the authors' evaluation rolls out
+    /// 1000-2000 steps (../shared/specs/environments.md); medium gets the lower end, large the
+    /// upper. The paper does not evaluate the U-maze, which keeps D4RL's 300.
+    /// [`d4rl_max_steps`](Self::d4rl_max_steps) has D4RL's limits.
     pub fn default_max_steps(&self) -> usize {
+        if *self == Self::u_maze() {
+            300
+        } else if *self == Self::medium() {
+            1000
+        } else {
+            2000
+        }
+    }
+
+    /// D4RL maze2d's episode limit (v1): 300 (U), 600 (medium), 800 (large); other layouts
+    /// get 800. The demonstrator's segments are cut at it ([`crate::demos`]).
+    pub fn d4rl_max_steps(&self) -> usize {
         if *self == Self::u_maze() {
             300
         } else if *self == Self::medium() {

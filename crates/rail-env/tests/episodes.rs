@@ -80,7 +80,8 @@ fn environment_reset_and_termination() {
     env.set_state([3.15, 3.0, 0.0, 0.0]);
     let out = env.step([0.0, 0.0]);
     assert!(out.success && out.done && out.obs[4..] == [3.0, 3.0]);
-    assert_eq!(PointMaze::new(MazeLayout::large(), None, 0.2).max_steps(), 800);
+    assert_eq!(PointMaze::new(MazeLayout::large(), None, 0.2).max_steps(), 2000);
+    assert_eq!(PointMaze::new(MazeLayout::medium(), None, 0.2).max_steps(), 1000);
 }
 
 #[test]
@@ -155,9 +156,52 @@ fn demonstrations_are_reproducible_goal_reaching_segments() {
         let dist = (last[0] - ep.goal[0]).hypot(last[1] - ep.goal[1]);
         if k + 1 < eps.len() {
             assert!(ep.reached_goal, "segment {k} timed out");
-            assert!(dist <= 0.5);
+            assert!(dist <= rail_env::demos::GOAL_SWITCH_RADIUS);
             assert_eq!(eps[k + 1].states[0], *last, "one unbroken trajectory");
             assert_ne!(eps[k + 1].goal, ep.goal);
         }
+    }
+}
+
+/// Issue 14: the demonstrator reaches inside the 0.2 m success radius before it switches goal,
+/// so the data shows the last approach. With D4RL's 0.5 m switch no frame came within 0.5 m.
+#[test]
+fn demonstrations_show_the_approach_inside_the_success_radius() {
+    let success_radius = 0.2;
+    assert!(rail_env::demos::GOAL_SWITCH_RADIUS < success_radius);
+    for (layout, seed) in [(MazeLayout::medium(), 31), (MazeLayout::large(), 32)] {
+        let eps = generate_demonstrations(&layout, 20_000, 0.5, &mut ChaCha8Rng::seed_from_u64(seed));
+        let reached: Vec<&Episode> = eps.iter().filter(|e| e.reached_goal).collect();
+        assert!(
+            reached.len() + 1 >= eps.len() * 9 / 10,
+            "{} of {} reached",
+            reached.len(),
+            eps.len()
+        );
+        for (k, ep) in reached.iter().enumerate() {
+            // The frames a dataset holds: the states before each action (not the final state).
+            let inside = ep.states[..ep.actions.len()]
+                .iter()
+                .filter(|s| (s[0] - ep.goal[0]).hypot(s[1] - ep.goal[1]) <= success_radius)
+                .count();
+            assert!(
+                inside >= 1,
+                "segment {k}: no frame within {success_radius} m of its goal"
+            );
+        }
+        let frames: usize = eps.iter().map(|e| e.actions.len()).sum();
+        let inside: usize = eps
+            .iter()
+            .map(|ep| {
+                ep.states[..ep.actions.len()]
+                    .iter()
+                    .filter(|s| (s[0] - ep.goal[0]).hypot(s[1] - ep.goal[1]) <= success_radius)
+                    .count()
+            })
+            .sum();
+        assert!(
+            inside * 100 >= frames,
+            "{inside} of {frames} frames within the success radius"
+        );
     }
 }

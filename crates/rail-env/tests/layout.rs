@@ -2,15 +2,17 @@ use rail_env::*;
 
 #[test]
 fn builtin_layouts_and_goals() {
+    // Step limits: the RAIL paper's evaluation (default) and D4RL's.
     let cases = [
-        (MazeLayout::u_maze(), (5, 5), (1, 1), 300),
-        (MazeLayout::medium(), (8, 8), (6, 6), 600),
-        (MazeLayout::large(), (9, 12), (7, 9), 800),
+        (MazeLayout::u_maze(), (5, 5), (1, 1), 300, 300),
+        (MazeLayout::medium(), (8, 8), (6, 6), 1000, 600),
+        (MazeLayout::large(), (9, 12), (7, 9), 2000, 800),
     ];
-    for (layout, (rows, cols), goal, max_steps) in cases {
+    for (layout, (rows, cols), goal, max_steps, d4rl_steps) in cases {
         assert_eq!((layout.rows(), layout.cols()), (rows, cols));
         assert_eq!(layout.goal_cell(), Some(goal));
         assert_eq!(layout.default_max_steps(), max_steps);
+        assert_eq!(layout.d4rl_max_steps(), d4rl_steps);
         assert_eq!(MazeLayout::parse(&layout.to_string()).unwrap(), layout);
         assert!(layout.free_cells().contains(&goal));
         assert_eq!(layout.wall_boxes(0.0).len(), rows * cols - layout.free_cells().len());
