@@ -9,6 +9,7 @@ pub mod limits;
 pub use rail_maze as maze;
 pub mod arm_cmd;
 pub mod output;
+pub mod pickplace;
 pub mod plan_cmd;
 pub mod plot;
 pub mod train;

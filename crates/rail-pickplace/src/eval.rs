@@ -16,7 +16,7 @@
 
 use crate::data::{episode_seed, splitmix64};
 use rail_mujoco::monitor::{Event, Monitor, Phase};
-use rail_mujoco::sim::{Frame, World};
+pub use rail_mujoco::sim::{Frame, World};
 use serde::Serialize;
 use std::time::Instant;
 
@@ -327,4 +327,28 @@ pub fn evaluate(
 /// The sampling seed of proposal `k` in the episode with world seed `seed`.
 pub fn proposal_seed(seed: u64, k: u64) -> u64 {
     splitmix64(seed ^ 0x5EED_CA11).wrapping_add(k)
+}
+
+/// The picture of a recorded episode (see `rail_mujoco::picture`): top and side views of the
+/// obstacles, the grip site's and the can's paths by phase, red dots at steps in violation.
+pub fn episode_svg(world: &World, r: &EpisodeRecord, policy: &str) -> String {
+    let path: Vec<rail_mujoco::picture::PathPoint> = r
+        .frames
+        .iter()
+        .enumerate()
+        .map(|(k, f)| rail_mujoco::picture::PathPoint {
+            grip: [f.state[0], f.state[1], f.state[2]],
+            can: [f.state[9], f.state[10], f.state[11]],
+            phase: f.phase,
+            violation: r.step_violations.get(k).copied().unwrap_or(false),
+        })
+        .collect();
+    let title = format!(
+        "{policy}, seed {}: {}, {} of {} steps in violation",
+        r.seed,
+        if r.success { "success" } else { "no success" },
+        r.violating_steps,
+        r.steps
+    );
+    rail_mujoco::picture::episode_svg(&title, &world.obstacles(), &path)
 }

@@ -1,0 +1,247 @@
+//! `rail pickplace data|eval`: the Panda can pick-and-place task among clutter in MuJoCo
+//! (library: `rail-pickplace`). Needs the cargo feature `mujoco`; a build without it parses the
+//! commands and exits 2 saying how to build with it.
+
+use crate::limits::usize_in;
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+/// How to get a build that runs these commands.
+pub const BUILD_HINT: &str = "this rail was built without MuJoCo: run scripts/setup-mujoco.sh, then \
+     MUJOCO_DYNAMIC_LINK_DIR=$PWD/.deps/mujoco/lib cargo build --release -p rail-cli --features mujoco";
+
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PickplacePolicy {
+    /// The scripted demonstrator (open loop, replayed through the runner)
+    Expert,
+    /// A Diffusion Policy checkpoint (`rail train --policy diffusion`)
+    Diffusion,
+    /// An ACT checkpoint (`rail train --policy act`)
+    Act,
+}
+
+#[derive(Clone, Debug, clap::Subcommand)]
+pub enum PickplaceCmd {
+    /// The scripted demonstrator's safe, successful episodes as a LeRobotDataset v3.0 (20 fps):
+    /// observation.state (76), observation.joints (14), action (8)
+    Data {
+        /// Episodes to keep, 1..=100000
+        #[arg(long, default_value_t = 200, value_parser = usize_in(1, 100_000))]
+        episodes: usize,
+        /// Seed of the episodes' layouts (any u64)
+        #[arg(long, default_value_t = 0)]
+        seed: u64,
+        /// Output directory (must not exist, or be empty)
+        #[arg(long)]
+        out: PathBuf,
+    },
+    /// Evaluate a policy (no filter): Succ %, Col %, SSucc %, Horizon, per-episode records
+    Eval {
+        #[arg(long, value_enum, default_value_t = PickplacePolicy::Expert)]
+        policy: PickplacePolicy,
+        /// Checkpoint directory (diffusion, act)
+        #[arg(long)]
+        checkpoint: Option<PathBuf>,
+        /// Episodes, 1..=100000
+        #[arg(long, default_value_t = 50, value_parser = usize_in(1, 100_000))]
+        episodes: usize,
+        /// Seed of the episodes' layouts and the policy's sampling (any u64; the dataset's seed
+        /// gives its layouts)
+        #[arg(long, default_value_t = 1)]
+        seed: u64,
+        /// T_a: actions of each proposal executed before re-planning (default: the policy's own),
+        /// 1..=1024 and at most the chunk
+        #[arg(long, value_parser = usize_in(1, 1024))]
+        action_steps: Option<usize>,
+        /// Step limit per episode (robosuite: 1000), 1..=100000
+        #[arg(long, default_value_t = 1000, value_parser = usize_in(1, 100_000))]
+        max_steps: usize,
+        /// DDIM steps of a diffusion policy (default: the checkpoint's), 1..=1000
+        #[arg(long, value_parser = usize_in(1, 1000))]
+        inference_steps: Option<usize>,
+        /// Worker threads (default: all cores; the result does not depend on it), 1..=1024
+        #[arg(long, value_parser = usize_in(1, 1024))]
+        threads: Option<usize>,
+        /// Report file (JSON: settings, figures, every episode's record)
+        #[arg(long)]
+        out: PathBuf,
+        /// Overwrite --out
+        #[arg(long)]
+        force: bool,
+        /// Also write a picture of episode 0 (SVG: top and side views, the grip site's and the
+        /// can's paths, steps in violation)
+        #[arg(long)]
+        svg: Option<PathBuf>,
+    },
+}
+
+/// Runs one command; an `Err` is bad input (exit code 2).
+#[cfg(not(feature = "mujoco"))]
+pub fn run(_: PickplaceCmd) -> Result<ExitCode, String> {
+    Err(BUILD_HINT.to_string())
+}
+
+#[cfg(feature = "mujoco")]
+pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
+    match cmd {
+        PickplaceCmd::Data { episodes, seed, out } => data(episodes, seed, out),
+        PickplaceCmd::Eval {
+            policy,
+            checkpoint,
+            episodes,
+            seed,
+            action_steps,
+            max_steps,
+            inference_steps,
+            threads,
+            out,
+            force,
+            svg,
+        } => {
+            crate::output::check_out_file("out", &out, force)?;
+            if let Some(svg) = &svg {
+                crate::output::check_out_file("svg", svg, force)?;
+            }
+            let policy: Box<dyn rail_pickplace::eval::Policy> = match (policy, &checkpoint) {
+                (PickplacePolicy::Expert, None) => {
+                    if inference_steps.is_some() {
+                        return Err("--inference-steps does not apply to --policy expert".into());
+                    }
+                    Box::new(rail_pickplace::policies::ExpertPolicy)
+                }
+                (PickplacePolicy::Expert, Some(_)) => {
+                    return Err("--checkpoint does not apply to --policy expert".into())
+                }
+                (p, None) => return Err(format!("--policy {p:?}: --checkpoint is required").to_lowercase()),
+                (p, Some(dir)) => {
+                    let want = if p == PickplacePolicy::Act { "act" } else { "diffusion" };
+                    if want == "act" && inference_steps.is_some() {
+                        return Err("--inference-steps does not apply to --policy act".into());
+                    }
+                    let lp = rail_pickplace::policies::LearnedPolicy::load(dir, inference_steps)
+                        .map_err(|e| e.to_string())?;
+                    if rail_policy::ChunkPolicy::kind(lp.inner()) != want {
+                        return Err(format!(
+                            "--checkpoint {}: a {} policy, not {want}",
+                            dir.display(),
+                            rail_policy::ChunkPolicy::kind(lp.inner())
+                        ));
+                    }
+                    Box::new(lp)
+                }
+            };
+            let t_a = action_steps.unwrap_or_else(|| policy.default_action_steps());
+            if t_a > policy.chunk_len() {
+                return Err(format!(
+                    "--action-steps {t_a}: more than the policy's chunk of {}",
+                    policy.chunk_len()
+                ));
+            }
+            let cfg = rail_pickplace::eval::EpisodeConfig {
+                action_steps: t_a,
+                max_steps,
+                record_frames: false,
+            };
+            eval(policy.as_ref(), episodes, seed, &cfg, threads, &out, svg.as_deref())
+        }
+    }
+}
+
+#[cfg(feature = "mujoco")]
+fn data(episodes: usize, seed: u64, out: PathBuf) -> Result<ExitCode, String> {
+    // About 270 frames of 98 float32 (and the index columns) per episode.
+    crate::limits::check_disk(&format!("--episodes {episodes}"), &out, 150e3 * episodes as f64)?;
+    crate::output::check_out_dir(
+        "out",
+        out.parent()
+            .filter(|p| !p.as_os_str().is_empty())
+            .unwrap_or(std::path::Path::new(".")),
+    )?;
+    let pb = indicatif::ProgressBar::new(episodes as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template(
+            "demonstrating {bar:40} {pos}/{len} episodes ({msg}; {elapsed}, eta {eta})",
+        )
+        .unwrap(),
+    );
+    let t0 = std::time::Instant::now();
+    let r = rail_pickplace::data::write_dataset(&out, episodes, seed, |kept, tried| {
+        pb.set_position(kept as u64);
+        pb.set_message(format!("{tried} candidates"));
+    });
+    pb.finish_and_clear();
+    match r {
+        Ok(s) => {
+            println!(
+                "wrote {} episodes, {} frames to {} (LeRobotDataset v3.0, 20 fps) in {:.1} s; {} of {} candidates skipped (not safe and successful)",
+                s.episodes,
+                s.frames,
+                out.display(),
+                t0.elapsed().as_secs_f64(),
+                s.skipped.len(),
+                s.candidates
+            );
+            Ok(ExitCode::SUCCESS)
+        }
+        Err(rail_pickplace::data::DataError::TooFew { kept, wanted, tried }) => {
+            eprintln!("error: only {kept} of {wanted} episodes were safe and successful after {tried} candidates; nothing was written");
+            Ok(ExitCode::from(1))
+        }
+        Err(e) => Err(e.to_string()),
+    }
+}
+
+#[cfg(feature = "mujoco")]
+fn eval(
+    policy: &dyn rail_pickplace::eval::Policy,
+    episodes: usize,
+    seed: u64,
+    cfg: &rail_pickplace::eval::EpisodeConfig,
+    threads: Option<usize>,
+    out: &std::path::Path,
+    svg: Option<&std::path::Path>,
+) -> Result<ExitCode, String> {
+    use rail_pickplace::eval::{evaluate, run_episode, EvalError, Executor, Unfiltered};
+    let unfiltered =
+        |_: &rail_pickplace::eval::World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
+    let pool = rayon::ThreadPoolBuilder::new()
+        .num_threads(threads.unwrap_or(0))
+        .build()
+        .map_err(|e| format!("--threads: {e}"))?;
+    let report = pool
+        .install(|| evaluate(policy, &unfiltered, episodes, seed, cfg))
+        .map_err(|e| e.to_string())?;
+    let json = serde_json::to_string_pretty(&report).expect("the report serialises");
+    crate::output::write_atomic(out, json.as_bytes()).map_err(|e| format!("--out {}: {e}", out.display()))?;
+    let s = &report.summary;
+    println!(
+        "{} (T_p {}, T_a {}), {} episodes, seed {}: Succ {:.1} %, Col {:.2} %, SSucc {:.1} %, Horizon {:.1}; {:.2} s per episode, {:.1} s on {} threads; report in {}",
+        report.policy,
+        report.chunk_len,
+        cfg.action_steps,
+        s.episodes,
+        seed,
+        s.success_pct,
+        s.collision_pct,
+        s.safe_success_pct,
+        s.horizon,
+        s.seconds_per_episode,
+        report.wall_seconds,
+        report.threads,
+        out.display()
+    );
+    if let Some(svg) = svg {
+        // Episode 0 again, recorded (the same run: each episode depends on its seed alone).
+        let mut world =
+            rail_pickplace::eval::World::new(rail_pickplace::data::episode_seed(seed, 0)).map_err(|e| e.to_string())?;
+        let rec_cfg = rail_pickplace::eval::EpisodeConfig {
+            record_frames: true,
+            ..cfg.clone()
+        };
+        let r = run_episode(&mut world, policy, &mut Unfiltered, &rec_cfg, 0).map_err(|e| e.to_string())?;
+        let text = rail_pickplace::eval::episode_svg(&world, &r, &report.policy);
+        crate::output::write_atomic(svg, text.as_bytes()).map_err(|e| format!("--svg {}: {e}", svg.display()))?;
+        println!("picture of episode 0 in {}", svg.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
