@@ -23,6 +23,8 @@ pub mod picture;
 pub mod script;
 #[cfg(feature = "mujoco")]
 pub mod sim;
+#[cfg(feature = "mujoco")]
+pub mod tracking;
 
 pub use layout::{ClutterBox, Layout};
 pub use monitor::{GeomClass, Monitor, Phase, Violation};
