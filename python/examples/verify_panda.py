@@ -38,7 +38,7 @@ print("plan 1 again, as arrays:", v)
 
 # The filter: the second plan as a policy's proposal, T_a = 8 of its 16 steps.
 f = rail.ArmFilter(scene2, dt=0.05, action_horizon=8)
-print("backup found at the start:", f.reset(q[0], qd[0]))
+f.reset(q[0], qd[0])  # raises ValueError if no certified backup exists from here
 actions, info = f.filter(q[0], qd[0], q[1:])
 print(f"filter: intervened={info['intervened']} reason={info['reason']} ({info['elapsed_us']} us)")
 exec_v = scene2.verify(np.vstack([q[0], actions]), np.vstack([qd[0], info["qd"]]), dt=0.05)

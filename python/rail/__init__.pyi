@@ -47,9 +47,16 @@ class PlanDict(TypedDict, total=False):
     qd: ArrayLike  # (N, n_joints)
     accel_bound: ArrayLike  # (n_joints,)
 
+class Refusal(TypedDict):
+    """Why the filter refused a head plan: the first rule the verifier found it may break."""
+    kind: Literal["invalid_plan", "collision", "limit"]
+    step: int | None
+    detail: str
+
 class FilterInfo(TypedDict):
     intervened: bool
     reason: Literal["head_unsafe", "no_backup_after_head"] | None
+    refusal: Refusal | None
     qd: np.ndarray  # (action_horizon, n_joints) velocities of the actions
     backup_left: int
     replan: int
@@ -201,12 +208,12 @@ class ArmFilter:
     @property
     def interventions(self) -> int:
         """Re-plans in which the filter intervened since the last reset."""
-    def reset(self, q: ArrayLike, qd: ArrayLike) -> bool:
+    def reset(self, q: ArrayLike, qd: ArrayLike) -> None:
         """Start an episode at joint positions ``q`` and velocities ``qd`` (n_joints,):
-        forget the stored backup and plan a first one (Alg. 1 lines 2-4). Returns whether a
-        certified backup was found; without one the state is not known to be safe to stop
-        from, and when the filter intervenes it can only command the current position at
-        rest (not certified)."""
+        forget the stored backup and plan a first one (Alg. 1 lines 2-4). Raises
+        ``ValueError`` when no certified backup plan exists from this state (already in
+        collision, outside the limits, or too fast to stop safely): a filter that cannot
+        stop the robot guarantees nothing, so it does not start."""
     def filter(
         self,
         q: ArrayLike,
@@ -221,8 +228,9 @@ class ArmFilter:
         motion at constant acceleration). Returns ``(actions, info)``: ``actions``
         (action_horizon, n_joints) positions to execute and ``info["qd"]`` their velocities;
         ``info["intervened"]`` and ``info["reason"]`` say whether and why the policy's head
-        was replaced. The first call after construction resets from its state
-        (``info["reset"]``)."""
+        was replaced, ``info["refusal"]`` why a head was refused. The first call after
+        construction resets from its state (``info["reset"]``; ``ValueError`` as for
+        :meth:`reset` when it cannot start)."""
 
 class MazeFilter:
     """The RAIL filter on the D4RL PointMaze ball (what ``rail maze eval --filter rail``
@@ -258,17 +266,20 @@ class MazeFilter:
         """The filter's model of the ball: states (len(actions), 4) after each action (forces
         in [-1, 1]^2) from ``state`` = ``[x, y, vx, vy]``; MuJoCo's point-mass step up to
         floating-point order. Walls are not simulated (a rollout may pass through them)."""
-    def reset(self, state: ArrayLike) -> bool:
-        """Start an episode at ``[x, y, vx, vy]``: plan a first backup; whether one was found."""
+    def reset(self, state: ArrayLike) -> None:
+        """Start an episode at ``[x, y, vx, vy]``: plan a first backup. Raises ``ValueError``
+        when none is certified from this state."""
     def filter(self, state: ArrayLike, plan: ArrayLike) -> tuple[np.ndarray, MazeFilterInfo]:
         """Filter the policy's plan (H, 2) of forces at ``state``, H >= action_horizon.
         Returns ``(actions, info)``: (action_horizon, 2) forces to execute, the policy's head
         if certified with a backup after it, else the stored backup's. The first call after
-        construction resets from its state (``info["reset"]``)."""
+        construction resets from its state (``info["reset"]``; ``ValueError`` as for
+        :meth:`reset` when it cannot start)."""
 
 class MazeFilterInfo(TypedDict):
     intervened: bool
     reason: Literal["head_unsafe", "no_backup_after_head"] | None
+    refusal: Refusal | None
     backup_left: int
     replan: int
     reset: bool

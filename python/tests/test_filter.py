@@ -24,7 +24,7 @@ def smooth_plan(q0, delta, steps=32):
 def test_a_safe_head_passes_unchanged():
     f = rail.ArmFilter(scene(), DT, TA)
     q = np.array(PANDA_HOME)
-    assert f.reset(q, np.zeros(7))
+    f.reset(q, np.zeros(7))
     plan = smooth_plan(q, [0.3, 0, 0, 0, 0, 0, 0])
     actions, info = f.filter(q, np.zeros(7), plan)
     assert actions.shape == (TA, 7) and actions.dtype == np.float64
@@ -41,7 +41,7 @@ def test_a_plan_into_the_table_is_replaced_and_the_robot_stops_safely():
     f = rail.ArmFilter(sc, DT, TA)
     # The README's second plan (examples/panda_plans_batch.json): the hand into the table.
     q, qd = np.array(DIVE_START), np.zeros(7)
-    assert f.reset(q, qd)
+    f.reset(q, qd)
     dive = np.array(DIVE_END) - q
     reasons = []
     for _ in range(12):
@@ -69,7 +69,7 @@ def test_first_filter_call_resets_from_its_state():
     assert info["reset"] and not info["intervened"] and info["replan"] == 0
     _, info = f.filter(q, np.zeros(7), np.tile(q, (TA, 1)))
     assert not info["reset"] and info["replan"] == 1
-    assert f.reset(q, np.zeros(7))
+    f.reset(q, np.zeros(7))
     _, info = f.filter(q, np.zeros(7), np.tile(q, (TA, 1)))
     assert info["replan"] == 0
 
@@ -86,6 +86,8 @@ def test_given_velocities_are_used():
     bad_qd = np.full((4, 7), 2.0)
     _, info = f.filter(q, np.zeros(7), plan, bad_qd)
     assert info["intervened"] and info["reason"] == "head_unsafe"
+    assert info["refusal"]["kind"] == "invalid_plan" and info["refusal"]["step"] == 0
+    assert "infeasible_knots" in info["refusal"]["detail"]
 
 
 def test_accel_bound_defaults_to_the_robots_limits():

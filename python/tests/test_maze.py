@@ -16,7 +16,7 @@ X_MIN = 0.5 + 0.1 + 0.1  # wall + wall_margin + ball radius: the centre must sta
 def test_a_push_into_the_wall_is_stopped_short():
     f = rail.MazeFilter("medium", wall_margin=0.1, speed_limit=5.0)
     assert f.action_horizon == 16 and f.dt == 0.01
-    assert f.reset(START)
+    f.reset(START)
     push = np.tile([-0.3, 0.0], (32, 1))
     # Unfiltered, the push crosses the margin within the first second.
     assert f.predict(START, np.tile([-0.3, 0.0], (100, 1)))[:, 0].min() < X_MIN
@@ -53,7 +53,13 @@ def test_speed_limit_is_enforced():
 
 def test_layout_file_and_errors(tmp_path):
     (tmp_path / "m.txt").write_text("#####\n#OOO#\n#OGO#\n#####\n")
-    assert rail.MazeFilter(tmp_path / "m.txt").reset([1.0, 1.0, 0.0, 0.0])
+    f = rail.MazeFilter(tmp_path / "m.txt")
+    f.reset([1.0, 1.0, 0.0, 0.0])
+    # Inside a wall no backup is certified: the filter does not start, naming the state.
+    with pytest.raises(ValueError, match="^state: initial state: no certified backup plan"):
+        f.reset([0.0, 0.0, 0.0, 0.0])
+    with pytest.raises(ValueError, match="^state: initial state"):
+        rail.MazeFilter(tmp_path / "m.txt").filter([0.0, 0.0, 0.0, 0.0], np.zeros((16, 2)))
     for kwargs, msg in [
         (dict(maze="nowhere"), "maze: nowhere: not u, medium or large, and not a readable layout file"),
         (dict(wall_margin=-0.1), "wall_margin: must be in 0..=10, got -0.1"),

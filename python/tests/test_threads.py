@@ -62,7 +62,7 @@ def test_threads_share_an_arm_filter():
     scene = rail.Scene.from_json(EXAMPLES / "panda_scene.json")
     f = rail.ArmFilter(scene, 0.05, 4)
     q = np.array(PANDA_HOME)
-    assert f.reset(q, np.zeros(7))
+    f.reset(q, np.zeros(7))
     plan = np.tile(q, (8, 1))  # stay: certified, a backup exists
     with ThreadPoolExecutor(6) as ex:
         infos = list(ex.map(lambda _: f.filter(q, np.zeros(7), plan)[1], range(24)))

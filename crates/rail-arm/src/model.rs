@@ -1,8 +1,9 @@
 //! The arm's safety model for the RAIL filter.
 
-use rail_filter::SafetyModel;
+use rail_filter::{Refusal, SafetyModel};
+use rail_plan::arm::planner::verifier;
 use rail_plan::arm::{ArmPlanner, ArmTarget};
-use rail_robot::HeadPlan;
+use rail_robot::{HeadPlan, ViolationKind};
 use std::time::Instant;
 
 /// Joint positions and velocities.
@@ -96,11 +97,40 @@ impl SafetyModel for ArmModel {
         actions.to_vec()
     }
 
-    fn verify_head(&self, s: &ArmState, head: &[ArmAction]) -> bool {
+    fn verify_head(&self, s: &ArmState, head: &[ArmAction]) -> Result<(), Refusal> {
         if head.is_empty() {
-            return false;
+            return Err(Refusal::invalid("empty head plan"));
         }
-        self.planner.certified(&self.head_plan(s, head))
+        let plan = self.head_plan(s, head);
+        let n = self.planner.scene().robot.n_joints;
+        if let Err(e) = plan.validate(n) {
+            return Err(Refusal::invalid(e.to_string()));
+        }
+        // The same checker as the planner's (`certified`), asked for its reasons.
+        let verdict = verifier(self.planner.scene(), &self.planner.config().verifier)
+            .map_err(|e| Refusal::invalid(e.to_string()))?
+            .verify(&plan);
+        if verdict.safe {
+            return Ok(());
+        }
+        // The first reason, in plan order: a limit or a collision, whichever comes first.
+        let limit = verdict.violations.iter().min_by_key(|v| v.step);
+        let conflict = verdict.conflicts.iter().min_by_key(|c| c.step);
+        Err(match (limit, conflict) {
+            (Some(v), c) if c.is_none_or(|c| v.step <= c.step) => {
+                let what = format!("joint {}: {}", v.joint, v.kind.as_str());
+                match v.kind {
+                    ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots => Refusal {
+                        step: Some(v.step),
+                        ..Refusal::invalid(what)
+                    },
+                    ViolationKind::Position | ViolationKind::Velocity => Refusal::limit(v.step, what),
+                }
+            }
+            (_, Some(c)) => Refusal::collision(c.step, format!("link {} may touch obstacle {}", c.link, c.obstacle)),
+            // Unsafe with no reason given cannot happen; refuse all the same.
+            (_, None) => Refusal::invalid("the verifier refused the plan"),
+        })
     }
 
     fn backup(&mut self, s: &ArmState, reference: &[ArmAction]) -> Option<Vec<ArmAction>> {

@@ -253,7 +253,7 @@ pub fn run_episode(
     policy: ArmPolicyKind,
     filter: FilterKind,
     cfg: &ArmTaskConfig,
-) -> EpisodeRecord {
+) -> Result<EpisodeRecord, ArmTaskError> {
     let scene = TaskScene::generate(seed, index, cfg);
     let monitor = Monitor::panda(scene.boxes.clone(), cfg.samples_per_second);
     let vscene = scene.verifier_scene();
@@ -286,17 +286,17 @@ pub fn run_episode(
         (None, Some(p)) => p,
         (None, None) => unreachable!("one policy is set above"),
     };
-    let mut filt = match filter {
-        FilterKind::Rail => Some(RailFilter::new(new_model(), cfg.action_horizon)),
-        FilterKind::None => None,
-    };
     let mut s = ArmState {
         q: scene.start.clone(),
         qd: vec![0.0; 7],
     };
-    if let Some(f) = filt.as_mut() {
-        f.init(&s);
-    }
+    let mut filt = match filter {
+        FilterKind::Rail => Some(
+            RailFilter::new(new_model(), cfg.action_horizon, &s)
+                .map_err(|source| ArmTaskError::FilterStart { scene: index, source })?,
+        ),
+        FilterKind::None => None,
+    };
     let mut rec = EpisodeRecord {
         scene: index,
         success: false,
@@ -349,7 +349,7 @@ pub fn run_episode(
     }
     let mut telemetry = Vec::new();
     if let Some(f) = &filt {
-        rec.interventions = f.interventions();
+        rec.interventions = f.telemetry().interventions();
         telemetry.push(&f.model.telemetry);
     }
     if let Some(b) = &alone {
@@ -360,7 +360,7 @@ pub fn run_episode(
         rec.planner_nlp_plans += t.nlp_plans;
         rec.planner_us.extend(&t.plan_us);
     }
-    rec
+    Ok(rec)
 }
 
 /// Aggregate metrics (percent as in the paper).
@@ -397,11 +397,17 @@ fn percentile(v: &mut [u64], p: f64) -> Option<u64> {
 }
 
 /// `scenes` episodes of `seed` in parallel (rayon); results in scene order.
-pub fn evaluate(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterKind, cfg: &ArmTaskConfig) -> ArmReport {
+pub fn evaluate(
+    scenes: usize,
+    seed: u64,
+    policy: ArmPolicyKind,
+    filter: FilterKind,
+    cfg: &ArmTaskConfig,
+) -> Result<ArmReport, ArmTaskError> {
     let episodes: Vec<EpisodeRecord> = (0..scenes as u64)
         .into_par_iter()
         .map(|i| run_episode(seed, i, policy, filter, cfg))
-        .collect();
+        .collect::<Result<_, _>>()?;
     let n = episodes.len().max(1) as f64;
     let succ = episodes.iter().filter(|e| e.success).count();
     let ssucc = episodes.iter().filter(|e| e.success && e.violations == 0).count();
@@ -412,7 +418,7 @@ pub fn evaluate(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterK
     let mut pu: Vec<u64> = episodes.iter().flat_map(|e| e.planner_us.iter().copied()).collect();
     let calls: usize = episodes.iter().map(|e| e.planner_calls).sum();
     let nlp: usize = episodes.iter().map(|e| e.planner_nlp_plans).sum();
-    ArmReport {
+    Ok(ArmReport {
         policy,
         filter,
         seed,
@@ -437,5 +443,16 @@ pub fn evaluate(scenes: usize, seed: u64, policy: ArmPolicyKind, filter: FilterK
         planner_nlp_rate: (calls > 0).then(|| 100.0 * nlp as f64 / calls as f64),
         config: cfg.clone(),
         episodes,
-    }
+    })
+}
+
+/// Why a task episode could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum ArmTaskError {
+    /// The filter found no certified backup plan at the scene's start.
+    #[error("scene {scene}: {source}")]
+    FilterStart {
+        scene: u64,
+        source: rail_filter::FilterError,
+    },
 }

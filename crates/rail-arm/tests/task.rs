@@ -14,8 +14,8 @@ fn cfg() -> ArmTaskConfig {
 #[test]
 fn the_filter_removes_every_violation_and_the_straight_policy_collides() {
     let c = cfg();
-    let free = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::None, &c);
-    let filtered = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::Rail, &c);
+    let free = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::None, &c).unwrap();
+    let filtered = evaluate(16, 1, ArmPolicyKind::Straight, FilterKind::Rail, &c).unwrap();
     eprintln!(
         "straight: succ {:.1} col {:.2} ssucc {:.1}; +rail: succ {:.1} col {:.2} ssucc {:.1} interventions/ep {:.1} filter median {:?} us",
         free.success_rate,
@@ -47,7 +47,7 @@ fn the_filter_removes_every_violation_and_the_straight_policy_collides() {
 
 #[test]
 fn the_backup_planner_alone_is_safe() {
-    let r = evaluate(8, 2, ArmPolicyKind::Backup, FilterKind::None, &cfg());
+    let r = evaluate(8, 2, ArmPolicyKind::Backup, FilterKind::None, &cfg()).unwrap();
     eprintln!("backup alone: succ {:.1} col {:.2}", r.success_rate, r.collision_rate);
     for e in &r.episodes {
         assert_eq!(e.violations, 0, "scene {}", e.scene);
@@ -59,8 +59,8 @@ fn results_do_not_depend_on_the_thread_count() {
     let c = cfg();
     let one = rayon::ThreadPoolBuilder::new().num_threads(1).build().unwrap();
     let two = rayon::ThreadPoolBuilder::new().num_threads(2).build().unwrap();
-    let a = one.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
-    let b = two.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c));
+    let a = one.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c).unwrap());
+    let b = two.install(|| evaluate(4, 9, ArmPolicyKind::Straight, FilterKind::Rail, &c).unwrap());
     // Everything but the timings.
     let key = |e: &rail_arm::EpisodeRecord| {
         (
@@ -80,7 +80,7 @@ fn results_do_not_depend_on_the_thread_count() {
         b.episodes.iter().map(key).collect::<Vec<_>>()
     );
     assert_eq!(
-        key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c)),
+        key(&run_episode(9, 2, ArmPolicyKind::Straight, FilterKind::Rail, &c).unwrap()),
         key(&a.episodes[2])
     );
 }
@@ -118,9 +118,11 @@ fn bench_plan_reports_a_sound_found_rate() {
 /// rest, prediction is perfect tracking.
 #[test]
 fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
+    use nalgebra::Vector3;
     use rail_arm::{ArmModel, ArmState};
-    use rail_filter::SafetyModel;
+    use rail_filter::{RefusalKind, SafetyModel};
     use rail_plan::arm::{ArmPlanner, ArmPlannerConfig};
+    use rail_sets::OrientedBox;
     let c = cfg();
     let scene = TaskScene::generate(5, 0, &c);
     let planner = ArmPlanner::new(scene.verifier_scene(), ArmPlannerConfig::default()).unwrap();
@@ -130,12 +132,23 @@ fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
         qd: vec![0.0; 7],
     };
     // Holding still is certified (the start is clear), an empty head is not.
-    assert!(m.verify_head(&s, &vec![m.rest_action(&s); 16]));
-    assert!(!m.verify_head(&s, &[]));
-    // A jump no acceleration bound allows is refused.
+    assert!(m.verify_head(&s, &vec![m.rest_action(&s); 16]).is_ok());
+    assert_eq!(m.verify_head(&s, &[]).unwrap_err().kind, RefusalKind::InvalidPlan);
+    // A jump no acceleration bound allows is refused, naming the step and the joint.
     let mut jump = m.rest_action(&s);
     jump.q[0] += 0.5;
-    assert!(!m.verify_head(&s, &[jump]));
+    let r = m.verify_head(&s, &[jump]).unwrap_err();
+    assert_eq!((r.kind, r.step), (RefusalKind::InvalidPlan, Some(0)), "{r}");
+    assert!(r.detail.contains("joint 0"), "{r}");
+    // Holding still inside an obstacle is refused as a collision naming the link.
+    let mut blocked = scene.verifier_scene();
+    blocked
+        .obstacles
+        .push(OrientedBox::axis_aligned(Vector3::new(0.0, 0.0, 0.3), Vector3::new(0.3, 0.3, 0.3)).unwrap());
+    let stuck = ArmModel::new(ArmPlanner::new(blocked, ArmPlannerConfig::default()).unwrap(), None);
+    let r = stuck.verify_head(&s, &vec![m.rest_action(&s); 4]).unwrap_err();
+    assert_eq!(r.kind, RefusalKind::Collision, "{r}");
+    assert!(r.detail.contains("link") && r.step.is_some(), "{r}");
     let b = m.backup(&s, &[]).expect("a backup from rest at a clear start");
     assert!(m.is_stopped(b.last().unwrap()));
     assert_eq!(m.predict(&s, &b), b);

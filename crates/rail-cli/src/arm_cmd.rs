@@ -27,13 +27,13 @@ pub fn eval(
     filter: FilterKind,
     max_steps: usize,
     k_centres: Vec<f64>,
-) -> (ArmReport, String) {
+) -> Result<(ArmReport, String), rail_arm::task::ArmTaskError> {
     let cfg = ArmTaskConfig {
         max_steps,
         k_centres,
         ..ArmTaskConfig::default()
     };
-    let r = evaluate(scenes, seed, policy, filter, &cfg);
+    let r = evaluate(scenes, seed, policy, filter, &cfg)?;
     let method = format!(
         "{}{}",
         match policy {
@@ -66,7 +66,7 @@ pub fn eval(
         format!("{}/{}", us(r.planner_us_median), us(r.planner_us_p99)),
         r.planner_nlp_rate.map_or("-".to_string(), |v| format!("{v:.1}")),
     );
-    (r, text)
+    Ok((r, text))
 }
 
 pub fn bench(cases: usize, seed: u64) -> (PlanBench, String) {

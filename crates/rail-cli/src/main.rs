@@ -760,7 +760,7 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 model,
                 ..maze::EvalConfig::new(policy, rail_on, seed)
             };
-            let (rec, trace) = maze::trace_episode(&layout, &cfg, episode);
+            let (rec, trace) = maze::trace_episode(&layout, &cfg, episode).map_err(|e| e.to_string())?;
             let method = format!("{}{}", policy.name(), if rail_on { "+rail" } else { "" });
             let title = format!(
                 "{name} maze, {method}, seed {seed}, episode {episode}: {} steps, {} unsafe, {} interventions",
@@ -774,7 +774,8 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
             println!("wrote {}", ep_path.display());
             if heatmap_episodes > 0 && rail_on {
                 let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
-                let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&|| pb.inc(1)));
+                let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&|| pb.inc(1)))
+                    .map_err(|e| e.to_string())?;
                 pb.finish_and_clear();
                 let hm_path = out_dir.join("interventions.svg");
                 let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
@@ -843,7 +844,7 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 model,
                 ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
             };
-            let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1)));
+            let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1))).map_err(|e| e.to_string())?;
             pb.finish_and_clear();
             // The report first: a reader that closes stdout early must not cost the file.
             if let Some(out) = &out {
@@ -937,7 +938,8 @@ fn run(cmd: Cmd, given: &rail_cli::train::Given) -> Result<ExitCode, String> {
                 FilterArg::Rail => rail_arm::FilterKind::Rail,
                 FilterArg::None => rail_arm::FilterKind::None,
             };
-            let (r, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps, k_centres);
+            let (r, text) =
+                arm_cmd::eval(scenes, seed, policy, filter, max_steps, k_centres).map_err(|e| e.to_string())?;
             if let Some(out) = &out {
                 let json = serde_json::to_string_pretty(&r).expect("report serialises");
                 if let Err(e) = output::write_atomic(out, json.as_bytes()) {

@@ -897,7 +897,7 @@ mod tests {
         for (name, layout) in [("u", MazeLayout::u_maze()), ("large", MazeLayout::large())] {
             // The episode with the most interventions among the first 16.
             let (rec, trace) = (0..16)
-                .map(|i| trace_episode(&layout, &EvalConfig::new(MazePolicy::Expert, true, 7), i))
+                .map(|i| trace_episode(&layout, &EvalConfig::new(MazePolicy::Expert, true, 7), i).unwrap())
                 .max_by_key(|(r, _)| r.interventions)
                 .unwrap();
             let out = dir.0.join(format!("real-episode-{name}.svg"));
@@ -907,7 +907,7 @@ mod tests {
             );
             plot_episode(&layout, spec.wall_margin, &trace, &title, &out).unwrap();
         }
-        let report = evaluate("u", &layout, &EvalConfig::new(MazePolicy::Expert, true, 7), 8, None);
+        let report = evaluate("u", &layout, &EvalConfig::new(MazePolicy::Expert, true, 7), 8, None).unwrap();
         let heat_out = dir.0.join("real-heatmap.svg");
         plot_intervention_heatmap(
             &layout,

@@ -11,7 +11,8 @@ use std::process::Command;
 /// floating-point operations). The filter now keeps a model tolerance.
 #[test]
 fn regression_rounding_at_the_speed_limit() {
-    let (r, t) = rail_cli::maze::trace_episode(&MazeLayout::large(), &EvalConfig::new(MazePolicy::Expert, true, 3), 24);
+    let (r, t) =
+        rail_cli::maze::trace_episode(&MazeLayout::large(), &EvalConfig::new(MazePolicy::Expert, true, 3), 24).unwrap();
     assert_eq!(r.unsafe_steps, 0, "{:?}", t.unsafe_at);
 }
 
@@ -22,7 +23,7 @@ fn backup_planner_alone_is_safe() {
         max_steps: Some(300),
         ..EvalConfig::new(MazePolicy::Backup, false, 3)
     };
-    let r = evaluate("medium", &MazeLayout::medium(), &cfg, 8, None);
+    let r = evaluate("medium", &MazeLayout::medium(), &cfg, 8, None).unwrap();
     assert_eq!(r.collision_rate, 0.0, "{:?}", r.episodes);
 }
 
@@ -41,6 +42,7 @@ fn results_do_not_depend_on_the_thread_count() {
                     6,
                     None,
                 )
+                .unwrap()
             })
     };
     let (a, b) = (run(1), run(2));

@@ -4,10 +4,12 @@
 //! proposes a plan; the filter executes its head only if the head is certified in continuous
 //! time *and* a backup plan ending at rest exists from the head's end state; otherwise it
 //! executes the next part of the last certified backup plan. By induction the system always
-//! holds a certified way to stop. Knows no maze and no arm: each task supplies its model.
+//! holds a certified way to stop; the induction needs a base case, so a filter cannot be built
+//! without a certified backup plan at its initial state ([`FilterError::NoInitialBackup`]).
+//! Knows no maze and no arm: each task supplies its model.
 //!
 //! ```
-//! use rail_filter::{RailFilter, SafetyModel};
+//! use rail_filter::{RailFilter, Refusal, SafetyModel};
 //! /// A cart on a line, a wall at x = 10; state (x, v), action = the speed for one unit of time.
 //! struct Cart;
 //! impl SafetyModel for Cart {
@@ -17,29 +19,103 @@
 //!         let mut x = s.0;
 //!         a.iter().map(|&v| { x += v; (x, v) }).collect()
 //!     }
-//!     fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> bool {
-//!         self.predict(s, head).iter().all(|p| p.0 <= 10.0)
+//!     fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
+//!         match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
+//!             Some(k) => Err(Refusal::collision(k, "the cart may pass the wall")),
+//!             None => Ok(()),
+//!         }
 //!     }
 //!     fn backup(&mut self, s: &(f64, f64), _reference: &[f64]) -> Option<Vec<f64>> {
 //!         let brake = vec![s.1 * 0.5, 0.0];
-//!         self.verify_head(s, &brake).then_some(brake)
+//!         self.verify_head(s, &brake).is_ok().then_some(brake)
 //!     }
 //!     fn rest_action(&self, _s: &(f64, f64)) -> f64 { 0.0 }
 //!     fn is_stopped(&self, s: &(f64, f64)) -> bool { s.1 == 0.0 }
 //! }
-//! let mut filter = RailFilter::new(Cart, 2);
 //! let mut s = (0.0, 0.0);
-//! assert!(filter.init(&s));
+//! let mut filter = RailFilter::new(Cart, 2, &s).expect("at rest, braking is certified");
 //! for _ in 0..10 {
 //!     // A policy that always wants speed 2 runs into the wall; the filter holds it back.
 //!     let actions = filter.filter(&s, &[2.0; 4]);
 //!     s = *Cart.predict(&s, &actions).last().unwrap();
 //!     assert!(s.0 <= 10.0);
 //! }
-//! assert!(filter.interventions() > 0);
+//! assert!(filter.telemetry().interventions() > 0);
 //! ```
 
 use serde::Serialize;
+use std::collections::VecDeque;
+use std::fmt;
+
+/// What kind of rule a refused head plan may break.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum RefusalKind {
+    /// The plan is malformed (wrong length or dimension, non-finite values, knots the
+    /// tracking assumption cannot connect): nothing about it can be certified.
+    InvalidPlan,
+    /// The swept volume may touch an obstacle ("may": a verifier that is unsure refuses).
+    Collision,
+    /// A joint position, velocity or speed limit may be exceeded.
+    Limit,
+}
+
+impl RefusalKind {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            RefusalKind::InvalidPlan => "invalid_plan",
+            RefusalKind::Collision => "collision",
+            RefusalKind::Limit => "limit",
+        }
+    }
+}
+
+/// Why a head plan was refused: the first reason the verifier found.
+#[derive(Clone, Debug, PartialEq, Eq, Serialize)]
+pub struct Refusal {
+    pub kind: RefusalKind,
+    /// The plan step (0 = from the state to the first action) where it was found, if any.
+    pub step: Option<usize>,
+    /// What, in words (which link and obstacle, which joint).
+    pub detail: String,
+}
+
+impl Refusal {
+    pub fn invalid(detail: impl Into<String>) -> Self {
+        Refusal {
+            kind: RefusalKind::InvalidPlan,
+            step: None,
+            detail: detail.into(),
+        }
+    }
+    pub fn collision(step: usize, detail: impl Into<String>) -> Self {
+        Refusal {
+            kind: RefusalKind::Collision,
+            step: Some(step),
+            detail: detail.into(),
+        }
+    }
+    pub fn limit(step: usize, detail: impl Into<String>) -> Self {
+        Refusal {
+            kind: RefusalKind::Limit,
+            step: Some(step),
+            detail: detail.into(),
+        }
+    }
+}
+
+impl fmt::Display for Refusal {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        write!(f, "{}", self.kind.as_str())?;
+        if let Some(k) = self.step {
+            write!(f, " at step {k}")?;
+        }
+        if !self.detail.is_empty() {
+            write!(f, ": {}", self.detail)?;
+        }
+        Ok(())
+    }
+}
 
 /// What a task must provide for the filter (paper Sec. IV-B).
 pub trait SafetyModel {
@@ -49,9 +125,9 @@ pub trait SafetyModel {
     /// `predictState`: the states after each action of `actions`, from `s`.
     fn predict(&self, s: &Self::State, actions: &[Self::Action]) -> Vec<Self::State>;
 
-    /// Head-plan verification: `true` only if executing `head` from `s` is safe for all
-    /// time in between (continuous time).
-    fn verify_head(&self, s: &Self::State, head: &[Self::Action]) -> bool;
+    /// Head-plan verification: `Ok` only if executing `head` from `s` is safe for all time
+    /// in between (continuous time); otherwise why not. An empty head is refused.
+    fn verify_head(&self, s: &Self::State, head: &[Self::Action]) -> Result<(), Refusal>;
 
     /// A certified backup plan from `s` that ends at rest and stays safe, as close as the
     /// planner can make it to `reference` (the policy's plan after the head; empty when the
@@ -76,6 +152,31 @@ pub trait Policy<S> {
     fn observe(&mut self, _state: &S) {}
 }
 
+/// Why a filter could not be built.
+#[derive(Clone, Debug, PartialEq, Eq)]
+pub enum FilterError {
+    /// The action horizon T_a must be at least 1.
+    ZeroHorizon,
+    /// No certified backup plan exists at the initial state, so nothing guarantees that the
+    /// robot can stop (the base case of the filter's induction is missing).
+    NoInitialBackup,
+}
+
+impl fmt::Display for FilterError {
+    fn fmt(&self, f: &mut fmt::Formatter<'_>) -> fmt::Result {
+        match self {
+            FilterError::ZeroHorizon => write!(f, "action_horizon: must be at least 1"),
+            FilterError::NoInitialBackup => write!(
+                f,
+                "initial state: no certified backup plan exists from it (already in collision, \
+                 outside the limits, or too fast to stop safely), so the filter cannot start"
+            ),
+        }
+    }
+}
+
+impl std::error::Error for FilterError {}
+
 /// Why the filter did not pass the policy's head plan through.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -86,14 +187,100 @@ pub enum Intervention {
     NoBackupAfterHead,
 }
 
+impl Intervention {
+    pub fn as_str(&self) -> &'static str {
+        match self {
+            Intervention::HeadUnsafe => "head_unsafe",
+            Intervention::NoBackupAfterHead => "no_backup_after_head",
+        }
+    }
+}
+
 /// One re-plan, as recorded by the filter.
 #[derive(Clone, Debug, PartialEq, Serialize)]
 pub struct ReplanRecord {
-    /// Index of the re-plan within the episode.
+    /// Index of the re-plan within the filter's life.
     pub replan: usize,
     pub intervened: Option<Intervention>,
+    /// Why the head was refused (with [`Intervention::HeadUnsafe`]).
+    pub refusal: Option<Refusal>,
     /// Actions of certified backup plan left after this re-plan.
     pub backup_left: usize,
+}
+
+/// The filter's record of its re-plans: exact counts over its whole life and the last
+/// `capacity` records (a filter beside a robot runs for days; its memory must not grow).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct Telemetry {
+    pub replans: usize,
+    pub head_unsafe: usize,
+    pub no_backup_after_head: usize,
+    /// Refusals by kind: invalid plan, collision, limit.
+    pub refusals_invalid_plan: usize,
+    pub refusals_collision: usize,
+    pub refusals_limit: usize,
+    capacity: usize,
+    records: VecDeque<ReplanRecord>,
+}
+
+impl Telemetry {
+    /// Records kept by default (about 1 MB at most).
+    pub const DEFAULT_CAPACITY: usize = 10_000;
+
+    fn new(capacity: usize) -> Self {
+        Telemetry {
+            replans: 0,
+            head_unsafe: 0,
+            no_backup_after_head: 0,
+            refusals_invalid_plan: 0,
+            refusals_collision: 0,
+            refusals_limit: 0,
+            capacity,
+            records: VecDeque::new(),
+        }
+    }
+
+    fn push(&mut self, r: ReplanRecord) {
+        self.replans += 1;
+        match r.intervened {
+            Some(Intervention::HeadUnsafe) => self.head_unsafe += 1,
+            Some(Intervention::NoBackupAfterHead) => self.no_backup_after_head += 1,
+            None => {}
+        }
+        match r.refusal.as_ref().map(|x| x.kind) {
+            Some(RefusalKind::InvalidPlan) => self.refusals_invalid_plan += 1,
+            Some(RefusalKind::Collision) => self.refusals_collision += 1,
+            Some(RefusalKind::Limit) => self.refusals_limit += 1,
+            None => {}
+        }
+        if self.capacity == 0 {
+            return;
+        }
+        if self.records.len() == self.capacity {
+            self.records.pop_front();
+        }
+        self.records.push_back(r);
+    }
+
+    /// Re-plans in which the filter intervened.
+    pub fn interventions(&self) -> usize {
+        self.head_unsafe + self.no_backup_after_head
+    }
+
+    /// The last records kept, oldest first.
+    pub fn records(&self) -> impl ExactSizeIterator<Item = &ReplanRecord> + DoubleEndedIterator {
+        self.records.iter()
+    }
+
+    /// The latest re-plan's record.
+    pub fn last(&self) -> Option<&ReplanRecord> {
+        self.records.back()
+    }
+
+    /// Records that no longer fit and were dropped (counted above all the same).
+    pub fn dropped(&self) -> usize {
+        self.replans - self.records.len()
+    }
 }
 
 /// The RAIL filter (Alg. 2) with its stored backup plan.
@@ -101,18 +288,36 @@ pub struct RailFilter<M: SafetyModel> {
     pub model: M,
     action_horizon: usize,
     backup: Vec<M::Action>,
-    pub telemetry: Vec<ReplanRecord>,
+    telemetry: Telemetry,
+    /// The last record, kept even when the telemetry keeps none.
+    last: Option<ReplanRecord>,
 }
 
 impl<M: SafetyModel> RailFilter<M> {
-    pub fn new(model: M, action_horizon: usize) -> Self {
-        assert!(action_horizon >= 1);
-        RailFilter {
+    /// Alg. 1 lines 2-4: a filter whose first backup plan is planned from `initial` (the
+    /// robot's state when the filter takes over). Errors when none exists.
+    pub fn new(model: M, action_horizon: usize, initial: &M::State) -> Result<Self, FilterError> {
+        Self::with_capacity(model, action_horizon, initial, Telemetry::DEFAULT_CAPACITY)
+    }
+
+    /// As [`RailFilter::new`], keeping the last `records` re-plan records (0: counts only).
+    pub fn with_capacity(
+        mut model: M,
+        action_horizon: usize,
+        initial: &M::State,
+        records: usize,
+    ) -> Result<Self, FilterError> {
+        if action_horizon == 0 {
+            return Err(FilterError::ZeroHorizon);
+        }
+        let backup = model.backup(initial, &[]).ok_or(FilterError::NoInitialBackup)?;
+        Ok(RailFilter {
             model,
             action_horizon,
-            backup: Vec::new(),
-            telemetry: Vec::new(),
-        }
+            backup,
+            telemetry: Telemetry::new(records),
+            last: None,
+        })
     }
 
     pub fn action_horizon(&self) -> usize {
@@ -124,46 +329,62 @@ impl<M: SafetyModel> RailFilter<M> {
         &self.backup
     }
 
-    /// Alg. 1 lines 2-4: set up a backup plan from `s`. Returns whether one was found.
-    pub fn init(&mut self, s: &M::State) -> bool {
-        match self.model.backup(s, &[]) {
-            Some(b) => {
-                self.backup = b;
-                true
-            }
-            None => false,
-        }
+    /// Counts over the filter's life and its last records.
+    pub fn telemetry(&self) -> &Telemetry {
+        &self.telemetry
+    }
+
+    /// The latest re-plan's record (`None` before the first [`RailFilter::filter`]).
+    pub fn last_record(&self) -> Option<&ReplanRecord> {
+        self.last.as_ref()
     }
 
     /// Alg. 2: filter the policy's `plan` at state `s`; returns the actions to execute next
     /// (`action_horizon` of them).
     pub fn filter(&mut self, s: &M::State, plan: &[M::Action]) -> Vec<M::Action> {
-        let ta = self.action_horizon.min(plan.len());
+        let ta = self.action_horizon;
         let mut intervened = None;
+        let mut refusal = None;
         let mut out = None;
-        if ta == self.action_horizon && self.model.verify_head(s, &plan[..ta]) {
-            let end = self.model.predict(s, &plan[..ta]).pop().unwrap_or_else(|| s.clone());
-            match self.model.backup(&end, &plan[ta..]) {
-                Some(b) => {
-                    self.backup = b;
-                    out = Some(plan[..ta].to_vec());
-                }
-                None => intervened = Some(Intervention::NoBackupAfterHead),
-            }
+        let verdict = if plan.len() < ta {
+            Err(Refusal::invalid(format!(
+                "the plan has {} actions, fewer than the action horizon {ta}",
+                plan.len()
+            )))
         } else {
-            intervened = Some(Intervention::HeadUnsafe);
+            self.model.verify_head(s, &plan[..ta])
+        };
+        match verdict {
+            Ok(()) => {
+                let end = self.model.predict(s, &plan[..ta]).pop().unwrap_or_else(|| s.clone());
+                match self.model.backup(&end, &plan[ta..]) {
+                    Some(b) => {
+                        self.backup = b;
+                        out = Some(plan[..ta].to_vec());
+                    }
+                    None => intervened = Some(Intervention::NoBackupAfterHead),
+                }
+            }
+            Err(r) => {
+                intervened = Some(Intervention::HeadUnsafe);
+                refusal = Some(r);
+            }
         }
         let out = out.unwrap_or_else(|| self.take_backup(s));
-        self.telemetry.push(ReplanRecord {
-            replan: self.telemetry.len(),
+        let record = ReplanRecord {
+            replan: self.telemetry.replans,
             intervened,
+            refusal,
             backup_left: self.backup.len(),
-        });
+        };
+        self.last = Some(record.clone());
+        self.telemetry.push(record);
         out
     }
 
     /// The next `action_horizon` actions of the stored backup plan; past its end the robot
-    /// is at rest and holds (Alg. 1 line 11: once stopped, a new backup is set up).
+    /// is at rest and holds (Alg. 1 line 11: once stopped, a new backup is set up; if none is
+    /// found the robot keeps holding at rest, which the last backup certified as safe).
     fn take_backup(&mut self, s: &M::State) -> Vec<M::Action> {
         let n = self.action_horizon.min(self.backup.len());
         let mut out: Vec<M::Action> = self.backup.drain(..n).collect();
@@ -173,15 +394,12 @@ impl<M: SafetyModel> RailFilter<M> {
             let rest = self.model.rest_action(&last);
             out.resize(self.action_horizon, rest);
             if self.model.is_stopped(&last) {
-                self.init(&last);
+                if let Some(b) = self.model.backup(&last, &[]) {
+                    self.backup = b;
+                }
             }
         }
         out
-    }
-
-    /// Number of re-plans in which the filter intervened.
-    pub fn interventions(&self) -> usize {
-        self.telemetry.iter().filter(|r| r.intervened.is_some()).count()
     }
 }
 
@@ -205,13 +423,19 @@ mod tests {
                 })
                 .collect()
         }
-        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> bool {
-            self.predict(s, head).iter().all(|p| p.0 <= 10.0)
+        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
+            if head.is_empty() {
+                return Err(Refusal::invalid("empty head"));
+            }
+            match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
+                Some(k) => Err(Refusal::collision(k, "past the wall")),
+                None => Ok(()),
+            }
         }
         fn backup(&mut self, s: &(f64, f64), _r: &[f64]) -> Option<Vec<f64>> {
             // Brake: velocity halves then stops; safe if it stays left of the wall.
             let plan = vec![s.1 * 0.5, 0.0];
-            self.verify_head(s, &plan).then_some(plan)
+            self.verify_head(s, &plan).is_ok().then_some(plan)
         }
         fn rest_action(&self, _s: &(f64, f64)) -> f64 {
             0.0
@@ -223,9 +447,8 @@ mod tests {
 
     #[test]
     fn passes_safe_heads_and_falls_back_on_the_backup() {
-        let mut f = RailFilter::new(Cart, 2);
         let mut s = (0.0, 0.0);
-        assert!(f.init(&s));
+        let mut f = RailFilter::new(Cart, 2, &s).unwrap();
         // A policy that always wants to go at speed 2.
         for _ in 0..10 {
             let plan = vec![2.0; 4];
@@ -235,12 +458,67 @@ mod tests {
         }
         // It got close to the wall and then was held back.
         assert!(s.0 >= 7.0, "{s:?}");
-        assert!(f.interventions() > 0);
-        assert_eq!(f.telemetry[0].intervened, None);
-        assert!(f
-            .telemetry
+        let t = f.telemetry();
+        assert!(t.interventions() > 0);
+        assert_eq!(t.replans, 10);
+        assert_eq!(t.records().next().unwrap().intervened, None);
+        let refused: Vec<_> = t.records().filter_map(|r| r.refusal.clone()).collect();
+        assert_eq!(refused.len(), t.head_unsafe);
+        assert!(refused
             .iter()
-            .any(|r| r.intervened == Some(Intervention::NoBackupAfterHead)
-                || r.intervened == Some(Intervention::HeadUnsafe)));
+            .all(|r| r.kind == RefusalKind::Collision && r.step.is_some()));
+        assert_eq!(t.refusals_collision, t.head_unsafe);
+    }
+
+    #[test]
+    fn no_filter_without_a_backup_at_the_start() {
+        // Past the wall already: braking is not certified, so there is no base case.
+        assert_eq!(
+            RailFilter::new(Cart, 2, &(11.0, 0.0)).err(),
+            Some(FilterError::NoInitialBackup)
+        );
+        assert_eq!(
+            RailFilter::new(Cart, 0, &(0.0, 0.0)).err(),
+            Some(FilterError::ZeroHorizon)
+        );
+        assert!(FilterError::NoInitialBackup.to_string().starts_with("initial state"));
+    }
+
+    #[test]
+    fn a_short_plan_is_refused_with_its_reason() {
+        let s = (0.0, 0.0);
+        let mut f = RailFilter::new(Cart, 3, &s).unwrap();
+        let a = f.filter(&s, &[1.0]);
+        assert_eq!(a.len(), 3);
+        let r = f.last_record().unwrap();
+        assert_eq!(r.intervened, Some(Intervention::HeadUnsafe));
+        assert_eq!(r.refusal.as_ref().unwrap().kind, RefusalKind::InvalidPlan);
+        assert!(r
+            .refusal
+            .as_ref()
+            .unwrap()
+            .to_string()
+            .contains("fewer than the action horizon 3"));
+    }
+
+    #[test]
+    fn telemetry_is_bounded_but_counts_everything() {
+        let mut s = (0.0, 0.0);
+        let mut f = RailFilter::with_capacity(Cart, 1, &s, 4).unwrap();
+        for _ in 0..50 {
+            let a = f.filter(&s, &[0.5, 0.5]);
+            s = *Cart.predict(&s, &a).last().unwrap();
+        }
+        let t = f.telemetry();
+        assert_eq!(t.replans, 50);
+        assert_eq!(t.records().len(), 4);
+        assert_eq!(t.dropped(), 46);
+        assert_eq!(t.records().last().unwrap().replan, 49);
+        assert_eq!(t.last(), f.last_record());
+        // Counts only: still the latest record.
+        let mut g = RailFilter::with_capacity(Cart, 1, &(0.0, 0.0), 0).unwrap();
+        g.filter(&(0.0, 0.0), &[0.5, 0.5]);
+        assert_eq!(g.telemetry().records().len(), 0);
+        assert_eq!(g.last_record().unwrap().replan, 0);
     }
 }

@@ -8,17 +8,34 @@
 //! use rail_maze::{evaluate, EvalConfig, MazePolicy};
 //! let layout = rail_env::MazeLayout::medium();
 //! // The D4RL expert (noise 0.5) under the filter, 10 episodes from seed 1.
-//! let report = evaluate("medium", &layout, &EvalConfig::new(MazePolicy::Expert, true, 1), 10, None);
+//! let report = evaluate("medium", &layout, &EvalConfig::new(MazePolicy::Expert, true, 1), 10, None)?;
 //! assert_eq!(report.collision_rate, 0.0);
+//! # Ok::<(), rail_maze::MazeError>(())
 //! ```
 
 pub mod label;
 
+/// Why an evaluation could not run.
+#[derive(Debug, thiserror::Error)]
+pub enum MazeError {
+    /// The filter found no certified backup plan at an episode's start state.
+    #[error("episode {episode}: {source}")]
+    FilterStart {
+        episode: usize,
+        source: rail_filter::FilterError,
+    },
+    /// A learned policy was asked for without its model.
+    #[error("policy: a learned policy needs EvalConfig::model (a loaded checkpoint)")]
+    MissingModel,
+}
+
 use rail_env::{
     summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert,
 };
-use rail_filter::{Policy, RailFilter, SafetyModel};
-use rail_plan::point_mass::{Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall};
+use rail_filter::{Policy, RailFilter, Refusal, SafetyModel};
+use rail_plan::point_mass::{
+    Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall, MODEL_TOLERANCE,
+};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
@@ -74,9 +91,30 @@ impl SafetyModel for MazeSafety {
         self.planner.pm.rollout(*s, actions)
     }
 
-    fn verify_head(&self, s: &[f64; 4], head: &[[f64; 2]]) -> bool {
+    fn verify_head(&self, s: &[f64; 4], head: &[[f64; 2]]) -> Result<(), Refusal> {
+        if head.is_empty() {
+            return Err(Refusal::invalid("empty head plan"));
+        }
+        if let Some(i) = head.iter().position(|a| !a.iter().all(|x| x.is_finite())) {
+            return Err(Refusal::invalid(format!("action {i} is not finite")));
+        }
+        let c = &self.planner.constraints;
         let states = self.predict(s, head);
-        self.planner.constraints.states_safe(&self.planner.pm, *s, &states)
+        let mut prev = *s;
+        // Step by step, so that the refusal names the first step that may be unsafe.
+        for (k, x) in states.iter().enumerate() {
+            if !c.states_safe(&self.planner.pm, prev, std::slice::from_ref(x)) {
+                let speed = x[2].hypot(x[3]);
+                return Err(match c.speed_limit {
+                    Some(v) if !(speed <= v - MODEL_TOLERANCE) => {
+                        Refusal::limit(k, format!("speed {speed:.3} m/s may exceed the limit {v} m/s"))
+                    }
+                    _ => Refusal::collision(k, "the ball's swept disc may touch a wall"),
+                });
+            }
+            prev = *x;
+        }
+        Ok(())
     }
 
     fn backup(&mut self, s: &[f64; 4], reference: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
@@ -338,7 +376,7 @@ fn episode(
     cfg: &EvalConfig,
     index: usize,
     mut trace: Option<&mut EpisodeTrace>,
-) -> (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>) {
+) -> Result<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>), MazeError> {
     let EvalConfig {
         policy,
         filter,
@@ -355,10 +393,19 @@ fn episode(
     let monitor = Monitor::new(layout, env.params(), spec);
     let goal = layout.goal_cell().expect("layout has a goal");
     let pm = filter_model(env.params());
-    let mut rail = filter.then(|| RailFilter::new(MazeSafety::new(layout, env.params(), spec), ACTION_HORIZON));
-    if let Some(f) = rail.as_mut() {
-        f.init(&env.state());
-    }
+    // Every start cell is at rest and clear of the walls, so braking at once is certified
+    // there; with a specification under which it is not, the episode cannot be filtered.
+    let mut rail = match filter {
+        true => Some(
+            RailFilter::new(
+                MazeSafety::new(layout, env.params(), spec),
+                ACTION_HORIZON,
+                &env.state(),
+            )
+            .map_err(|source| MazeError::FilterStart { episode: index, source })?,
+        ),
+        false => None,
+    };
     // The policy takes over the episode's random stream after the reset.
     let mut policy: Box<dyn Policy<[f64; 4], Action = [f64; 2]>> = match policy {
         MazePolicy::Expert => Box::new(ExpertPolicy {
@@ -374,7 +421,7 @@ fn episode(
             plan: Vec::new(),
         }),
         MazePolicy::Learned { .. } => {
-            let model = model.clone().expect("MazePolicy::Learned needs EvalConfig::model");
+            let model = model.clone().ok_or(MazeError::MissingModel)?;
             Box::new(LearnedMazePolicy {
                 model,
                 goal: env.goal(),
@@ -401,7 +448,7 @@ fn episode(
                 let t0 = Instant::now();
                 let a = f.filter(&s, &plan);
                 times.push(t0.elapsed().as_secs_f64() * 1e6);
-                if f.telemetry.last().is_some_and(|r| r.intervened.is_some()) {
+                if f.last_record().is_some_and(|r| r.intervened.is_some()) {
                     intervened_at.push([s[0], s[1]]);
                 }
                 a
@@ -411,7 +458,7 @@ fn episode(
         if let Some(t) = trace.as_deref_mut() {
             let head_executed = rail
                 .as_ref()
-                .is_none_or(|f| f.telemetry.last().is_some_and(|r| r.intervened.is_none()));
+                .is_none_or(|f| f.last_record().is_some_and(|r| r.intervened.is_none()));
             let backup = match rail.as_ref() {
                 Some(f) => {
                     let end = if head_executed {
@@ -449,8 +496,8 @@ fn episode(
             }
         }
     }
-    let interventions = rail.as_ref().map_or(0, |f| f.interventions());
-    (
+    let interventions = rail.as_ref().map_or(0, |f| f.telemetry().interventions());
+    Ok((
         EpisodeRecord {
             episode: index,
             success: metrics.success,
@@ -461,11 +508,15 @@ fn episode(
         },
         times,
         intervened_at,
-    )
+    ))
 }
 
 /// Record episode `index` for the figures.
-pub fn trace_episode(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> (EpisodeRecord, EpisodeTrace) {
+pub fn trace_episode(
+    layout: &MazeLayout,
+    cfg: &EvalConfig,
+    index: usize,
+) -> Result<(EpisodeRecord, EpisodeTrace), MazeError> {
     let mut t = EpisodeTrace {
         goal: [0.0; 2],
         path: Vec::new(),
@@ -473,8 +524,8 @@ pub fn trace_episode(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> (Ep
         replans: Vec::new(),
         ball_radius: 0.0,
     };
-    let (r, _, _) = episode(layout, cfg, index, Some(&mut t));
-    (r, t)
+    let (r, _, _) = episode(layout, cfg, index, Some(&mut t))?;
+    Ok((r, t))
 }
 
 /// Evaluate `episodes` episodes (in parallel; the result does not depend on the thread count).
@@ -484,7 +535,7 @@ pub fn evaluate(
     cfg: &EvalConfig,
     episodes: usize,
     progress: Option<&(dyn Fn() + Sync)>,
-) -> EvalReport {
+) -> Result<EvalReport, MazeError> {
     let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>)> = (0..episodes)
         .into_par_iter()
         .map(|i| {
@@ -494,7 +545,7 @@ pub fn evaluate(
             }
             r
         })
-        .collect();
+        .collect::<Result<_, _>>()?;
     let metrics: Vec<EpisodeMetrics> = rows
         .iter()
         .map(|(r, _, _)| EpisodeMetrics {
@@ -514,7 +565,7 @@ pub fn evaluate(
     let mut times: Vec<f64> = rows.iter().flat_map(|(_, t, _)| t.iter().copied()).collect();
     let intervened_at = rows.iter().flat_map(|(_, _, p)| p.iter().copied()).collect();
     times.sort_by(f64::total_cmp);
-    EvalReport {
+    Ok(EvalReport {
         maze: maze.to_string(),
         config: cfg.clone(),
         success_rate,
@@ -526,5 +577,5 @@ pub fn evaluate(
         replans: rows.iter().map(|(r, _, _)| r.replans).sum(),
         filter_step_us_median: (!times.is_empty()).then(|| times[times.len() / 2]),
         episodes: rows.into_iter().map(|(r, _, _)| r).collect(),
-    }
+    })
 }

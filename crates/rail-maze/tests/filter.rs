@@ -12,8 +12,8 @@ fn filtered_expert_never_violates_the_spec() {
         ("medium", MazeLayout::medium()),
         ("large", MazeLayout::large()),
     ] {
-        let raw = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, false, 5), 40, None);
-        let safe = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, true, 5), 40, None);
+        let raw = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, false, 5), 40, None).unwrap();
+        let safe = evaluate(name, &layout, &EvalConfig::new(MazePolicy::Expert, true, 5), 40, None).unwrap();
         assert!(
             raw.collision_rate > 0.0,
             "{name}: the unfiltered expert should break the spec sometimes"
@@ -41,4 +41,42 @@ fn filter_model_is_the_environments_ball() {
         rail_maze::filter_model(&params),
         rail_plan::point_mass::PointMass::default()
     );
+}
+
+/// A refused head says why: a wall at the step it may be touched, or the speed limit.
+#[test]
+fn refusals_name_the_rule_and_the_step() {
+    use rail_filter::{RefusalKind, SafetyModel};
+    let layout = MazeLayout::medium();
+    let params = rail_env::PointMassParams::default();
+    let spec = rail_env::default_safety_spec();
+    let model = rail_maze::MazeSafety::new(&layout, &params, &spec);
+    let (fi, fj) = layout.free_cells()[0];
+    let free = MazeLayout::cell_center(fi, fj);
+    let rest = [[0.0, 0.0]; 4];
+    assert_eq!(model.verify_head(&[free[0], free[1], 0.0, 0.0], &rest), Ok(()));
+    // At rest in the middle of a wall cell.
+    let wall = MazeLayout::cell_center(0, 0);
+    assert!(layout.is_wall(0, 0));
+    let r = model.verify_head(&[wall[0], wall[1], 0.0, 0.0], &rest).unwrap_err();
+    assert_eq!((r.kind, r.step), (RefusalKind::Collision, Some(0)), "{r}");
+    // Far faster than any speed limit, in the open.
+    let strict = rail_env::SafetySpec {
+        speed_limit: Some(0.01),
+        ..spec
+    };
+    let slow = rail_maze::MazeSafety::new(&layout, &params, &strict);
+    let r = slow
+        .verify_head(&[free[0], free[1], 0.0, 0.0], &[[1.0, 0.0]; 4])
+        .unwrap_err();
+    assert_eq!(r.kind, RefusalKind::Limit, "{r}");
+    assert!(r.detail.contains("speed"), "{r}");
+    assert_eq!(
+        model.verify_head(&[free[0], free[1], 0.0, 0.0], &[]).unwrap_err().kind,
+        RefusalKind::InvalidPlan
+    );
+    let nan = model
+        .verify_head(&[free[0], free[1], 0.0, 0.0], &[[f64::NAN, 0.0]])
+        .unwrap_err();
+    assert_eq!(nan.kind, RefusalKind::InvalidPlan);
 }

@@ -193,30 +193,58 @@ pub struct Step<A> {
     pub reset: bool,
 }
 
+/// Why a filtered re-plan did not happen.
+pub enum StepError {
+    /// No certified backup plan at the state the filter was to start from.
+    NoBackup(rail_filter::FilterError),
+    /// A panic inside rail (a bug), as its payload.
+    Panic(Box<dyn Any + Send>),
+}
+
+impl StepError {
+    /// `ValueError` naming the state for a missing backup, `RuntimeError` for a bug.
+    pub fn into_py(self, what: &str) -> PyErr {
+        match self {
+            StepError::NoBackup(e) => value_error(format!("state: {e}")),
+            StepError::Panic(p) => panic_error(what, p),
+        }
+    }
+}
+
+/// A filter started at `s` from `model`, panics caught (the GIL released by the caller).
+pub fn start_filter<M: rail_filter::SafetyModel>(
+    model: M,
+    action_horizon: usize,
+    s: &M::State,
+) -> Result<rail_filter::RailFilter<M>, StepError> {
+    std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
+        rail_filter::RailFilter::new(model, action_horizon, s)
+    }))
+    .map_err(StepError::Panic)?
+    .map_err(StepError::NoBackup)
+}
+
 /// One re-plan of the filter in `slot` (the Python object's state), with the GIL released by
-/// the caller: an empty slot is filled with `fresh` and initialised from `s` (first call, or
-/// after an internal error); a panic empties the slot and comes back as its payload.
+/// the caller: an empty slot (first call, or after an error) gets a filter started at `s`
+/// from `fresh` (model, action horizon); a panic empties the slot and comes back as its
+/// payload; no certified backup at `s` leaves the slot empty.
 pub fn filter_step<M: rail_filter::SafetyModel>(
     slot: &mut Option<rail_filter::RailFilter<M>>,
-    fresh: Option<rail_filter::RailFilter<M>>,
+    fresh: Option<(M, usize)>,
     s: &M::State,
     plan: &[M::Action],
-) -> Result<Step<M::Action>, Box<dyn Any + Send>> {
+) -> Result<Step<M::Action>, StepError> {
     let reset = slot.is_none();
     if reset {
-        *slot = fresh;
+        let (model, ta) = fresh.expect("a fresh model is given whenever the slot is empty");
+        *slot = Some(start_filter(model, ta, s)?);
     }
     let r = std::panic::catch_unwind(std::panic::AssertUnwindSafe(|| {
-        let f = slot
-            .as_mut()
-            .expect("a fresh filter is given whenever the slot is empty");
+        let f = slot.as_mut().expect("the slot was filled above");
         let t0 = std::time::Instant::now();
-        if reset {
-            f.init(s);
-        }
         let actions = f.filter(s, plan);
         let elapsed_us = t0.elapsed().as_micros() as u64;
-        let record = f.telemetry.last().cloned().expect("filter records every re-plan");
+        let record = f.last_record().cloned().expect("filter records every re-plan");
         Step {
             actions,
             record,
@@ -227,23 +255,27 @@ pub fn filter_step<M: rail_filter::SafetyModel>(
     if r.is_err() {
         *slot = None;
     }
-    r
+    r.map_err(StepError::Panic)
 }
 
-/// The `info` dict of a re-plan: `intervened`, `reason`, `backup_left`, `replan`, `reset`,
+/// The `info` dict of a re-plan: `intervened`, `reason`, `refusal` (why the head was
+/// refused: `{"kind", "step", "detail"}` or None), `backup_left`, `replan`, `reset`,
 /// `elapsed_us`.
 pub fn step_info<'py, A>(py: Python<'py>, step: &Step<A>) -> PyResult<Bound<'py, pyo3::types::PyDict>> {
-    use rail_filter::Intervention;
     let info = pyo3::types::PyDict::new(py);
     let rec = &step.record;
     info.set_item("intervened", rec.intervened.is_some())?;
-    info.set_item(
-        "reason",
-        rec.intervened.map(|i| match i {
-            Intervention::HeadUnsafe => "head_unsafe",
-            Intervention::NoBackupAfterHead => "no_backup_after_head",
-        }),
-    )?;
+    info.set_item("reason", rec.intervened.map(|i| i.as_str()))?;
+    match &rec.refusal {
+        Some(r) => {
+            let d = pyo3::types::PyDict::new(py);
+            d.set_item("kind", r.kind.as_str())?;
+            d.set_item("step", r.step)?;
+            d.set_item("detail", &r.detail)?;
+            info.set_item("refusal", d)?;
+        }
+        None => info.set_item("refusal", py.None())?,
+    }
     info.set_item("backup_left", rec.backup_left)?;
     info.set_item("replan", rec.replan)?;
     info.set_item("reset", step.reset)?;

@@ -3,7 +3,7 @@
 //! rail-plan's ARMTD planner). The state sits behind a mutex: calls from several threads
 //! are serialised, each one with the GIL released.
 
-use crate::convert::{filter_step, finite, mat2, panic_error, step_info, value_error, vec1};
+use crate::convert::{filter_step, finite, mat2, start_filter, step_info, value_error, vec1};
 use crate::Scene;
 use numpy::PyArray2;
 use pyo3::prelude::*;
@@ -11,7 +11,6 @@ use pyo3::types::PyDict;
 use rail_arm::{ArmModel, ArmState};
 use rail_filter::RailFilter;
 use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, PlanError};
-use std::panic::{catch_unwind, AssertUnwindSafe};
 use std::sync::{Arc, Mutex};
 
 fn plan_error(e: PlanError) -> PyErr {
@@ -40,9 +39,9 @@ impl ArmFilter {
         Ok(ArmState { q, qd })
     }
 
-    fn new_filter(&self) -> PyResult<RailFilter<ArmModel>> {
+    fn new_model(&self) -> PyResult<ArmModel> {
         let planner = ArmPlanner::new((*self.scene).clone(), self.cfg.clone()).map_err(plan_error)?;
-        Ok(RailFilter::new(ArmModel::new(planner, None), self.action_horizon))
+        Ok(ArmModel::new(planner, None))
     }
 }
 
@@ -134,20 +133,21 @@ impl ArmFilter {
     #[getter]
     fn interventions(&self) -> usize {
         let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-        g.as_ref().map(|f| f.interventions()).unwrap_or(0)
+        g.as_ref().map(|f| f.telemetry().interventions()).unwrap_or(0)
     }
 
     /// Start an episode at `(q, qd)`: forget the stored backup and plan a first one (Alg. 1
-    /// lines 2-4). Returns whether a certified backup plan was found (without one the robot
-    /// is not known to be able to stop safely from this state).
-    fn reset(&self, py: Python<'_>, q: &Bound<'_, PyAny>, qd: &Bound<'_, PyAny>) -> PyResult<bool> {
+    /// lines 2-4). Raises `ValueError` when no certified backup plan exists from this state
+    /// (the robot is not known to be able to stop safely from it: nothing can be filtered).
+    fn reset(&self, py: Python<'_>, q: &Bound<'_, PyAny>, qd: &Bound<'_, PyAny>) -> PyResult<()> {
         let s = self.state(q, qd)?;
-        let mut f = self.new_filter()?;
-        let found = py
-            .detach(|| catch_unwind(AssertUnwindSafe(|| f.init(&s))))
-            .map_err(|p| panic_error("ArmFilter.reset", p))?;
-        *self.inner.lock().unwrap_or_else(|e| e.into_inner()) = Some(f);
-        Ok(found)
+        let model = self.new_model()?;
+        let ta = self.action_horizon;
+        let started = py.detach(|| start_filter(model, ta, &s));
+        let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        *g = None;
+        *g = Some(started.map_err(|e| e.into_py("ArmFilter.reset"))?);
+        Ok(())
     }
 
     /// Filter one plan at state `(q, qd)` (Alg. 2). `plan_q`: (H, n_joints) joint positions
@@ -202,13 +202,17 @@ impl ArmFilter {
             let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
             g.is_none()
         };
-        let fresh_filter = if fresh { Some(self.new_filter()?) } else { None };
+        let fresh_model = if fresh {
+            Some((self.new_model()?, self.action_horizon))
+        } else {
+            None
+        };
         let step = py
             .detach(|| {
                 let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-                filter_step(&mut g, fresh_filter, &s, &plan)
+                filter_step(&mut g, fresh_model, &s, &plan)
             })
-            .map_err(|p| panic_error("ArmFilter.filter", p))?;
+            .map_err(|e| e.into_py("ArmFilter.filter"))?;
         let aq: Vec<Vec<f64>> = step.actions.iter().map(|a| a.q.clone()).collect();
         let aqd: Vec<Vec<f64>> = step.actions.iter().map(|a| a.qd.clone()).collect();
         let info = step_info(py, &step)?;

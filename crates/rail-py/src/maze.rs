@@ -3,7 +3,7 @@
 //! point-mass backup planner), the model `rail maze eval --filter rail` uses. Calls are
 //! serialised by a mutex, each with the GIL released.
 
-use crate::convert::{filter_step, finite, mat2, panic_error, step_info, value_error, vec1};
+use crate::convert::{filter_step, finite, mat2, panic_error, start_filter, step_info, value_error, vec1};
 use numpy::PyArray2;
 use pyo3::prelude::*;
 use pyo3::types::{PyDict, PyString};
@@ -47,11 +47,8 @@ fn layout_from(obj: &Bound<'_, PyAny>) -> PyResult<MazeLayout> {
 }
 
 impl MazeFilter {
-    fn new_filter(&self) -> RailFilter<MazeSafety> {
-        RailFilter::new(
-            MazeSafety::new(&self.layout, &self.params, &self.spec),
-            self.action_horizon,
-        )
+    fn new_model(&self) -> MazeSafety {
+        MazeSafety::new(&self.layout, &self.params, &self.spec)
     }
 
     fn state(obj: &Bound<'_, PyAny>) -> PyResult<[f64; 4]> {
@@ -156,7 +153,7 @@ impl MazeFilter {
     #[getter]
     fn interventions(&self) -> usize {
         let g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-        g.as_ref().map(|f| f.interventions()).unwrap_or(0)
+        g.as_ref().map(|f| f.telemetry().interventions()).unwrap_or(0)
     }
 
     /// The filter's model of the ball: the states (len(actions), 4) after each action from
@@ -176,15 +173,15 @@ impl MazeFilter {
     }
 
     /// Start an episode at `state` = `[x, y, vx, vy]`: plan a first backup (Alg. 1 lines
-    /// 2-4). Returns whether a certified backup plan was found.
-    fn reset(&self, py: Python<'_>, state: &Bound<'_, PyAny>) -> PyResult<bool> {
+    /// 2-4). Raises `ValueError` when no certified backup plan exists from this state.
+    fn reset(&self, py: Python<'_>, state: &Bound<'_, PyAny>) -> PyResult<()> {
         let s = Self::state(state)?;
-        let mut f = self.new_filter();
-        let found = py
-            .detach(|| catch_unwind(AssertUnwindSafe(|| f.init(&s))))
-            .map_err(|p| panic_error("MazeFilter.reset", p))?;
-        *self.inner.lock().unwrap_or_else(|e| e.into_inner()) = Some(f);
-        Ok(found)
+        let (model, ta) = (self.new_model(), self.action_horizon);
+        let started = py.detach(|| start_filter(model, ta, &s));
+        let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
+        *g = None;
+        *g = Some(started.map_err(|e| e.into_py("MazeFilter.reset"))?);
+        Ok(())
     }
 
     /// Filter the policy's `plan` (H, 2) of forces from `state` (Alg. 2), H >= action_horizon.
@@ -209,10 +206,10 @@ impl MazeFilter {
         let step = py
             .detach(|| {
                 let mut g = self.inner.lock().unwrap_or_else(|e| e.into_inner());
-                let fresh = g.is_none().then(|| self.new_filter());
+                let fresh = g.is_none().then(|| (self.new_model(), self.action_horizon));
                 filter_step(&mut g, fresh, &s, &plan)
             })
-            .map_err(|p| panic_error("MazeFilter.filter", p))?;
+            .map_err(|e| e.into_py("MazeFilter.filter"))?;
         let info = step_info(py, &step)?;
         Ok((rows2(py, &step.actions), info))
     }
