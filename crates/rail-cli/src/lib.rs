@@ -2,6 +2,8 @@
 
 pub mod audit_run;
 pub mod bench;
+pub mod cli;
+pub mod commands;
 pub mod data;
 pub mod input;
 pub mod limits;

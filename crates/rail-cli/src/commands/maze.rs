@@ -1,0 +1,250 @@
+//! `rail maze eval|plot`: PointMaze with or without the filter (library: rail-maze).
+
+use super::refuse_unused;
+use super::{OrBad, Result};
+use crate::cli::{FilterArg, MazeEvalArgs, MazePlotArgs, PolicyArg};
+use crate::train::Given;
+use crate::{maze, output};
+use std::path::PathBuf;
+use std::process::ExitCode;
+
+pub fn plot(
+    MazePlotArgs {
+        maze: name,
+        policy,
+        filter,
+        seed,
+        episode,
+        heatmap_episodes,
+        noise,
+        out_dir,
+        checkpoint,
+    }: MazePlotArgs,
+    given: &Given,
+) -> Result<ExitCode> {
+    let layout = load_layout(&name).or_bad()?;
+    refuse_unused_maze(given, policy).or_bad()?;
+    let (policy, model) = maze_policy(policy, checkpoint.as_ref(), None, None).or_bad()?;
+    output::check_out_dir("out-dir", &out_dir).or_bad()?;
+    let spec = rail_env::default_safety_spec();
+    let rail_on = filter == FilterArg::Rail;
+    let cfg = maze::EvalConfig {
+        noise,
+        spec,
+        model,
+        ..maze::EvalConfig::new(policy, rail_on, seed)
+    };
+    let (rec, trace) = maze::trace_episode(&layout, &cfg, episode).or_bad()?;
+    let method = format!("{}{}", policy.name(), if rail_on { "+rail" } else { "" });
+    let title = format!(
+        "{name} maze, {method}, seed {seed}, episode {episode}: {} steps, {} unsafe, {} interventions",
+        rec.steps, rec.unsafe_steps, rec.interventions
+    );
+    let ep_path = out_dir.join(format!("episode-{episode}.svg"));
+    if let Err(e) = crate::plot::plot_episode(&layout, spec.wall_margin, &trace, &title, &ep_path) {
+        eprintln!("error: {}: {e}", ep_path.display());
+        return Ok(ExitCode::from(1));
+    }
+    println!("wrote {}", ep_path.display());
+    if heatmap_episodes > 0 && rail_on {
+        let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
+        let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&|| pb.inc(1))).or_bad()?;
+        pb.finish_and_clear();
+        let hm_path = out_dir.join("interventions.svg");
+        let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
+        if let Err(e) = crate::plot::plot_intervention_heatmap(&layout, &r.intervened_at, 4, &title, &hm_path) {
+            eprintln!("error: {}: {e}", hm_path.display());
+            return Ok(ExitCode::from(1));
+        }
+        println!("wrote {}", hm_path.display());
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+pub fn eval(
+    MazeEvalArgs {
+        maze: name,
+        policy,
+        filter,
+        episodes,
+        seed,
+        noise,
+        max_steps,
+        success_radius,
+        wall_margin,
+        speed_limit,
+        out,
+        force,
+        checkpoint,
+        inference_steps,
+        guidance_scale,
+    }: MazeEvalArgs,
+    given: &Given,
+) -> Result<ExitCode> {
+    let layout = load_layout(&name).or_bad()?;
+    refuse_unused_maze(given, policy).or_bad()?;
+    if let Some(out) = &out {
+        output::check_out_file("out", out, force).or_bad()?;
+    }
+    // Per episode: its record and, per re-plan (every 16 steps), a step time and
+    // possibly an intervention point.
+    let steps = max_steps.unwrap_or(layout.default_max_steps()) as f64;
+    crate::limits::check_memory(
+        &format!("--episodes {episodes}"),
+        episodes as f64 * (160.0 + 24.0 * steps / maze::ACTION_HORIZON as f64),
+    )
+    .or_bad()?;
+    let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale).or_bad()?;
+    let mut spec = rail_env::default_safety_spec();
+    if let Some(m) = wall_margin {
+        spec.wall_margin = m;
+    }
+    if let Some(v) = speed_limit {
+        spec.speed_limit = Some(v);
+    }
+    let pb = indicatif::ProgressBar::new(episodes as u64);
+    pb.set_style(
+        indicatif::ProgressStyle::with_template("maze eval {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})")
+            .unwrap(),
+    );
+    let cfg = maze::EvalConfig {
+        noise,
+        max_steps,
+        success_radius,
+        spec,
+        model,
+        ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
+    };
+    let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1))).or_bad()?;
+    pb.finish_and_clear();
+    // The report first: a reader that closes stdout early must not cost the file.
+    if let Some(out) = &out {
+        let json = serde_json::to_string_pretty(&r).expect("report serialises");
+        if let Err(e) = output::write_atomic(out, json.as_bytes()) {
+            anyhow::bail!("--out {}: {e}", out.display());
+        }
+    }
+    println!(
+        "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {}",
+        r.maze,
+        episodes,
+        seed,
+        spec.wall_margin,
+        spec.speed_limit.map_or("none".to_string(), |v| format!("{v} m/s"))
+    );
+    println!(
+        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
+        "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions"
+    );
+    let method = format!(
+        "{}{}",
+        r.config.policy.name(),
+        if r.config.filter { "+rail" } else { "" }
+    );
+    println!(
+        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14}",
+        method, r.success_rate, r.collision_rate, r.safe_success_rate, r.mean_horizon, r.interventions
+    );
+    if let Some(t) = r.filter_step_us_median {
+        println!(
+            "filter step (head verification + backup plan), median: {t:.0} us over {} re-plans",
+            r.replans
+        );
+    }
+    Ok(ExitCode::SUCCESS)
+}
+
+/// A built-in maze by name or a layout file; it must have a goal cell.
+pub(crate) fn load_layout(name: &str) -> Result<rail_env::MazeLayout> {
+    let layout = match rail_env::MazeLayout::by_name(name) {
+        Some(l) => l,
+        None => {
+            let text = std::fs::read_to_string(name).map_err(|e| {
+                anyhow::anyhow!("--maze {name}: not u, medium or large, and not a readable layout file ({e})")
+            })?;
+            rail_env::MazeLayout::parse(&text).map_err(|e| anyhow::anyhow!("--maze {name}: {e}"))?
+        }
+    };
+    if layout.goal_cell().is_none() {
+        anyhow::bail!("--maze {name}: the layout has no goal cell 'G'");
+    }
+    Ok(layout)
+}
+
+/// The maze policy for `--policy` (loading the checkpoint of a learned one).
+fn maze_policy(
+    policy: PolicyArg,
+    checkpoint: Option<&PathBuf>,
+    inference_steps: Option<usize>,
+    guidance_scale: Option<f64>,
+) -> Result<(maze::MazePolicy, Option<std::sync::Arc<dyn rail_policy::ChunkPolicy>>)> {
+    let kind = match policy {
+        PolicyArg::Expert => return Ok((maze::MazePolicy::Expert, None)),
+        PolicyArg::Backup => return Ok((maze::MazePolicy::Backup, None)),
+        PolicyArg::Diffusion => "diffusion",
+        PolicyArg::Guided => "guided",
+        PolicyArg::Act => "act",
+    };
+    let model = load_maze_policy(kind, checkpoint, inference_steps, guidance_scale)?;
+    Ok((maze::MazePolicy::Learned { kind: model.kind() }, Some(model)))
+}
+
+/// Load a maze policy checkpoint of the given kind and check it fits the maze's observation
+/// and the filter's action horizon.
+fn load_maze_policy(
+    kind: &str,
+    checkpoint: Option<&PathBuf>,
+    inference_steps: Option<usize>,
+    guidance_scale: Option<f64>,
+) -> Result<std::sync::Arc<dyn rail_policy::ChunkPolicy>> {
+    let dir = checkpoint.ok_or_else(|| anyhow::anyhow!("--checkpoint DIR is required for --policy {kind}"))?;
+    let (mut p, notes) =
+        rail_policy::load_policy_with_notes(dir).map_err(|e| anyhow::anyhow!("--checkpoint {}: {e}", dir.display()))?;
+    for n in notes {
+        eprintln!("note: --checkpoint {}: {n}", dir.display());
+    }
+    if p.kind() != kind {
+        return Err(anyhow::anyhow!(
+            "--checkpoint {}: a {} checkpoint, but --policy {kind}",
+            dir.display(),
+            p.kind()
+        ));
+    }
+    if p.obs_dim() != 6 || p.action_dim() != 2 {
+        return Err(anyhow::anyhow!(
+            "--checkpoint {}: observation/action sizes {}/{} do not fit PointMaze (6/2)",
+            dir.display(),
+            p.obs_dim(),
+            p.action_dim()
+        ));
+    }
+    if p.chunk_len() < maze::ACTION_HORIZON {
+        return Err(anyhow::anyhow!(
+            "--checkpoint {}: chunks of {} actions are shorter than the filter's action horizon {}",
+            dir.display(),
+            p.chunk_len(),
+            maze::ACTION_HORIZON
+        ));
+    }
+    if let Some(n) = inference_steps {
+        p.set_num_inference_steps(n)
+            .map_err(|e| anyhow::anyhow!("--inference-steps: {e}"))?;
+    }
+    if let Some(s) = guidance_scale {
+        p.set_guidance_scale(s)
+            .map_err(|e| anyhow::anyhow!("--guidance-scale: {e}"))?;
+    }
+    Ok(std::sync::Arc::from(p))
+}
+
+/// The options of `maze eval`/`maze plot` that only some policies use.
+fn refuse_unused_maze(given: &Given, policy: PolicyArg) -> Result<()> {
+    let (name, unused): (&str, &[&str]) = match policy {
+        PolicyArg::Expert => ("expert", &["checkpoint", "inference_steps", "guidance_scale"]),
+        PolicyArg::Backup => ("backup", &["checkpoint", "inference_steps", "guidance_scale", "noise"]),
+        PolicyArg::Diffusion => ("diffusion", &["noise", "guidance_scale"]),
+        PolicyArg::Guided => ("guided", &["noise"]),
+        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale"]),
+    };
+    refuse_unused(given, name, unused)
+}
