@@ -13,12 +13,14 @@
 //! ([`ArmFamily::fastest_stop`]); its `k` is reported as those decelerations. The reachable
 //! sets and the NLP only guide the search.
 
-use super::constraints::collision_constraints;
+use super::constraints::constraints_from;
 use super::family::ArmFamily;
-use super::reach::{reachable_sets, KBox, ReachConfig};
+use super::reach::{inflated_obstacles, KBox, NearReach, ReachConfig};
 use super::solve::{solve, Nlp, SolveConfig};
 use super::PlanError;
+use rail_robot::cull::Cull;
 use rail_robot::{HeadPlan, HeadPlanVerifier, Scene, VerifierConfig};
+use rail_sets::OrientedBox;
 use std::time::Instant;
 
 /// What the backup plan should approach at `t_p`.
@@ -123,6 +125,10 @@ pub struct ArmPlanner {
     family: ArmFamily,
     cfg: ArmPlannerConfig,
     last_k: Option<Vec<f64>>,
+    /// rail-robot's cull for this robot and the obstacles grown by the margin: which links
+    /// get reachable sets in which window ([`reachable_sets_near`]).
+    cull: Cull,
+    inflated: Vec<OrientedBox>,
 }
 
 /// The verifier on `scene` (one place, so the contract has one checker).
@@ -150,11 +156,15 @@ impl ArmPlanner {
             return Err(PlanError::new("margin", "must be a finite number >= 0"));
         }
         verifier(&scene, &cfg.verifier)?;
+        let cull = Cull::new(&scene.robot, &scene.base);
+        let inflated = inflated_obstacles(&scene.obstacles, cfg.margin);
         Ok(ArmPlanner {
             scene,
             family,
             cfg,
             last_k: None,
+            cull,
+            inflated,
         })
     }
 
@@ -244,8 +254,10 @@ impl ArmPlanner {
                     kbox.center[j] = 0.5 * (lo + hi);
                     kbox.radius[j] = 0.5 * (hi - lo);
                 }
-                let t_r = Instant::now();
-                let reach = reachable_sets(
+                // Window by window: the sets of the links the cull flags, then their
+                // constraints; a constraint no kappa in K satisfies ends the attempt (the NLP
+                // has no solution in this K: try the next).
+                let mut builder = NearReach::new(
                     &self.scene.robot,
                     &self.scene.base,
                     fam,
@@ -253,12 +265,37 @@ impl ArmPlanner {
                     qd0,
                     &kbox,
                     &self.cfg.reach,
+                    &self.cull,
+                    &self.inflated,
                 );
-                out.reach_us += t_r.elapsed().as_micros() as u64;
-                let t_c = Instant::now();
-                let cons = collision_constraints(&reach, &self.scene.obstacles, self.cfg.margin);
-                out.constraints_us += t_c.elapsed().as_micros() as u64;
+                let (mut reach, mut cons) = (Vec::new(), Vec::new());
+                let mut feasible = true;
+                for w in 0..builder.n_windows() {
+                    let t_r = Instant::now();
+                    let from = reach.len();
+                    builder.window(w, &mut reach);
+                    let t_c = Instant::now();
+                    out.reach_us += (t_c - t_r).as_micros() as u64;
+                    feasible = constraints_from(
+                        &reach,
+                        from,
+                        &self.scene.obstacles,
+                        &self.inflated,
+                        self.cfg.margin,
+                        true,
+                        &mut cons,
+                    );
+                    out.constraints_us += t_c.elapsed().as_micros() as u64;
+                    if !feasible {
+                        break;
+                    }
+                }
                 out.n_constraints = cons.len();
+                if !feasible {
+                    out.nlp_attempts += 1;
+                    out.nlp_violation = f64::INFINITY;
+                    continue;
+                }
                 // q(t_p) = q0 + qd0 t_p + (c + r kappa) t_p^2 / 2.
                 let nlp = Nlp {
                     obj_a: (0..n)

@@ -18,10 +18,11 @@
 
 use super::family::ArmFamily;
 use nalgebra::{Matrix3, Vector2, Vector3};
+use rail_robot::cull::{Cull, CullScratch};
 use rail_robot::{Joint, Pose, RobotModel};
 use rail_sets::arc::arc_rectangle;
 use rail_sets::rodrigues::rotation_set;
-use rail_sets::{Interval, MatPolyZonotope, Poly, PolyZonotope3, SparsePolyZonotope, Zonotope};
+use rail_sets::{Interval, MatPolyZonotope, OrientedBox, Poly, PolyZonotope3, SparsePolyZonotope, Zonotope};
 
 /// Beyond this half span the Taylor remainder outgrows Lemma 1's rectangle.
 const TAYLOR_MAX_HALF_SPAN: f64 = 0.8;
@@ -90,29 +91,123 @@ pub struct LinkReach {
     /// The set over all `kappa`, for culling obstacles no member can reach.
     pub full: Zonotope<3>,
     pub full_hull: [Interval; 3],
+    /// Largest exponent in `sliceable`.
+    max_exp: u8,
+    /// The obstacles that may come near (from the cull of [`reachable_sets_near`]); `None`:
+    /// not culled, every obstacle.
+    pub near: Option<Vec<usize>>,
 }
 
+/// Powers `kappa_j^e` for every joint `j` and `e <= max_exp`, computed once per point and
+/// shared by every reachable set sliced there.
+#[derive(Clone, Debug, Default)]
+pub struct KappaPowers {
+    stride: usize,
+    pw: Vec<f64>,
+}
+
+impl KappaPowers {
+    /// Recompute for `kappa` (reusing the storage).
+    pub fn fill(&mut self, kappa: &[f64], max_exp: u8) {
+        self.stride = max_exp as usize + 1;
+        self.pw.clear();
+        for &v in kappa {
+            let mut x = 1.0;
+            self.pw.push(x);
+            for _ in 0..max_exp {
+                x *= v;
+                self.pw.push(x);
+            }
+        }
+    }
+
+    pub fn new(kappa: &[f64], max_exp: u8) -> Self {
+        let mut k = KappaPowers::default();
+        k.fill(kappa, max_exp);
+        k
+    }
+
+    #[inline]
+    fn get(&self, joint: usize, e: u8) -> f64 {
+        self.pw[joint * self.stride + e as usize]
+    }
+}
+
+/// Most factor ids a term of the Jacobian's prefix/suffix products takes; larger
+/// polynomials (URDF arms with many joints) use the general loop.
+const TABLE_IDS: usize = 32;
+
 impl LinkReach {
+    /// Largest exponent of any `kappa` in the sliceable part.
+    pub fn max_exp(&self) -> u8 {
+        self.max_exp
+    }
+
     /// `c(kappa)`: the centre of the set sliced at `kappa`.
     pub fn slice_center(&self, kappa: &[f64]) -> Vector3<f64> {
+        self.slice_center_pw(&KappaPowers::new(kappa, self.max_exp))
+    }
+
+    /// [`Self::slice_center`] from precomputed powers (`max_exp` at least [`Self::max_exp`]).
+    pub fn slice_center_pw(&self, pw: &KappaPowers) -> Vector3<f64> {
         let mut x = self.center;
         let ids = &self.sliceable.ids;
-        for t in 0..self.sliceable.len() {
-            let e = self.sliceable.exps_of(t);
+        let p = ids.len();
+        for (t, coef) in self.sliceable.coeffs.iter().enumerate() {
+            let e = &self.sliceable.exps[t * p..(t + 1) * p];
             let mut m = 1.0;
-            for (p, &id) in ids.iter().enumerate() {
-                if e[p] > 0 {
-                    m *= kappa[(id / 3) as usize].powi(e[p] as i32);
-                }
+            for q in 0..p {
+                m *= pw.get((ids[q] / 3) as usize, e[q]);
             }
-            x += self.sliceable.coeffs[t] * m;
+            x += coef * m;
         }
         x
     }
 
     /// `c(kappa)` and its Jacobian columns `dc/dkappa_j` (added into `jac[j]`, zeroed first).
     pub fn slice_center_jacobian(&self, kappa: &[f64], jac: &mut [Vector3<f64>]) -> Vector3<f64> {
+        self.slice_center_jacobian_pw(kappa, &KappaPowers::new(kappa, self.max_exp), jac)
+    }
+
+    /// [`Self::slice_center_jacobian`] from precomputed powers of `kappa`; the centre is
+    /// computed exactly as [`Self::slice_center_pw`] computes it.
+    pub fn slice_center_jacobian_pw(&self, kappa: &[f64], pw: &KappaPowers, jac: &mut [Vector3<f64>]) -> Vector3<f64> {
         jac.iter_mut().for_each(|g| *g = Vector3::zeros());
+        let ids = &self.sliceable.ids;
+        let p = ids.len();
+        if p > TABLE_IDS {
+            return self.slice_center_jacobian_general(kappa, jac);
+        }
+        let mut x = self.center;
+        let mut suffix = [1.0f64; TABLE_IDS + 1];
+        for (t, coef) in self.sliceable.coeffs.iter().enumerate() {
+            let e = &self.sliceable.exps[t * p..(t + 1) * p];
+            let mut m = 1.0;
+            for q in 0..p {
+                m *= pw.get((ids[q] / 3) as usize, e[q]);
+            }
+            x += coef * m;
+            // d/dkappa of the monomial: e_q kappa_q^(e_q - 1) times the other factors
+            // (prefix and suffix products, no division).
+            suffix[p] = 1.0;
+            for q in (0..p).rev() {
+                suffix[q] = suffix[q + 1] * pw.get((ids[q] / 3) as usize, e[q]);
+            }
+            let mut prefix = 1.0;
+            for q in 0..p {
+                let j = (ids[q] / 3) as usize;
+                let eq = e[q];
+                if eq > 0 {
+                    let d = eq as f64 * pw.get(j, eq - 1) * prefix * suffix[q + 1];
+                    jac[j] += coef * d;
+                }
+                prefix *= pw.get(j, eq);
+            }
+        }
+        x
+    }
+
+    fn slice_center_jacobian_general(&self, kappa: &[f64], jac: &mut [Vector3<f64>]) -> Vector3<f64> {
         let mut x = self.center;
         let ids = &self.sliceable.ids;
         for t in 0..self.sliceable.len() {
@@ -238,13 +333,135 @@ pub fn reachable_sets(
     let n_win = fam.n_knots() - 1;
     let mut out = Vec::with_capacity(n_win * model.links.len());
     for w in 0..n_win {
-        let (t0, t1) = (w as f64 * fam.dt, (w + 1) as f64 * fam.dt);
-        let joints: Vec<JointWindow> = (0..model.n_joints)
-            .map(|j| joint_window(fam, q0[j], qd0[j], kbox.center[j], kbox.radius[j], t0, t1))
-            .collect();
-        window_sets(model, base, &joints, w, cfg, &mut out);
+        let joints = window_joints(fam, q0, qd0, kbox, w);
+        window_sets(model, base, &joints, w, cfg, None, &mut out);
     }
     out
+}
+
+/// The obstacles the planner's constraints keep clear of: each box grown by `margin`.
+pub fn inflated_obstacles(obstacles: &[OrientedBox], margin: f64) -> Vec<OrientedBox> {
+    obstacles
+        .iter()
+        .map(|o| {
+            OrientedBox::from_rotation_matrix(*o.center(), o.half_extents().add_scalar(margin), *o.rotation())
+                .unwrap_or(*o)
+        })
+        .collect()
+}
+
+/// [`reachable_sets`] for the links that may come near an obstacle only: per window,
+/// rail-robot's cull ([`Cull::flagged_pairs`]) over the joint intervals
+/// `theta_j +- (g_j + e_j)` (every angle the window's set covers for `k` in `K`) against the
+/// obstacles grown by the planner's margin (`inflated`, from [`inflated_obstacles`]); the
+/// chain stops at the deepest flagged link and only flagged links get sets, each with the
+/// obstacles flagged for it in [`LinkReach::near`]. A pair left out is one whose true swept
+/// link is certainly apart from the grown obstacle for every `k` in `K` (the cull's bound),
+/// so the NLP loses no constraint it needs; the certificate is the verifier's in any case.
+#[allow(clippy::too_many_arguments)]
+pub fn reachable_sets_near(
+    model: &RobotModel,
+    base: &Pose,
+    fam: &ArmFamily,
+    q0: &[f64],
+    qd0: &[f64],
+    kbox: &KBox,
+    cfg: &ReachConfig,
+    cull: &Cull,
+    inflated: &[OrientedBox],
+) -> Vec<LinkReach> {
+    let mut nr = NearReach::new(model, base, fam, q0, qd0, kbox, cfg, cull, inflated);
+    let mut out = Vec::new();
+    for w in 0..nr.n_windows() {
+        nr.window(w, &mut out);
+    }
+    out
+}
+
+/// [`reachable_sets_near`] one window at a time, so that a caller can stop early (the
+/// planner stops at a constraint no `k` in `K` satisfies).
+pub struct NearReach<'a> {
+    model: &'a RobotModel,
+    base: &'a Pose,
+    fam: &'a ArmFamily,
+    q0: &'a [f64],
+    qd0: &'a [f64],
+    kbox: &'a KBox,
+    cfg: &'a ReachConfig,
+    cull: &'a Cull,
+    inflated: &'a [OrientedBox],
+    hulls: Vec<[Interval; 3]>,
+    scratch: CullScratch,
+    pairs: Vec<(usize, usize, bool)>,
+    near: Vec<Vec<usize>>,
+}
+
+impl<'a> NearReach<'a> {
+    #[allow(clippy::too_many_arguments)]
+    pub fn new(
+        model: &'a RobotModel,
+        base: &'a Pose,
+        fam: &'a ArmFamily,
+        q0: &'a [f64],
+        qd0: &'a [f64],
+        kbox: &'a KBox,
+        cfg: &'a ReachConfig,
+        cull: &'a Cull,
+        inflated: &'a [OrientedBox],
+    ) -> Self {
+        NearReach {
+            model,
+            base,
+            fam,
+            q0,
+            qd0,
+            kbox,
+            cfg,
+            cull,
+            inflated,
+            hulls: inflated.iter().map(|o| o.aabb()).collect(),
+            scratch: CullScratch::default(),
+            pairs: Vec::new(),
+            near: vec![Vec::new(); model.links.len()],
+        }
+    }
+
+    pub fn n_windows(&self) -> usize {
+        self.fam.n_knots() - 1
+    }
+
+    /// Append the sets of window `w` (knot interval `[w dt, (w + 1) dt]`) to `out`.
+    pub fn window(&mut self, w: usize, out: &mut Vec<LinkReach>) {
+        let joints = window_joints(self.fam, self.q0, self.qd0, self.kbox, w);
+        let intervals: Vec<Interval> = joints.iter().map(|j| Interval::centered(j.theta, j.g + j.e)).collect();
+        self.cull.flagged_pairs(
+            self.model,
+            self.base,
+            self.inflated,
+            &self.hulls,
+            &intervals,
+            None,
+            &mut self.scratch,
+            &mut self.pairs,
+        );
+        if self.pairs.is_empty() {
+            return;
+        }
+        self.near.iter_mut().for_each(Vec::clear);
+        for &(li, oi, _) in &self.pairs {
+            if !self.near[li].contains(&oi) {
+                self.near[li].push(oi);
+            }
+        }
+        window_sets(self.model, self.base, &joints, w, self.cfg, Some(&self.near), out);
+    }
+}
+
+fn window_joints(fam: &ArmFamily, q0: &[f64], qd0: &[f64], kbox: &KBox, w: usize) -> Vec<JointWindow> {
+    let (t0, t1) = (w as f64 * fam.dt, (w + 1) as f64 * fam.dt);
+    (0..q0.len())
+        .map(|j| joint_window(fam, q0[j], qd0[j], kbox.center[j], kbox.radius[j], t0, t1))
+        .collect()
 }
 
 fn window_sets(
@@ -253,14 +470,20 @@ fn window_sets(
     joints: &[JointWindow],
     window: usize,
     cfg: &ReachConfig,
+    near: Option<&[Vec<usize>]>,
     out: &mut Vec<LinkReach>,
 ) {
+    // With `near`, links past the deepest one with an obstacle near need no frame.
+    let n_links = match near {
+        Some(nr) => nr.iter().rposition(|v| !v.is_empty()).map_or(0, |i| i + 1),
+        None => model.links.len(),
+    };
     let mut frames: Vec<(MatPolyZonotope, PolyZonotope3)> = Vec::with_capacity(model.links.len());
     let base_frame = (
         MatPolyZonotope::constant(*base.rotation()),
         PolyZonotope3::point(*base.translation()),
     );
-    for (li, link) in model.links.iter().enumerate() {
+    for (li, link) in model.links.iter().enumerate().take(n_links) {
         let (r_parent, p_parent) = match link.parent {
             Some(p) => &frames[p],
             None => &base_frame,
@@ -277,7 +500,8 @@ fn window_sets(
             r = r.mul_mat(&rotation_set(&axis, &cs));
             r.reduce(cfg.max_dep_terms);
         }
-        for vol in &link.volumes {
+        let wanted = near.is_none_or(|nr| !nr[li].is_empty());
+        for vol in link.volumes.iter().filter(|_| wanted) {
             let center = r.mul_const_vec(vol.center());
             let gens = PolyZonotope3 {
                 center: Vector3::zeros(),
@@ -288,7 +512,9 @@ fn window_sets(
                 rem: Vector3::zeros(),
             };
             let set = p.add(&center).add(&r.mul_pz(&gens));
-            out.push(split_sliceable(&set, window, li, cfg.max_nonslice));
+            let mut lr = split_sliceable(&set, window, li, cfg.max_nonslice);
+            lr.near = near.map(|nr| nr[li].clone());
+            out.push(lr);
         }
         frames.push((r, p));
     }
@@ -325,6 +551,7 @@ fn split_sliceable(set: &PolyZonotope3, window: usize, link: usize, max_nonslice
         }
     }
     sliceable.compact();
+    let sliceable_max_exp = sliceable.exps.iter().copied().max().unwrap_or(0);
     rest.reduce_girard(max_nonslice);
     let mut nonslice = rest.generators.clone();
     for k in 0..3 {
@@ -346,5 +573,7 @@ fn split_sliceable(set: &PolyZonotope3, window: usize, link: usize, max_nonslice
         nonslice,
         full,
         full_hull,
+        max_exp: sliceable_max_exp,
+        near: None,
     }
 }

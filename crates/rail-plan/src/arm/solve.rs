@@ -4,12 +4,13 @@
 //! solves (`F1 = g`, `C = {y <= 0}`). Deterministic: fixed iteration limits, no time limit.
 
 use super::constraints::CollisionConstraint;
-use super::reach::LinkReach;
+use super::reach::{KappaPowers, LinkReach};
 use nalgebra::Vector3;
 use optimization_engine::alm::{AlmCache, AlmFactory, AlmOptimizer, AlmProblem, NO_JACOBIAN_MAPPING, NO_MAPPING};
 use optimization_engine::constraints::Rectangle;
 use optimization_engine::panoc::PANOCCache;
 use optimization_engine::FunctionCallResult;
+use std::cell::RefCell;
 
 /// The problem: objective `sum_j w_j (a_j + b_j kappa_j - target_j)^2`.
 pub struct Nlp<'a> {
@@ -106,6 +107,107 @@ impl<'a> Nlp<'a> {
     }
 }
 
+/// The constraint map and its transposed Jacobian for the solver, sharing the slices: the
+/// solver asks for `F1(u)` and `JF1(u)^T d` at the same `u` again and again, so the slice
+/// centres `c(kappa)` of every reachable set in use are kept for the last `u`, and the
+/// Jacobian of a set's centre is computed only when a constraint on it has `d_i != 0`
+/// (in the augmented Lagrangian `d_i` is zero for every inactive constraint, and a zero
+/// term adds nothing to `JF1^T d`).
+pub(super) struct Evaluator<'n, 'a> {
+    nlp: &'n Nlp<'a>,
+    /// Slot of each reachable set in use (`usize::MAX`: unused).
+    slot: Vec<usize>,
+    /// The reachable set of each slot.
+    reach_of: Vec<usize>,
+    /// Largest exponent of any set in use.
+    max_exp: u8,
+    cache: RefCell<EvalCache>,
+}
+
+struct EvalCache {
+    u: Vec<f64>,
+    valid: bool,
+    pw: KappaPowers,
+    centres: Vec<Vector3<f64>>,
+    /// `n` columns per slot, valid where `jac_valid`.
+    jac: Vec<Vector3<f64>>,
+    jac_valid: Vec<bool>,
+}
+
+impl<'n, 'a> Evaluator<'n, 'a> {
+    pub(super) fn new(nlp: &'n Nlp<'a>) -> Self {
+        let mut slot = vec![usize::MAX; nlp.reach.len()];
+        let mut reach_of = Vec::new();
+        for c in nlp.cons {
+            if slot[c.reach] == usize::MAX {
+                slot[c.reach] = reach_of.len();
+                reach_of.push(c.reach);
+            }
+        }
+        let n = nlp.n();
+        let m = reach_of.len();
+        let max_exp = reach_of.iter().map(|&r| nlp.reach[r].max_exp()).max().unwrap_or(0);
+        Evaluator {
+            nlp,
+            slot,
+            reach_of,
+            max_exp,
+            cache: RefCell::new(EvalCache {
+                u: vec![0.0; n],
+                valid: false,
+                pw: KappaPowers::default(),
+                centres: vec![Vector3::zeros(); m],
+                jac: vec![Vector3::zeros(); m * n],
+                jac_valid: vec![false; m],
+            }),
+        }
+    }
+
+    fn refresh(&self, c: &mut EvalCache, u: &[f64]) {
+        if c.valid && c.u == u {
+            return;
+        }
+        c.u.copy_from_slice(u);
+        c.pw.fill(u, self.max_exp);
+        let EvalCache { centres, pw, .. } = c;
+        for (s, &r) in self.reach_of.iter().enumerate() {
+            centres[s] = self.nlp.reach[r].slice_center_pw(pw);
+        }
+        c.jac_valid.iter_mut().for_each(|v| *v = false);
+        c.valid = true;
+    }
+
+    pub(super) fn values(&self, u: &[f64], out: &mut [f64]) {
+        let mut c = self.cache.borrow_mut();
+        self.refresh(&mut c, u);
+        for (o, con) in out.iter_mut().zip(self.nlp.cons) {
+            *o = con.value(&c.centres[self.slot[con.reach]]);
+        }
+    }
+
+    pub(super) fn jac_tr(&self, u: &[f64], d: &[f64], res: &mut [f64]) {
+        let n = u.len();
+        let mut c = self.cache.borrow_mut();
+        self.refresh(&mut c, u);
+        res.iter_mut().for_each(|r| *r = 0.0);
+        for (con, &di) in self.nlp.cons.iter().zip(d) {
+            if di == 0.0 {
+                continue;
+            }
+            let s = self.slot[con.reach];
+            if !c.jac_valid[s] {
+                let EvalCache { jac, jac_valid, pw, .. } = &mut *c;
+                self.nlp.reach[con.reach].slice_center_jacobian_pw(u, pw, &mut jac[s * n..(s + 1) * n]);
+                jac_valid[s] = true;
+            }
+            let (_, gx) = con.value_at(&c.centres[s]);
+            for (k, r) in res.iter_mut().enumerate() {
+                *r += di * gx.dot(&c.jac[s * n + k]);
+            }
+        }
+    }
+}
+
 /// Solve from `init` (clamped into the box). With no constraints the minimiser is the
 /// clamped unconstrained one.
 pub fn solve(nlp: &Nlp, init: &[f64], cfg: &SolveConfig) -> SolveResult {
@@ -134,17 +236,13 @@ pub fn solve(nlp: &Nlp, init: &[f64], cfg: &SolveConfig) -> SolveResult {
         nlp.cost_grad(u, g);
         Ok(())
     };
+    let ev = Evaluator::new(nlp);
     let f1 = |u: &[f64], out: &mut [f64]| -> FunctionCallResult {
-        nlp.constraints(u, out, None);
+        ev.values(u, out);
         Ok(())
     };
     let jf1_tr = |u: &[f64], d: &[f64], res: &mut [f64]| -> FunctionCallResult {
-        let mut vals = vec![0.0; n1];
-        let mut jac = vec![0.0; n1 * n];
-        nlp.constraints(u, &mut vals, Some(&mut jac));
-        for k in 0..n {
-            res[k] = (0..n1).map(|i| jac[i * n + k] * d[i]).sum();
-        }
+        ev.jac_tr(u, d, res);
         Ok(())
     };
     let c_max = vec![0.0; n1];

@@ -3,11 +3,14 @@
 //! knots of every plan returned (bang-bang included). The URDF arm is judged by a
 //! closed-form kinematics written here and rail-audit's box test.
 
+use super::constraints::{collision_constraints, constraints_from};
 use super::family::ArmFamily;
 use super::planner::{ArmPlanner, ArmPlannerConfig, ArmTarget};
-use super::reach::{reachable_sets, KBox, ReachConfig};
+use super::reach::{inflated_obstacles, joint_window, reachable_sets, reachable_sets_near, KBox, ReachConfig};
+use super::solve::{Evaluator, Nlp};
 use nalgebra::{Matrix3, Vector3};
 use rail_audit::{audit, make_case, obb_overlap, panda_limits, panda_link_obbs, CampaignConfig, Obb, Trajectory};
+use rail_robot::cull::Cull;
 use rail_robot::fk::link_poses;
 use rail_robot::{panda, HeadPlan, Pose, RobotModel, Scene};
 use rail_sets::{OrientedBox, Zonotope};
@@ -221,6 +224,191 @@ fn slice_center_jacobian_matches_finite_differences() {
         let fd = (lr.slice_center(&kp) - x) / 1e-6;
         assert!((fd - jac[j]).norm() < 1e-4, "joint {j}: {fd} vs {}", jac[j]);
     }
+}
+
+/// A random Panda state, K box and boxes near the arm's links (some overlapping them).
+fn random_near_problem(rng: &mut ChaCha8Rng) -> (Vec<f64>, Vec<f64>, KBox, Vec<OrientedBox>) {
+    let m = panda();
+    let q0: Vec<f64> = (0..7)
+        .map(|j| rng.gen_range(m.limits.q_min[j] + 0.3..m.limits.q_max[j] - 0.3))
+        .collect();
+    let qd0: Vec<f64> = (0..7).map(|_| rng.gen_range(-0.8..0.8)).collect();
+    let kbox = KBox {
+        center: (0..7).map(|_| rng.gen_range(-2.0..2.0)).collect(),
+        radius: (0..7).map(|_| rng.gen_range(0.0..0.5)).collect(),
+    };
+    let poses = link_poses(&m, &Pose::identity(), &q0);
+    let obstacles = (0..6)
+        .map(|_| {
+            let li = rng.gen_range(1..m.links.len());
+            let c = poses[li].apply(&Vector3::from_fn(|_, _| rng.gen_range(-0.3..0.3)));
+            let h = Vector3::from_fn(|_, _| rng.gen_range(0.02..0.12));
+            OrientedBox::from_quaternion(c, h, [1.0, rng.gen_range(-1.0..1.0), rng.gen_range(-1.0..1.0), 0.3]).unwrap()
+        })
+        .collect();
+    (q0, qd0, kbox, obstacles)
+}
+
+fn point_in(p: &Vector3<f64>, b: &OrientedBox) -> bool {
+    let l = b.rotation().transpose() * (p - b.center());
+    (0..3).all(|k| l[k].abs() <= b.half_extents()[k])
+}
+
+/// The joint intervals the planner's cull takes, `theta +- (g + e)`, hold every angle of every
+/// member of `K` over the window; and a (window, link, obstacle) left out by
+/// `reachable_sets_near` is one no sampled member's link reaches (the grown obstacle), while
+/// the sets it keeps are those of `reachable_sets`.
+#[test]
+fn near_sets_drop_only_pairs_no_member_reaches() {
+    let m = panda();
+    let fam = ArmFamily::for_robot(&m, 0.05, 16, None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(23);
+    let cull = Cull::new(&m, &Pose::identity());
+    let margin = 0.005;
+    let (mut dropped_checked, mut kept) = (0, 0);
+    for _ in 0..10 {
+        let (q0, qd0, kbox, obstacles) = random_near_problem(&mut rng);
+        let inflated = inflated_obstacles(&obstacles, margin);
+        let cfg = ReachConfig::default();
+        let all = reachable_sets(&m, &Pose::identity(), &fam, &q0, &qd0, &kbox, &cfg);
+        let near = reachable_sets_near(&m, &Pose::identity(), &fam, &q0, &qd0, &kbox, &cfg, &cull, &inflated);
+        for lr in &near {
+            let same = all.iter().find(|a| (a.window, a.link) == (lr.window, lr.link)).unwrap();
+            assert_eq!(
+                (same.center, &same.sliceable, &same.nonslice),
+                (lr.center, &lr.sliceable, &lr.nonslice)
+            );
+            kept += 1;
+        }
+        for _ in 0..200 {
+            let kappa: Vec<f64> = (0..7).map(|_| rng.gen_range(-1.0f64..=1.0)).collect();
+            let k = kbox.k_of(&kappa);
+            let w = rng.gen_range(0..fam.n_knots() - 1);
+            let (t0, t1) = (w as f64 * fam.dt, (w + 1) as f64 * fam.dt);
+            let t = rng.gen_range(t0..=t1);
+            let q: Vec<f64> = (0..7).map(|j| fam.position(q0[j], qd0[j], k[j], t)).collect();
+            for j in 0..7 {
+                let jw = joint_window(&fam, q0[j], qd0[j], kbox.center[j], kbox.radius[j], t0, t1);
+                assert!((q[j] - jw.theta).abs() <= jw.g + jw.e, "joint {j} window {w}");
+            }
+            let poses = link_poses(&m, &Pose::identity(), &q);
+            for (li, link) in m.links.iter().enumerate() {
+                for vol in &link.volumes {
+                    let u = Vector3::from_fn(|i, _| rng.gen_range(-1.0..=1.0) * vol.half_extents()[i]);
+                    let p = poses[li].apply(&(vol.center() + vol.rotation() * u));
+                    for (oi, o) in inflated.iter().enumerate() {
+                        let listed = near
+                            .iter()
+                            .any(|r| r.window == w && r.link == li && r.near.as_ref().unwrap().contains(&oi));
+                        if !listed {
+                            dropped_checked += 1;
+                            assert!(
+                                !point_in(&p, o),
+                                "window {w} link {li} obstacle {oi} dropped but reached"
+                            );
+                        }
+                    }
+                }
+            }
+        }
+    }
+    assert!(
+        kept > 0 && dropped_checked > 0,
+        "{kept} kept, {dropped_checked} dropped checks"
+    );
+}
+
+/// A constraint said to be violated for every kappa is violated at every sampled kappa, and
+/// the solver's cached evaluator gives the values and `J^T d` of the plain dense ones.
+#[test]
+fn infeasibility_test_and_cached_evaluator_agree_with_samples() {
+    let m = panda();
+    let fam = ArmFamily::for_robot(&m, 0.05, 16, None).unwrap();
+    let mut rng = ChaCha8Rng::seed_from_u64(29);
+    let margin = 0.005;
+    let (mut everywhere, mut total) = (0, 0);
+    for _ in 0..10 {
+        let (q0, qd0, kbox, obstacles) = random_near_problem(&mut rng);
+        let reach = reachable_sets(&m, &Pose::identity(), &fam, &q0, &qd0, &kbox, &ReachConfig::default());
+        let cons = collision_constraints(&reach, &obstacles, margin);
+        let inflated = inflated_obstacles(&obstacles, margin);
+        let mut incremental = Vec::new();
+        assert!(constraints_from(
+            &reach,
+            0,
+            &obstacles,
+            &inflated,
+            margin,
+            false,
+            &mut incremental
+        ));
+        assert_eq!(incremental.len(), cons.len());
+        for c in &cons {
+            total += 1;
+            if !c.violated_everywhere(&reach[c.reach]) {
+                continue;
+            }
+            everywhere += 1;
+            for _ in 0..50 {
+                let kappa: Vec<f64> = (0..7).map(|_| rng.gen_range(-1.0f64..=1.0)).collect();
+                let x = reach[c.reach].slice_center(&kappa);
+                assert!(c.value(&x) > 0.0);
+            }
+        }
+        if cons.is_empty() {
+            continue;
+        }
+        let n = 7;
+        let nlp = Nlp {
+            obj_a: vec![0.0; n],
+            obj_b: vec![1.0; n],
+            target: vec![0.0; n],
+            weights: vec![1.0; n],
+            lo: vec![-1.0; n],
+            hi: vec![1.0; n],
+            reach: &reach,
+            cons: &cons,
+        };
+        let ev = Evaluator::new(&nlp);
+        for _ in 0..5 {
+            let u: Vec<f64> = (0..n).map(|_| rng.gen_range(-1.0f64..=1.0)).collect();
+            let d: Vec<f64> = (0..cons.len())
+                .map(|_| {
+                    if rng.gen_bool(0.5) {
+                        0.0
+                    } else {
+                        rng.gen_range(-2.0..2.0)
+                    }
+                })
+                .collect();
+            let (mut v1, mut v2) = (vec![0.0; cons.len()], vec![0.0; cons.len()]);
+            let mut jac = vec![0.0; cons.len() * n];
+            nlp.constraints(&u, &mut v1, Some(&mut jac));
+            ev.values(&u, &mut v2);
+            for i in 0..cons.len() {
+                assert!(
+                    (v1[i] - v2[i]).abs() <= 1e-12 * (1.0 + v1[i].abs()),
+                    "{} vs {}",
+                    v1[i],
+                    v2[i]
+                );
+            }
+            let mut res = vec![0.0; n];
+            ev.jac_tr(&u, &d, &mut res);
+            for k in 0..n {
+                let dense: f64 = (0..cons.len()).map(|i| jac[i * n + k] * d[i]).sum();
+                assert!(
+                    (dense - res[k]).abs() <= 1e-9 * (1.0 + dense.abs()),
+                    "{dense} vs {}",
+                    res[k]
+                );
+            }
+        }
+    }
+    assert!(
+        everywhere > 0 && everywhere < total,
+        "{everywhere} of {total} violated everywhere"
+    );
 }
 
 struct PandaStats {
