@@ -113,6 +113,14 @@ fn the_expert_replays_the_demonstration_safely_through_the_runner() {
             assert_eq!(r.frames[t].action, d.frames[t].action, "step {t}");
         }
         assert_eq!(r.proposals, r.steps.div_ceil(8));
+        // The picture of the episode: both views, the title with its outcome.
+        let svg = rail_pickplace::eval::episode_svg(&w, &r, "expert");
+        assert!(svg.starts_with("<svg") && svg.trim_end().ends_with("</svg>"));
+        assert!(
+            svg.contains("expert, seed") && svg.contains("success, 0 of"),
+            "{}",
+            &svg[..400]
+        );
     }
 }
 

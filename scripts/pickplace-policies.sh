@@ -1,0 +1,68 @@
+#!/usr/bin/env bash
+# The unfiltered pick-and-place table (issue 12): the demonstrator's dataset, a small Diffusion
+# Policy (T_p 32) and ACT trained on it with `rail train`, and `rail pickplace eval` of the expert,
+# DP with T_a 8 and 16, and ACT over SEEDS seeds of EPISODES episodes each; prints mean +- std
+# over the seeds. Everything is skipped where its output exists; a training cut short continues
+# with `--resume` (its train_state/ is kept beside the checkpoint).
+#
+#   scripts/pickplace-policies.sh [WORK_DIR]        (defaults: runs/pickplace, EPISODES=50, SEEDS=5)
+#   DP_STEPS=3000 ACT_STEPS=2000 CKPT=checkpoints/pickplace scripts/pickplace-policies.sh
+#
+# Long on 2 shared cores: training about 20 minutes per policy, and an episode of a learned
+# policy that never succeeds runs its 1000 steps (about 2-4 s each).
+set -euo pipefail
+ROOT="$(cd "$(dirname "$0")/.." && pwd)"
+cd "$ROOT"
+W=${1:-runs/pickplace}
+CKPT=${CKPT:-$W}
+EPISODES=${EPISODES:-50}
+SEEDS=${SEEDS:-5}
+DP_STEPS=${DP_STEPS:-3000}
+ACT_STEPS=${ACT_STEPS:-2000}
+mkdir -p "$W" "$CKPT"
+scripts/setup-mujoco.sh
+export MUJOCO_DYNAMIC_LINK_DIR="$ROOT/.deps/mujoco/lib"
+cargo build --release -p rail-cli --features mujoco
+R=target/release/rail
+[ -f "$W/data/meta/info.json" ] || nice -n 10 $R pickplace data --episodes 200 --seed 0 --out "$W/data"
+train() { # policy out steps args...
+  local p=$1 out=$2 steps=$3; shift 3
+  local done=0
+  [ -f "$out/train_state/state.json" ] && done=$(jq '.steps_done // .step // 0' "$out/train_state/state.json" 2>/dev/null || echo 0)
+  if [ -f "$out/config.json" ] && [ -d "$out/train_state" ]; then
+    [ "$done" -ge "$steps" ] || nice -n 10 $R train --policy "$p" --dataset "$W/data" --out "$out" --steps "$steps" --resume
+  elif [ ! -f "$out/config.json" ]; then
+    nice -n 10 $R train --policy "$p" --dataset "$W/data" --out "$out" --steps "$steps" "$@"
+  fi
+}
+# Diffusion Policy: horizon (T_p) 32, 2 observations, U-Net 64/128, batch 64, lr 3e-4 (cosine,
+# warm-up 10 %), 10 DDIM steps stored for inference.
+train diffusion "$CKPT/diffusion" "$DP_STEPS" --horizon 32 --n-obs-steps 2 --batch 64 --lr 3e-4 \
+  --inference-steps 10 --save-every 250 --seed 0
+# ACT: chunk 32, width 96, 3 layers, batch 64, lr 3e-4.
+train act "$CKPT/act" "$ACT_STEPS" --horizon 32 --batch 64 --lr 3e-4 --dim-model 96 --act-layers 3 \
+  --save-every 250 --seed 0
+run() { # name args...
+  local name=$1; shift
+  for s in $(seq 1 "$SEEDS"); do
+    [ -f "$W/eval-$name-$s.json" ] || nice -n 10 $R pickplace eval "$@" --episodes "$EPISODES" --seed "$s" \
+      --out "$W/eval-$name-$s.json" | tail -1
+  done
+}
+run expert --policy expert
+run dp8 --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8
+run dp16 --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16
+run act --policy act --checkpoint "$CKPT/act" --action-steps 8
+python3 - "$W" "$SEEDS" <<'EOF'
+import json, statistics, sys
+w, seeds = sys.argv[1], int(sys.argv[2])
+print("| Method | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
+print("|---|---|---|---|---|---|")
+for name, label in [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8)"), ("dp16", "DP (T_a 16)"), ("act", "ACT (T_a 8)")]:
+    rs = [json.load(open(f"{w}/eval-{name}-{s}.json"))["summary"] for s in range(1, seeds + 1)]
+    def f(k, d):
+        v = [r[k] for r in rs]
+        sd = statistics.stdev(v) if len(v) > 1 else 0.0
+        return f"{statistics.mean(v):.{d}f} +- {sd:.{d}f}"
+    print(f"| {label} | {f('success_pct', 1)} | {f('collision_pct', 2)} | {f('safe_success_pct', 1)} | {f('horizon', 0)} | {f('seconds_per_episode', 2)} |")
+EOF
