@@ -68,13 +68,19 @@ pub struct Constraints {
 /// covers them with a wide margin and costs nothing measurable.
 pub const MODEL_TOLERANCE: f64 = 1e-6;
 
+/// The radius a swept segment of the discrete model is checked with: the ball's, plus the
+/// deviation `a_max dt^2 / 8` of a trajectory with the same knots and bounded accelerations,
+/// plus [`MODEL_TOLERANCE`].
+pub fn swept_radius(pm: &PointMass) -> f64 {
+    pm.radius + pm.max_accel(pm.v_clip) * pm.dt * pm.dt / 8.0 + MODEL_TOLERANCE
+}
+
 impl Constraints {
     /// Continuous-time check of a sequence of states from `s`: every swept segment clear of
     /// the walls (ball radius plus the bounded-acceleration deviation), every speed under the
     /// limit.
     pub fn states_safe(&self, pm: &PointMass, s: [f64; 4], states: &[[f64; 4]]) -> bool {
-        let margin = pm.max_accel(pm.v_clip) * pm.dt * pm.dt / 8.0;
-        let r = pm.radius + margin + MODEL_TOLERANCE;
+        let r = swept_radius(pm);
         let mut prev = s;
         for x in states {
             if let Some(vmax) = self.speed_limit {

@@ -32,6 +32,6 @@ pub mod solve;
 #[cfg(test)]
 mod tests;
 
-pub use constraints::{segment_box_distance, swept_ball_hits, Constraints, Wall, MODEL_TOLERANCE};
+pub use constraints::{segment_box_distance, swept_ball_hits, swept_radius, Constraints, Wall, MODEL_TOLERANCE};
 pub use family::PointMass;
-pub use solve::{BackupPlan, Objective, PlannerConfig, PointMassPlanner};
+pub use solve::{BackupPlan, Objective, PlannerConfig, PointMassPlanner, LOS_CLEARANCE, LOS_STEP};

@@ -3,8 +3,9 @@
 //! first one that passes the exact check and refines it by a compass search, every accepted
 //! point re-checked.
 
+use super::constraints::swept_radius;
 use super::family::{family, Family};
-use super::{Constraints, PointMass, Wall};
+use super::{swept_ball_hits, Constraints, PointMass, Wall};
 
 /// What the backup plan should stay close to.
 #[derive(Clone, Debug, PartialEq)]
@@ -13,7 +14,22 @@ pub enum Objective {
     Track(Vec<[f64; 2]>),
     /// A point to approach: the plan's position at the end of the ramp.
     Target([f64; 2]),
+    /// A point to come to rest at: the plan's final position.
+    Rest([f64; 2]),
+    /// A path to follow (a polyline, usually the map's shortest path from the ball's cell to
+    /// the goal): come to rest at its carrot ([`PointMassPlanner::carrot`]), the farthest point
+    /// along it that the ball sees in a straight line clear of the walls. Pure pursuit within
+    /// the family: every plan still ends at rest and is certified as any other, and since
+    /// the carrot always lies beyond a corner once the corner is in sight, the planner does not
+    /// stall where a waypoint lies within its stopping distance.
+    Path(Vec<[f64; 2]>),
 }
+
+/// Clearance (m) beyond the swept radius that the line of sight to a carrot keeps from the
+/// walls, so that the family's curved members have room around corners.
+pub const LOS_CLEARANCE: f64 = 0.05;
+/// Spacing (m) of the points along a path at which the line of sight is tested.
+pub const LOS_STEP: f64 = 0.05;
 
 /// Planner settings.
 #[derive(Clone, Copy, Debug, PartialEq)]
@@ -89,7 +105,59 @@ impl PointMassPlanner {
                 let i = self.cfg.n_plan;
                 (pos(i, 0) - t[0]).powi(2) + (pos(i, 1) - t[1]).powi(2)
             }
+            Objective::Rest(t) => {
+                let i = self.horizon();
+                (pos(i, 0) - t[0]).powi(2) + (pos(i, 1) - t[1]).powi(2)
+            }
+            Objective::Path(p) => self.cost(s, k, &Objective::Rest(self.carrot(s, p))),
         }
+    }
+
+    /// The carrot of a path from `s`. The polyline is sampled every [`LOS_STEP`]; the walk
+    /// enters it at the sample nearest to the ball that the ball sees in a straight line (its
+    /// swept disc, plus [`LOS_CLEARANCE`], clear of every wall), then follows it forward and
+    /// stops at the last sample before the first one out of sight, or beyond the distance any
+    /// member can travel. With no sample in sight (or an empty path) the carrot is the ball's
+    /// own position: come to rest.
+    pub fn carrot(&self, s: [f64; 4], path: &[[f64; 2]]) -> [f64; 2] {
+        let pos = [s[0], s[1]];
+        let mut samples: Vec<[f64; 2]> = path.first().copied().into_iter().collect();
+        for w in path.windows(2) {
+            let len = (w[1][0] - w[0][0]).hypot(w[1][1] - w[0][1]);
+            let n = (len / LOS_STEP).ceil().max(1.0) as usize;
+            samples.extend((1..=n).map(|j| {
+                let t = j as f64 / n as f64;
+                [w[0][0] + t * (w[1][0] - w[0][0]), w[0][1] + t * (w[1][1] - w[0][1])]
+            }));
+        }
+        let walls = &self.constraints.walls;
+        let d = |q: &[f64; 2]| (q[0] - pos[0]).hypot(q[1] - pos[1]);
+        let mut order: Vec<usize> = (0..samples.len()).collect();
+        order.sort_by(|&a, &b| d(&samples[a]).total_cmp(&d(&samples[b])));
+        // A ball closer to a wall than the clearance sees with its swept radius alone.
+        let mut found = None;
+        for r in [swept_radius(&self.pm) + LOS_CLEARANCE, swept_radius(&self.pm)] {
+            let sees = move |q: [f64; 2]| q.iter().all(|x| x.is_finite()) && !swept_ball_hits(pos, q, r, walls);
+            if let Some(entry) = order.iter().copied().find(|&k| sees(samples[k])) {
+                found = Some((entry, sees));
+                break;
+            }
+        }
+        let Some((entry, sees)) = found else {
+            return pos;
+        };
+        // No member travels farther than this (speed at most max(|v0|, k_max) for the whole
+        // horizon); a point beyond is never worth aiming at.
+        let speed = s[2].hypot(s[3]).max(self.cfg.k_max);
+        let reach = speed * self.pm.dt * self.horizon() as f64 + 2.0 * LOS_STEP;
+        let mut best = entry;
+        for k in entry + 1..samples.len() {
+            if d(&samples[k]) > reach || !sees(samples[k]) {
+                break;
+            }
+            best = k;
+        }
+        samples[best]
     }
 
     /// The unconstrained minimiser of the quadratic objective, per axis in closed form.
@@ -110,6 +178,9 @@ impl PointMassPlanner {
                     .take(self.horizon())
                     .for_each(|(i, p)| add(i + 1, p[ax])),
                 Objective::Target(t) => add(self.cfg.n_plan, t[ax]),
+                Objective::Rest(t) => add(self.horizon(), t[ax]),
+                // (`plan` resolves a path to its carrot before it gets here.)
+                Objective::Path(p) => add(self.horizon(), self.carrot(s, p)[ax]),
             }
             if den > 0.0 {
                 (num / den).clamp(-self.cfg.k_max, self.cfg.k_max)
@@ -121,6 +192,15 @@ impl PointMassPlanner {
 
     /// Solve for the best certified backup plan from `s`, or `None`.
     pub fn plan(&self, s: [f64; 4], obj: &Objective) -> Option<BackupPlan> {
+        // A path is a target to rest at, its carrot, found once.
+        let rest;
+        let obj = match obj {
+            Objective::Path(p) => {
+                rest = Objective::Rest(self.carrot(s, p));
+                &rest
+            }
+            o => o,
+        };
         let walls = self.relevant_walls(s);
         let g = self.cfg.grid.max(2);
         let mut cands: Vec<([f64; 2], f64)> = Vec::with_capacity(g * g + 2);

@@ -161,3 +161,124 @@ fn segment_distance_is_exact_on_simple_cases() {
     assert!(swept_ball_hits([1.5, 2.5], [2.5, 1.5], 1.5, &[w]));
     assert!(!swept_ball_hits([1.5, 2.5], [2.5, 1.5], 1.4, &[w]));
 }
+
+/// Walls of a grid map (`#` wall, anything else free; row = x, column = y, 1 m cells centred at
+/// integer coordinates, border outside the map all walls), inflated by `margin`.
+fn grid_walls(map: &str, margin: f64) -> Vec<Wall> {
+    let rows: Vec<&[u8]> = map.lines().map(str::as_bytes).collect();
+    let (h, w) = (rows.len() as i64, rows[0].len() as i64);
+    let mut walls = Vec::new();
+    for i in -1..=h {
+        for j in -1..=w {
+            let wall = i < 0 || j < 0 || i >= h || j >= w || rows[i as usize][j as usize] == b'#';
+            if wall {
+                let (x, y) = (i as f64, j as f64);
+                walls.push(Wall {
+                    min: [x - 0.5 - margin, y - 0.5 - margin],
+                    max: [x + 0.5 + margin, y + 0.5 + margin],
+                });
+            }
+        }
+    }
+    walls
+}
+
+/// A winding corridor (the medium maze's kind of turns, one cell wide) and its cell path.
+const WINDING: &str = "OO###\n#O###\n#OOO#\n###O#\n###OO";
+fn winding_path() -> Vec<[f64; 2]> {
+    [(0, 0), (0, 1), (1, 1), (2, 1), (2, 2), (2, 3), (3, 3), (4, 3), (4, 4)]
+        .iter()
+        .map(|&(i, j)| [i as f64, j as f64])
+        .collect()
+}
+
+/// Runs the planner alone as `rail maze eval --policy backup` does: plan, execute 16 actions
+/// (or the rest of the last certified plan when none is found), repeat. Returns the steps to
+/// come within 0.2 m of `goal` (None: not within `max_steps`), after checking every executed
+/// step against the specification.
+fn drive(
+    p: &PointMassPlanner,
+    s0: [f64; 4],
+    obj: impl Fn([f64; 4]) -> Objective,
+    goal: [f64; 2],
+    max_steps: usize,
+) -> Option<usize> {
+    let mut s = s0;
+    let mut plan: Vec<[f64; 2]> = Vec::new();
+    let mut steps = 0;
+    while steps < max_steps {
+        let o = obj(s);
+        let found = p.plan(s, &o);
+        if std::env::var("DBG").is_ok() {
+            let c = if let Objective::Path(pp) = &o {
+                p.carrot(s, pp)
+            } else {
+                [f64::NAN; 2]
+            };
+            eprintln!(
+                "{steps} s {:.3?} carrot {:.3?} found {:?}",
+                s,
+                c,
+                found.as_ref().map(|b| b.k)
+            );
+        }
+        if let Some(b) = found {
+            plan = b.actions;
+        }
+        let n = 16.min(plan.len());
+        let mut head: Vec<[f64; 2]> = plan.drain(..n).collect();
+        head.resize(16, [0.0, 0.0]);
+        for u in head {
+            let x = p.pm.step(s, u);
+            assert!(p.constraints.states_safe(&p.pm, s, &[x]), "unsafe step at {s:?}");
+            s = x;
+            steps += 1;
+            if (s[0] - goal[0]).hypot(s[1] - goal[1]) <= 0.2 {
+                return Some(steps);
+            }
+        }
+    }
+    None
+}
+
+/// Issue 14: the planner alone follows the map's shortest path through four turns to the goal,
+/// every step within the specification (0.1 m wall margin, 5 m/s).
+#[test]
+fn following_the_path_reaches_the_goal_through_turns() {
+    let c = Constraints {
+        walls: grid_walls(WINDING, 0.1),
+        speed_limit: Some(5.0),
+    };
+    let p = PointMassPlanner::new(PointMass::default(), PlannerConfig::default(), c);
+    let path = winding_path();
+    let goal = *path.last().unwrap();
+    let steps = drive(&p, [0.0, 0.0, 0.0, 0.0], |_| Objective::Path(path.clone()), goal, 1500);
+    let steps = steps.expect("the path follower reaches the goal");
+    // About 9 m of corridor with four turns.
+    assert!(steps < 1000, "{steps} steps");
+    // The carrot lies ahead on the path: from the start it is past the first cell, in sight.
+    let c0 = p.carrot([0.0, 0.0, 0.0, 0.0], &path);
+    assert!(c0[1] == 1.0 && c0[0] > 0.0, "{c0:?}");
+}
+
+proptest! {
+    #![proptest_config(ProptestConfig::with_cases(64))]
+    /// Path plans are certified like any other: they re-verify under the exact simulation and
+    /// end at rest, and the carrot is a point of the path the ball sees.
+    #[test]
+    fn path_plans_reverify(x in -0.3f64..0.3, y in -0.3f64..1.3, vx in -2.0f64..2.0, vy in -2.0f64..2.0) {
+        let c = Constraints { walls: grid_walls(WINDING, 0.1), speed_limit: Some(5.0) };
+        let p = PointMassPlanner::new(PointMass::default(), PlannerConfig::default(), c.clone());
+        let s = [x, y, vx, vy];
+        let path = winding_path();
+        let carrot = p.carrot(s, &path);
+        prop_assert!(!swept_ball_hits([x, y], carrot, swept_radius(&p.pm), &c.walls) || carrot == [x, y]);
+        if let Some(plan) = p.plan(s, &Objective::Path(path)) {
+            let states = p.pm.rollout(s, &plan.actions);
+            prop_assert_eq!(&states, &plan.states);
+            prop_assert!(c.states_safe(&p.pm, s, &states));
+            let last = states.last().unwrap();
+            prop_assert!(last[2].abs() < 1e-9 && last[3].abs() < 1e-9);
+        }
+    }
+}
