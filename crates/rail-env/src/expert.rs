@@ -111,7 +111,7 @@ impl WaypointExpert {
     fn make_plan<R: Rng + ?Sized>(&self, pos: [f64; 2], rng: &mut R) -> Plan {
         let goal = self.goal();
         let mut cells = Vec::new();
-        let mut s = nearest_free(&self.layout, pos);
+        let mut s = self.layout.nearest_free_cell(pos);
         while s != self.goal_cell && cells.len() < MAX_PATH {
             let next = MOVES.iter().map(|&m| successor(&self.layout, s, m)).fold(s, |best, c| {
                 if self.value(c) > self.value(best) {
@@ -179,23 +179,6 @@ fn q_iteration(layout: &MazeLayout, goal: (usize, usize)) -> Vec<f64> {
     v
 }
 
-/// The free cell whose centre is nearest to `pos` (the containing cell when it is free).
-fn nearest_free(layout: &MazeLayout, pos: [f64; 2]) -> (usize, usize) {
-    let (i, j) = MazeLayout::cell_of(pos);
-    if !layout.is_wall(i, j) {
-        return (i as usize, j as usize);
-    }
-    let d2 = |&(i, j): &(usize, usize)| {
-        let c = MazeLayout::cell_center(i, j);
-        (c[0] - pos[0]).powi(2) + (c[1] - pos[1]).powi(2)
-    };
-    layout
-        .free_cells()
-        .into_iter()
-        .min_by(|a, b| d2(a).total_cmp(&d2(b)))
-        .expect("a layout has a free cell")
-}
-
 #[cfg(test)]
 mod tests {
     use super::*;
@@ -233,7 +216,7 @@ mod tests {
                 .waypoints,
             vec![[1.0, 1.0]]
         );
-        assert_eq!(nearest_free(&layout, [0.2, 1.1]), (1, 1));
+        assert_eq!(layout.nearest_free_cell([0.2, 1.1]), (1, 1));
     }
 
     #[test]

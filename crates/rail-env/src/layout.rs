@@ -207,6 +207,60 @@ impl MazeLayout {
             .collect()
     }
 
+    /// A shortest path of free cells from `from` to `to`, both included, moving between
+    /// 4-neighbours (breadth-first search, moves tried in the order +x, -x, +y, -y, so the
+    /// answer is deterministic); `None` when either cell is a wall or `to` is out of reach.
+    pub fn shortest_path(&self, from: (usize, usize), to: (usize, usize)) -> Option<Vec<(usize, usize)>> {
+        let wall = |c: (usize, usize)| self.is_wall(c.0 as i64, c.1 as i64);
+        if wall(from) || wall(to) {
+            return None;
+        }
+        let idx = |c: (usize, usize)| c.0 * self.cols + c.1;
+        let mut parent: Vec<Option<(usize, usize)>> = vec![None; self.rows * self.cols];
+        parent[idx(from)] = Some(from);
+        let mut queue = std::collections::VecDeque::from([from]);
+        while let Some(c) = queue.pop_front() {
+            if c == to {
+                let mut path = vec![to];
+                while *path.last().expect("non-empty") != from {
+                    let p = parent[idx(*path.last().expect("non-empty"))].expect("visited cells have parents");
+                    path.push(p);
+                }
+                path.reverse();
+                return Some(path);
+            }
+            for (di, dj) in [(1i64, 0i64), (-1, 0), (0, 1), (0, -1)] {
+                let (i, j) = (c.0 as i64 + di, c.1 as i64 + dj);
+                if self.is_wall(i, j) {
+                    continue;
+                }
+                let n = (i as usize, j as usize);
+                if parent[idx(n)].is_none() {
+                    parent[idx(n)] = Some(c);
+                    queue.push_back(n);
+                }
+            }
+        }
+        None
+    }
+
+    /// The free cell whose centre is nearest to `pos` (the containing cell when it is free;
+    /// ties to the first in row-major order).
+    pub fn nearest_free_cell(&self, pos: [f64; 2]) -> (usize, usize) {
+        let (i, j) = Self::cell_of(pos);
+        if !self.is_wall(i, j) {
+            return (i as usize, j as usize);
+        }
+        let d2 = |&(i, j): &(usize, usize)| {
+            let c = Self::cell_center(i, j);
+            (c[0] - pos[0]).powi(2) + (c[1] - pos[1]).powi(2)
+        };
+        self.free_cells()
+            .into_iter()
+            .min_by(|a, b| d2(a).total_cmp(&d2(b)))
+            .expect("a layout has a free cell")
+    }
+
     /// World position of the centre of cell `(i, j)`: exactly `(i, j)`.
     pub fn cell_center(i: usize, j: usize) -> [f64; 2] {
         [i as f64, j as f64]

@@ -34,4 +34,4 @@ pub use error::EnvError;
 pub use expert::WaypointExpert;
 pub use layout::{Cell, MazeLayout, WallBox};
 pub use metrics::{rollout, summarize, EpisodeMetrics, Summary};
-pub use safety::{default_safety_spec, Monitor, SafetySpec, Violation};
+pub use safety::{default_safety_spec, paper_safety_spec, Monitor, SafetySpec, Violation};

@@ -39,6 +39,17 @@ pub fn default_safety_spec() -> SafetySpec {
     }
 }
 
+/// The RAIL paper's specification for its Tables I-II: a transition is unsafe on any wall
+/// contact (no margin) or above the speed limit `||v|| <= 5 m/s` (../shared/specs/environments.md).
+/// [`default_safety_spec`] is stricter (a 0.1 m wall margin); `rail maze eval` reports the
+/// collision rate under both.
+pub fn paper_safety_spec() -> SafetySpec {
+    SafetySpec {
+        wall_margin: 0.0,
+        speed_limit: Some(5.0),
+    }
+}
+
 /// Which part of the specification a state breaks.
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Hash, Serialize, Deserialize)]
 pub enum Violation {

@@ -96,3 +96,26 @@ fn bad_layouts_name_line_and_column() {
     assert!(msg.contains("line 2") && msg.contains("column 2"), "{msg}");
     assert!(err("###\n#OO\n###").to_string().contains("must be a wall"));
 }
+
+#[test]
+fn shortest_paths_are_shortest_and_connected() {
+    let m = MazeLayout::medium();
+    let goal = m.goal_cell().unwrap();
+    for &c in &m.free_cells() {
+        let p = m.shortest_path(c, goal).expect("medium is connected");
+        assert_eq!((p[0], *p.last().unwrap()), (c, goal));
+        for w in p.windows(2) {
+            let d = (w[0].0 as i64 - w[1].0 as i64).abs() + (w[0].1 as i64 - w[1].1 as i64).abs();
+            assert_eq!(d, 1, "{:?}", w);
+            assert!(!m.is_wall(w[1].0 as i64, w[1].1 as i64));
+        }
+    }
+    // Known lengths: the start cell (1, 1) is 10 moves from the goal (6, 6).
+    assert_eq!(m.shortest_path((1, 1), goal).unwrap().len(), 11);
+    assert_eq!(m.shortest_path(goal, goal).unwrap(), vec![goal]);
+    assert_eq!(m.shortest_path((0, 0), goal), None, "a wall");
+    let split = MazeLayout::parse("#####\n#O#G#\n#####").unwrap();
+    assert_eq!(split.shortest_path((1, 1), (1, 3)), None, "out of reach");
+    assert_eq!(m.nearest_free_cell([0.3, 1.2]), (1, 1));
+    assert_eq!(m.nearest_free_cell([2.4, 2.0]), (2, 2));
+}
