@@ -3,7 +3,7 @@
 use rail_filter::{Refusal, SafetyModel};
 use rail_plan::arm::planner::verifier;
 use rail_plan::arm::{ArmPlanner, ArmTarget};
-use rail_robot::{HeadPlan, ViolationKind};
+use rail_robot::{HeadPlan, Verdict, ViolationKind};
 use std::time::Instant;
 
 /// Joint positions and velocities.
@@ -89,6 +89,32 @@ impl ArmModel {
     }
 }
 
+/// The first reason of an unsafe `verdict`, in plan order: a limit or a collision, whichever
+/// comes first; `obstacle` names obstacle `i` in the detail. Shared with the pick-and-place
+/// model (rail-pickplace).
+pub fn refusal_of(verdict: &Verdict, obstacle: impl Fn(usize) -> String) -> Refusal {
+    let limit = verdict.violations.iter().min_by_key(|v| v.step);
+    let conflict = verdict.conflicts.iter().min_by_key(|c| c.step);
+    match (limit, conflict) {
+        (Some(v), c) if c.is_none_or(|c| v.step <= c.step) => {
+            let what = format!("joint {}: {}", v.joint, v.kind.as_str());
+            match v.kind {
+                ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots => Refusal {
+                    step: Some(v.step),
+                    ..Refusal::invalid(what)
+                },
+                ViolationKind::Position | ViolationKind::Velocity => Refusal::limit(v.step, what),
+            }
+        }
+        (_, Some(c)) => Refusal::collision(
+            c.step,
+            format!("link {} may touch obstacle {}", c.link, obstacle(c.obstacle)),
+        ),
+        // Unsafe with no reason given cannot happen; refuse all the same.
+        (_, None) => Refusal::invalid("the verifier refused the plan"),
+    }
+}
+
 impl SafetyModel for ArmModel {
     type State = ArmState;
     type Action = ArmAction;
@@ -113,24 +139,7 @@ impl SafetyModel for ArmModel {
         if verdict.safe {
             return Ok(());
         }
-        // The first reason, in plan order: a limit or a collision, whichever comes first.
-        let limit = verdict.violations.iter().min_by_key(|v| v.step);
-        let conflict = verdict.conflicts.iter().min_by_key(|c| c.step);
-        Err(match (limit, conflict) {
-            (Some(v), c) if c.is_none_or(|c| v.step <= c.step) => {
-                let what = format!("joint {}: {}", v.joint, v.kind.as_str());
-                match v.kind {
-                    ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots => Refusal {
-                        step: Some(v.step),
-                        ..Refusal::invalid(what)
-                    },
-                    ViolationKind::Position | ViolationKind::Velocity => Refusal::limit(v.step, what),
-                }
-            }
-            (_, Some(c)) => Refusal::collision(c.step, format!("link {} may touch obstacle {}", c.link, c.obstacle)),
-            // Unsafe with no reason given cannot happen; refuse all the same.
-            (_, None) => Refusal::invalid("the verifier refused the plan"),
-        })
+        Err(refusal_of(&verdict, |i| format!("{i}")))
     }
 
     fn backup(&mut self, s: &ArmState, reference: &[ArmAction]) -> Option<Vec<ArmAction>> {

@@ -119,6 +119,23 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             let mut t = Tracker::new(&mut w)?;
             let mut cats: [JointTracking; 3] = Default::default();
             let mut ce = vec![0.0; n_boxes];
+            // The can's box in the hand frame: at the end of the grasp, and its largest corner
+            // displacement from there while lifted, carried and lowered (the slip).
+            let can_in_hand = |w: &World| {
+                let h = link_poses(&model, &Pose::identity(), &w.q())[hand];
+                let (p, q) = w.can_pose();
+                let rc = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(q[0], q[1], q[2], q[3]));
+                let base = Vector3::from(rail_mujoco::layout::ROBOT_BASE);
+                let rt = h.rotation().transpose();
+                let mut cs = Vec::new();
+                for c in box_corners(&Vector3::zeros(), &Vector3::new(0.025, 0.025, 0.04)) {
+                    let wc = Vector3::from(p) + rc * c - base;
+                    cs.push(rt * (wc - h.translation()));
+                }
+                cs
+            };
+            let mut grasp_ref: Option<Vec<Vector3<f64>>> = None;
+            let mut slip: f64 = 0.0;
             let mut k = 0;
             for seg in &d.segments {
                 let steps = seg.tracking.n / (7 * rail_mujoco::controller::SUBSTEPS);
@@ -130,14 +147,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 for f in &d.frames[k..k + steps] {
                     let q: [f64; 7] = std::array::from_fn(|j| f.action[j]);
                     t.step_observed(&mut w, &q, f.action[7], &mut cats[c], |a, b| cart(a, b, &mut ce))?;
+                    if c == 2 {
+                        if let Some(r) = &grasp_ref {
+                            for (a, b) in can_in_hand(&w).iter().zip(r) {
+                                slip = slip.max((a - b).norm());
+                            }
+                        }
+                    }
+                }
+                if seg.label == "grasp" {
+                    grasp_ref = Some(can_in_hand(&w));
                 }
                 k += steps;
             }
+            ce.push(slip);
             Ok(Some((cats, ce)))
         })
         .collect();
     let mut cats: [JointTracking; 3] = Default::default();
-    let mut demo_cart = vec![0.0f64; n_boxes];
+    let mut demo_cart = vec![0.0f64; n_boxes + 1];
     let mut kept = 0;
     for r in per {
         if let Some((c, ce)) = r? {
@@ -154,7 +182,11 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     show("demonstrations, free space (approach, descend, retreat)", &cats[0]);
     show("demonstrations, touching the can (grasp, release)", &cats[1]);
     show("demonstrations, carrying the can (lift, carry, lower)", &cats[2]);
-    show_cart("demonstrations", &demo_cart);
+    show_cart("demonstrations", &demo_cart[..n_boxes]);
+    println!(
+        "  the can's slip in the hand (largest corner displacement from its pose at the end of the grasp, while lifted, carried, lowered): {:.2} mm",
+        demo_cart[n_boxes] * 1e3
+    );
 
     // 2. Stress walks in free space at fractions of the acceleration limits.
     let dt = rail_mujoco::controller::CONTROL_DT;

@@ -13,3 +13,4 @@ pub mod data;
 pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod policies;
+pub mod safety;

@@ -1,0 +1,642 @@
+//! The arm [`SafetyModel`] for the simulated Panda (paper Sec. VI-B, issue 13): RAIL's head
+//! plans and backup plans certified for the motion MuJoCo actually produces.
+//!
+//! **What is certified.** The policy's action is the desired joint positions for the next
+//! 20 Hz steps. The simulator's controller ([`rail_mujoco::controller`]) does not follow those
+//! knots exactly: between targets it tracks the cubic Hermite from the previous target (left
+//! with the previous segment's end velocity) to the next, ending with the line's velocity
+//! `(p_k - p_{k-1}) / dt`. That desired trajectory is known exactly from the targets, so the
+//! model's state is the controller's reference, `(q_ref, qd_ref)` = the last target and the
+//! cubic's velocity there ([`RefState`]; [`SafetyModel::predict`] is exact), and a plan is
+//! verified as the knots `(p_k, (p_k - p_{k-1}) / dt)` with the acceleration bound each joint's
+//! cubics actually reach (`4 |v_k - v_{k-1}| / dt`, [`cubic_peak_acc`]): the cubic is one of
+//! the trajectories the verifier encloses. The simulated joints then differ from the cubic by
+//! the tracking error, which the buffer below covers.
+//!
+//! **The tracking buffer** (measured, see [`buffer`]): plans whose cubics stay within
+//! [`buffer::ACCEL_FRACTION`] of the Panda's acceleration limits are admitted (others are
+//! refused as `Limit`); every link box is inflated by [`buffer::MARGIN`] times the largest
+//! Cartesian displacement of its corners measured between the simulated and the desired
+//! configuration, plus [`buffer::EXTRA`]; joint position limits shrink by the margin times the
+//! measured joint error, speed limits by the margin times the velocity error, and speeds are
+//! capped at [`buffer::SPEED_CAP`] (the range the errors were measured over).
+//!
+//! **Phases** (paper Sec. VI-B, the monitor's rules): the robot (arm, hand, fingers at any
+//! opening) must clear every obstacle box (bin floors and walls, clutter, the floor). The can
+//! is no obstacle: the gripper-can pair is ignored while reaching and picking. Once grasped
+//! ([`ArmSafety::hold_can`]), the can joins the forward occupancy as a box fixed to the hand
+//! (its pose at the grasp, inflated by the margin times its measured Cartesian error plus its
+//! measured slip in the hand) and must clear
+//! every obstacle except its support in the phase: bin 1's floor while picking, bin 2's floor
+//! while placing (two scenes: the robot against all boxes, the can against all but that floor).
+//!
+//! **Backups**: rail-plan's ARMTD on the buffered robot (with the can when held), its family's
+//! acceleration a quarter of the admitted cubic peak (a cubic through constant-acceleration
+//! samples peaks at 4 times it); every backup is re-verified here in the executed (cubic) form,
+//! with one more knot repeating its last target so that the reference ends at rest; if the
+//! NLP's plan fails that, the braking plan is tried; else there is none.
+//!
+//! Not covered (say "may collide" by never certifying, or not checked at all): self-collision
+//! and can-arm contact are not modelled by rail-robot's verifier (the monitor counts them); the
+//! closed fingers pressed down onto the can while picking (an allowed contact) hold the arm back
+//! by the pressed depth, far beyond the buffer (measured 45 mrad on joint 2 for 3.4 cm), so a
+//! policy that presses on the can leaves the measured envelope.
+
+use rail_filter::{Refusal, SafetyModel};
+use rail_mujoco::ObstacleBox;
+use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, ArmTarget};
+use rail_robot::fk::link_poses;
+use rail_robot::robosuite_panda::robosuite_panda;
+use rail_robot::{HeadPlan, HeadPlanVerifier, Joint, Link, LinkBox, Pose, RobotModel, Scene, VerifierConfig};
+use std::time::Instant;
+
+/// Control period of the policy (20 Hz).
+pub const DT: f64 = 0.05;
+
+/// The measured tracking figures of rail-mujoco's impedance controller and the buffer made of
+/// them. Reproduce with
+/// `MUJOCO_DYNAMIC_LINK_DIR=$PWD/.deps/mujoco/lib cargo run --release -p rail-mujoco --features mujoco --example tracking -- 40 30`
+/// (40 demonstrations, 30 seeded stress walks per level; figures below from that run).
+pub mod buffer {
+    /// Admitted plans: each joint's cubic peaks at most this fraction of the Panda's
+    /// acceleration limit. The stress walk at this level (every joint bang-bang at exactly
+    /// this peak, switching at random every step, 30 seeds, 105000 physics steps) gave the
+    /// largest errors below; the 40 demonstrations (smooth, up to 0.49 of the limit on joint 4)
+    /// stayed below them in Cartesian error everywhere (6.0 mm at the hand against 8.3 mm).
+    /// At 0.2 the hand's error was 19.3 mm and at 0.5 47.9 mm: this controller has no
+    /// acceleration feed-forward, so its lag grows with the demanded acceleration.
+    pub const ACCEL_FRACTION: f64 = 0.1;
+    /// Measured max |q - q_des| per joint at that level (rad).
+    pub const JOINT_ERR: [f64; 7] = [6.371e-3, 4.584e-3, 4.920e-3, 3.250e-3, 1.774e-3, 3.292e-3, 4.441e-3];
+    /// Measured max |qd - qd_des| per joint at that level (rad/s); the demonstrations stayed
+    /// below 0.031.
+    pub const VEL_ERR: [f64; 7] = [0.0490, 0.0349, 0.0383, 0.0275, 0.0251, 0.0378, 0.0590];
+    /// Measured max displacement (m) of any corner of each link's box between the simulated
+    /// and the desired configuration; `can` is a can-sized box held at the grasp.
+    pub const CART_ERR: [(&str, f64); 10] = [
+        ("link1", 0.90e-3),
+        ("link2", 1.47e-3),
+        ("link3", 3.18e-3),
+        ("link4", 4.49e-3),
+        ("link5", 7.26e-3),
+        ("link6", 7.90e-3),
+        ("link7", 8.68e-3),
+        ("hand", 8.28e-3),
+        ("fingers", 7.86e-3),
+        ("can", 7.91e-3),
+    ];
+    /// The measured figures are the largest over the runs, not a proof: each is multiplied by
+    /// this margin.
+    pub const MARGIN: f64 = 1.5;
+    /// Added to every Cartesian inflation (m), after the margin: the meshes' rounding is in
+    /// the boxes already; this is slack for what the corners of a box do not see (the
+    /// figures are sampled at the 500 Hz physics steps, not in between).
+    pub const EXTRA: f64 = 1.0e-3;
+    /// Speed cap of admitted plans (rad/s): the demonstrations' desired speeds reached 1.0
+    /// rad/s (joint 4) with errors inside the figures above; faster was not measured.
+    pub const SPEED_CAP: f64 = 1.0;
+}
+
+/// The can's slip in the hand while carried: the largest displacement of a corner of the
+/// can's box relative to the hand from its pose at the end of the grasp, while lifted, carried
+/// (tilted up to 50 degrees) and lowered, over the 40 demonstrations of the `tracking` example
+/// (m). Added to the can's Cartesian error before the margin.
+pub const CAN_SLIP: f64 = 2.49e-3;
+
+/// Peak |acceleration| of the controller's cubic over one step from `(prev, v_prev)` to `next`
+/// (see [`rail_mujoco::controller::hermite`]): the cubic's second derivative is linear in time,
+/// `4 (v1 - v0) / dt` at the start and `-2 (v1 - v0) / dt` at the end, `v1 = (next - prev) / dt`.
+pub fn cubic_peak_acc(prev: f64, v_prev: f64, next: f64) -> f64 {
+    let v1 = (next - prev) / DT;
+    4.0 * (v1 - v_prev).abs() / DT
+}
+
+/// The admitted cubic peak per joint (rad/s^2).
+pub fn admitted_accel() -> [f64; 7] {
+    std::array::from_fn(|j| buffer::ACCEL_FRACTION * rail_robot::panda::QDD_MAX[j])
+}
+
+/// The controller's reference: the last target and the cubic's velocity there.
+#[derive(Clone, Debug, PartialEq)]
+pub struct RefState {
+    pub q: [f64; 7],
+    pub qd: [f64; 7],
+}
+
+impl RefState {
+    /// At rest on `q` (after a reset or `World::set_configuration`).
+    pub fn at_rest(q: [f64; 7]) -> RefState {
+        RefState { q, qd: [0.0; 7] }
+    }
+    /// The reference after the controller goes to `target`.
+    pub fn after(&self, target: &[f64; 7]) -> RefState {
+        RefState {
+            q: *target,
+            qd: std::array::from_fn(|j| (target[j] - self.q[j]) / DT),
+        }
+    }
+}
+
+/// A desired arm configuration for one 20 Hz step.
+pub type Target = [f64; 7];
+
+/// The can as the hand holds it: its axis and centre in the hand frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CanGrasp {
+    pub center: [f64; 3],
+    /// Row-major rotation of the can in the hand frame.
+    pub rotation: [f64; 9],
+    /// Cylinder radius and half-height (m).
+    pub radius: f64,
+    pub half_height: f64,
+}
+
+fn mat_mul_t(a: &[f64; 9], b: &[f64; 9]) -> [f64; 9] {
+    // a^T b, row-major.
+    let mut r = [0.0; 9];
+    for i in 0..3 {
+        for k in 0..3 {
+            r[3 * i + k] = (0..3).map(|j| a[3 * j + i] * b[3 * j + k]).sum();
+        }
+    }
+    r
+}
+
+fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
+    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let [w, x, y, z] = q.map(|v| v / n);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+impl CanGrasp {
+    /// The can at world pose `(pos, quat [w, x, y, z])` seen from the hand of the robosuite
+    /// Panda (base at `base`) at joint angles `q` (the simulator's measured joints).
+    pub fn from_world(base: [f64; 3], q: &[f64; 7], pos: [f64; 3], quat: [f64; 4]) -> CanGrasp {
+        let m = robosuite_panda();
+        let base = Pose::from_wxyz([1.0, 0.0, 0.0, 0.0], base).expect("a finite base");
+        let h = link_poses(&m, &base, q)[m.link_index("hand").expect("hand")];
+        let r = h.rotation();
+        let t = h.translation();
+        let rh: [f64; 9] = std::array::from_fn(|k| r[(k / 3, k % 3)]);
+        let d = [pos[0] - t[0], pos[1] - t[1], pos[2] - t[2]];
+        let center = std::array::from_fn(|i| (0..3).map(|j| rh[3 * j + i] * d[j]).sum());
+        CanGrasp {
+            center,
+            rotation: mat_mul_t(&rh, &quat_to_mat(quat)),
+            radius: rail_mujoco::layout::CAN_RADIUS,
+            half_height: rail_mujoco::layout::CAN_HALF_HEIGHT,
+        }
+    }
+}
+
+/// Where the can may rest while held (the monitor's phases).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Support {
+    /// Reaching, picking, lifting: bin 1's floor.
+    Bin1Floor,
+    /// Carrying, lowering, releasing: bin 2's floor.
+    Bin2Floor,
+}
+
+impl Support {
+    fn geom(self) -> &'static str {
+        match self {
+            Support::Bin1Floor => "bin1:floor",
+            Support::Bin2Floor => "bin2:floor",
+        }
+    }
+}
+
+/// Bad set-up of the model; names the field.
+#[derive(Debug, thiserror::Error)]
+#[error("{field}: {message}")]
+pub struct SafetyError {
+    pub field: String,
+    pub message: String,
+}
+
+fn err(field: impl Into<String>, message: impl Into<String>) -> SafetyError {
+    SafetyError {
+        field: field.into(),
+        message: message.into(),
+    }
+}
+
+fn inflate(b: &LinkBox, r: f64) -> LinkBox {
+    let he = b.half_extents().add_scalar(r);
+    LinkBox::from_rotation_matrix(*b.center(), he, *b.rotation()).expect("a valid box grown by a finite amount")
+}
+
+/// The robosuite Panda with the tracking buffer: boxes inflated, limits shrunk, speed capped,
+/// the admitted cubic peak as its acceleration limit.
+pub fn buffered_robot() -> RobotModel {
+    let mut m = robosuite_panda();
+    m.name = "robosuite_panda_buffered".into();
+    for l in m.links.iter_mut() {
+        if let Some((_, e)) = buffer::CART_ERR.iter().find(|(n, _)| *n == l.name) {
+            let r = buffer::MARGIN * e + buffer::EXTRA;
+            l.volumes = l.volumes.iter().map(|b| inflate(b, r)).collect();
+        } else {
+            assert!(
+                l.volumes.is_empty(),
+                "link {} has volumes but no measured buffer",
+                l.name
+            );
+        }
+    }
+    let lim = &mut m.limits;
+    for j in 0..7 {
+        lim.q_min[j] += buffer::MARGIN * buffer::JOINT_ERR[j];
+        lim.q_max[j] -= buffer::MARGIN * buffer::JOINT_ERR[j];
+        lim.qd_max[j] = (lim.qd_max[j] - buffer::MARGIN * buffer::VEL_ERR[j]).min(buffer::SPEED_CAP);
+    }
+    lim.qdd_max = Some(admitted_accel().to_vec());
+    m
+}
+
+/// The can's box in the hand frame, inflated by the can's buffer.
+fn can_box(g: &CanGrasp) -> LinkBox {
+    let e = buffer::CART_ERR.iter().find(|(n, _)| *n == "can").map_or(0.0, |x| x.1);
+    let r = buffer::MARGIN * (e + CAN_SLIP) + buffer::EXTRA;
+    LinkBox::from_quaternion(
+        g.center.into(),
+        [g.radius + r, g.radius + r, g.half_height + r].into(),
+        rail_mujoco::obstacles::mat_to_quat(&g.rotation),
+    )
+    .expect("a can pose from the simulator is a rotation")
+}
+
+/// The buffered robot with the can fixed to its hand; with `only_can`, every other link's
+/// volumes are dropped (the can's own scene).
+fn robot_with_can(g: &CanGrasp, only_can: bool) -> RobotModel {
+    let mut m = buffered_robot();
+    if only_can {
+        for l in m.links.iter_mut() {
+            l.volumes.clear();
+        }
+    }
+    let hand = m.link_index("hand").expect("hand");
+    m.links.push(Link {
+        name: "can".into(),
+        parent: Some(hand),
+        origin: Pose::identity(),
+        joint: Joint::Fixed,
+        volumes: vec![can_box(g)],
+    });
+    m
+}
+
+fn boxes(obstacles: &[ObstacleBox]) -> Result<Vec<LinkBox>, SafetyError> {
+    obstacles
+        .iter()
+        .enumerate()
+        .map(|(i, o)| {
+            LinkBox::from_quaternion(o.center.into(), o.half_extents.into(), o.rotation)
+                .map_err(|e| err(format!("obstacles[{i}] ({})", o.name), e.reason))
+        })
+        .collect()
+}
+
+/// Planner and verifier calls, for reports.
+#[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
+pub struct SafetyTelemetry {
+    pub backup_calls: usize,
+    /// Backups whose NLP plan passed the executed-form check.
+    pub nlp_backups: usize,
+    pub braking_backups: usize,
+    pub no_backup: usize,
+    /// Wall time per backup call (us).
+    pub backup_us: Vec<u64>,
+}
+
+/// The arm safety model of the pick-and-place task (see the module documentation).
+pub struct ArmSafety {
+    base: [f64; 3],
+    obstacles: Vec<ObstacleBox>,
+    robot_scene: Scene,
+    /// The can against every obstacle but its support, while held.
+    can_scene: Option<Scene>,
+    held: Option<(CanGrasp, Support)>,
+    planner: ArmPlanner,
+    planner_cfg: ArmPlannerConfig,
+    verifier: VerifierConfig,
+    pub telemetry: SafetyTelemetry,
+}
+
+impl ArmSafety {
+    /// The model for a world whose robot base is at `base` among `obstacles` (the simulator's
+    /// boxes, `World::obstacles`), ARMTD planning `plan_steps` steps before braking.
+    pub fn new(base: [f64; 3], obstacles: Vec<ObstacleBox>, plan_steps: usize) -> Result<ArmSafety, SafetyError> {
+        if let Some(k) = base.iter().position(|x| !x.is_finite()) {
+            return Err(err(format!("base[{k}]"), "must be a finite number"));
+        }
+        if plan_steps == 0 {
+            return Err(err("plan_steps", "must be at least 1"));
+        }
+        let verifier = VerifierConfig {
+            stop_at_first: true,
+            ..VerifierConfig::default()
+        };
+        let planner_cfg = ArmPlannerConfig {
+            dt: DT,
+            plan_steps,
+            accel_bound: Some(admitted_accel().iter().map(|a| a / 4.0).collect()),
+            verifier,
+            ..ArmPlannerConfig::default()
+        };
+        let base_pose = Pose::from_wxyz([1.0, 0.0, 0.0, 0.0], base).map_err(|e| err("base", e.to_string()))?;
+        let robot_scene = Scene {
+            robot: buffered_robot(),
+            base: base_pose,
+            obstacles: boxes(&obstacles)?,
+        };
+        let planner =
+            ArmPlanner::new(robot_scene.clone(), planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
+        Ok(ArmSafety {
+            base,
+            obstacles,
+            robot_scene,
+            can_scene: None,
+            held: None,
+            planner,
+            planner_cfg,
+            verifier,
+            telemetry: SafetyTelemetry::default(),
+        })
+    }
+
+    pub fn obstacles(&self) -> &[ObstacleBox] {
+        &self.obstacles
+    }
+
+    pub fn base(&self) -> [f64; 3] {
+        self.base
+    }
+
+    pub fn held(&self) -> Option<&(CanGrasp, Support)> {
+        self.held.as_ref()
+    }
+
+    /// From now on the can is held as `grasp` and may rest on `support` only.
+    pub fn hold_can(&mut self, grasp: CanGrasp, support: Support) -> Result<(), SafetyError> {
+        let keep: Vec<ObstacleBox> = self
+            .obstacles
+            .iter()
+            .filter(|o| o.name != support.geom())
+            .cloned()
+            .collect();
+        if keep.len() == self.obstacles.len() {
+            return Err(err("support", format!("no obstacle named {}", support.geom())));
+        }
+        let base = self.robot_scene.base;
+        let can_scene = Scene {
+            robot: robot_with_can(&grasp, true),
+            base,
+            obstacles: boxes(&keep)?,
+        };
+        // The planner: robot and can against all but the support (the robot's own check against
+        // the support floor is in the re-verification of every backup).
+        let plan_scene = Scene {
+            robot: robot_with_can(&grasp, false),
+            base,
+            obstacles: boxes(&keep)?,
+        };
+        self.planner =
+            ArmPlanner::new(plan_scene, self.planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
+        self.can_scene = Some(can_scene);
+        self.held = Some((grasp, support));
+        Ok(())
+    }
+
+    /// The can is no longer held (released, or never grasped).
+    pub fn release_can(&mut self) -> Result<(), SafetyError> {
+        self.planner = ArmPlanner::new(self.robot_scene.clone(), self.planner_cfg.clone())
+            .map_err(|e| err(e.field.clone(), e.msg))?;
+        self.can_scene = None;
+        self.held = None;
+        Ok(())
+    }
+
+    /// The executed form of `targets` from `s`: knots `(p_k, (p_k - p_{k-1}) / dt)` and each
+    /// joint's peak cubic acceleration, or why not admitted.
+    pub fn executed_plan(&self, s: &RefState, targets: &[Target]) -> Result<HeadPlan, Refusal> {
+        if targets.is_empty() {
+            return Err(Refusal::invalid("empty plan"));
+        }
+        let admitted = admitted_accel();
+        let mut q = vec![s.q.to_vec()];
+        let mut qd = vec![s.qd.to_vec()];
+        let mut peak = [0.0f64; 7];
+        let mut r = s.clone();
+        for (k, p) in targets.iter().enumerate() {
+            if let Some(j) = p.iter().position(|x| !x.is_finite()) {
+                return Err(Refusal::invalid(format!("target {k} joint {j} is not finite")));
+            }
+            for j in 0..7 {
+                let a = cubic_peak_acc(r.q[j], r.qd[j], p[j]);
+                // Rounding: the cubic's peak computed in f64, pushed up by far more than its error.
+                let a = a * (1.0 + 1e-9) + 1e-9;
+                if !(a <= admitted[j]) {
+                    return Err(Refusal::limit(
+                        k,
+                        format!(
+                            "joint {}: the controller's cubic accelerates at {a:.3} rad/s^2, beyond the {:.3} the tracking buffer was measured for",
+                            j + 1,
+                            admitted[j]
+                        ),
+                    ));
+                }
+                peak[j] = peak[j].max(a);
+            }
+            r = r.after(p);
+            q.push(r.q.to_vec());
+            qd.push(r.qd.to_vec());
+        }
+        Ok(HeadPlan {
+            dt: DT,
+            q,
+            qd,
+            accel_bound: peak.iter().map(|a| a.max(1e-6)).collect(),
+        })
+    }
+
+    fn check(&self, scene: &Scene, plan: &HeadPlan, what: &str) -> Result<(), Refusal> {
+        let v = HeadPlanVerifier::new(scene, self.verifier)
+            .map_err(|e| Refusal::invalid(e.to_string()))?
+            .verify(plan);
+        if v.safe {
+            return Ok(());
+        }
+        let names = |i: usize| self.scene_obstacle_name(scene, i);
+        let mut r = rail_arm::model::refusal_of(&v, names);
+        r.detail = format!("{what}: {}", r.detail);
+        Err(r)
+    }
+
+    fn scene_obstacle_name(&self, scene: &Scene, i: usize) -> String {
+        // The can's scene leaves out the support: its obstacle i is the i-th of the others.
+        let support = if std::ptr::eq(scene, &self.robot_scene) {
+            None
+        } else {
+            self.held.as_ref().map(|h| h.1.geom())
+        };
+        self.obstacles
+            .iter()
+            .filter(|o| Some(o.name.as_str()) != support)
+            .nth(i)
+            .map_or_else(|| format!("obstacle {i}"), |o| o.name.clone())
+    }
+
+    /// Is executing `targets` from `s` safe in the simulator (within the buffer)?
+    pub fn verify_targets(&self, s: &RefState, targets: &[Target]) -> Result<(), Refusal> {
+        let plan = self.executed_plan(s, targets)?;
+        self.check(&self.robot_scene, &plan, "robot")?;
+        if let Some(cs) = &self.can_scene {
+            self.check(cs, &plan, "held can")?;
+        }
+        Ok(())
+    }
+
+    /// A certified backup from `s` towards `target` (or braking), as targets ending at rest.
+    pub fn backup_towards(&mut self, s: &RefState, target: &ArmTarget) -> Option<Vec<Target>> {
+        let t0 = Instant::now();
+        self.telemetry.backup_calls += 1;
+        let mut found = None;
+        for (attempt, t) in [target.clone(), ArmTarget::Stop].iter().enumerate() {
+            if attempt == 1 && *target == ArmTarget::Stop {
+                break;
+            }
+            let Ok(out) = self.planner.plan(&s.q, &s.qd, t) else {
+                continue;
+            };
+            let Some(b) = out.backup else {
+                continue;
+            };
+            let mut targets: Vec<Target> = b.plan.q.iter().skip(1).map(|q| std::array::from_fn(|j| q[j])).collect();
+            let Some(last) = targets.last().copied() else {
+                continue;
+            };
+            targets.push(last);
+            if self.verify_targets(s, &targets).is_ok() {
+                if b.braking {
+                    self.telemetry.braking_backups += 1;
+                } else {
+                    self.telemetry.nlp_backups += 1;
+                }
+                found = Some(targets);
+                break;
+            }
+        }
+        if found.is_none() {
+            self.telemetry.no_backup += 1;
+        }
+        self.telemetry.backup_us.push(t0.elapsed().as_micros() as u64);
+        found
+    }
+}
+
+impl SafetyModel for ArmSafety {
+    type State = RefState;
+    type Action = Target;
+
+    fn predict(&self, s: &RefState, actions: &[Target]) -> Vec<RefState> {
+        let mut r = s.clone();
+        actions
+            .iter()
+            .map(|a| {
+                r = r.after(a);
+                r.clone()
+            })
+            .collect()
+    }
+
+    fn verify_head(&self, s: &RefState, head: &[Target]) -> Result<(), Refusal> {
+        self.verify_targets(s, head)
+    }
+
+    fn backup(&mut self, s: &RefState, reference: &[Target]) -> Option<Vec<Target>> {
+        let steps = self.planner_cfg.plan_steps;
+        let target = match reference.get(steps - 1).or(reference.last()) {
+            Some(r) => ArmTarget::Reference(r.to_vec()),
+            None => ArmTarget::Stop,
+        };
+        self.backup_towards(s, &target)
+    }
+
+    fn rest_action(&self, s: &RefState) -> Target {
+        s.q
+    }
+
+    fn is_stopped(&self, s: &RefState) -> bool {
+        s.qd.iter().all(|v| *v == 0.0)
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+
+    #[test]
+    fn buffered_boxes_hold_the_measured_boxes_and_limits_shrink() {
+        let a = robosuite_panda();
+        let b = buffered_robot();
+        b.validate().unwrap();
+        for (la, lb) in a.links.iter().zip(&b.links) {
+            for (va, vb) in la.volumes.iter().zip(&lb.volumes) {
+                for k in 0..3 {
+                    assert!(
+                        vb.half_extents()[k] >= va.half_extents()[k] + buffer::EXTRA,
+                        "{}",
+                        la.name
+                    );
+                }
+            }
+        }
+        for j in 0..7 {
+            assert!(b.limits.q_min[j] > a.limits.q_min[j] && b.limits.q_max[j] < a.limits.q_max[j]);
+            assert!(b.limits.qd_max[j] <= buffer::SPEED_CAP);
+        }
+    }
+
+    #[test]
+    fn predict_is_the_controller_reference() {
+        let s = RefState::at_rest([0.0; 7]);
+        let p = [[0.01; 7], [0.03; 7]];
+        let m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+        let r = m.predict(&s, &p);
+        assert!((r[0].qd[0] - 0.2).abs() < 1e-12 && (r[1].qd[0] - 0.4).abs() < 1e-12);
+        assert_eq!(r[1].q, [0.03; 7]);
+    }
+
+    #[test]
+    fn fast_plans_are_refused_as_limits_slow_ones_pass_in_free_space() {
+        let m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+        let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        let s = RefState::at_rest(q0);
+        // A step of 0.01 rad in 50 ms from rest: the cubic starts at 16 rad/s^2.
+        let mut p = q0;
+        p[0] += 0.01;
+        let r = m.verify_head(&s, &[p]).unwrap_err();
+        assert_eq!(r.kind, rail_filter::RefusalKind::Limit, "{r}");
+        // 0.0002 rad: 0.32 rad/s^2, under the admitted 1.5.
+        let mut p = q0;
+        p[0] += 0.0002;
+        m.verify_head(&s, &[p, p, p]).unwrap();
+    }
+
+    #[test]
+    fn cubic_peak_matches_the_simulator_s_formula() {
+        // Same numbers as rail-mujoco's tracking test: from rest to 0.01 rad in 50 ms.
+        assert!((cubic_peak_acc(0.0, 0.0, 0.01) - 16.0).abs() < 1e-12);
+    }
+}
