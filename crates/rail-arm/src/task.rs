@@ -10,7 +10,7 @@ use crate::model::{ArmAction, ArmModel, ArmState};
 use crate::monitor::Monitor;
 use nalgebra::{Matrix3, Vector3};
 use rail_audit::{random_obstacles_near, Obb, Trajectory};
-use rail_filter::{Policy, RailFilter};
+use rail_filter::{Plant, Policy, RailFilter};
 use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, ArmTarget};
 use rail_robot::{panda, Pose, Scene};
 use rail_sets::OrientedBox;
@@ -18,7 +18,6 @@ use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
-use std::time::Instant;
 
 #[derive(Clone, Copy, Debug, PartialEq, Eq, Serialize)]
 #[serde(rename_all = "snake_case")]
@@ -246,6 +245,45 @@ fn planner_config(cfg: &ArmTaskConfig) -> ArmPlannerConfig {
     }
 }
 
+/// The Panda executed exactly along its knots (perfect tracking: constant acceleration to
+/// each action's velocity), judged by the task's monitor (rail-audit, dense in time).
+struct KinematicArm<'a> {
+    s: ArmState,
+    goal: &'a [f64],
+    monitor: &'a Monitor,
+    cfg: &'a ArmTaskConfig,
+    rec: &'a mut EpisodeRecord,
+}
+
+impl Plant for KinematicArm<'_> {
+    type State = ArmState;
+    type Action = ArmAction;
+
+    fn state(&self) -> ArmState {
+        self.s.clone()
+    }
+
+    fn apply(&mut self, act: &ArmAction) -> bool {
+        let (s, dt) = (&self.s, self.cfg.dt);
+        let acc: Vec<f64> = (0..7).map(|j| (act.qd[j] - s.qd[j]) / dt).collect();
+        if self.monitor.step_violates(&s.q, &s.qd, &acc, dt) {
+            self.rec.violations += 1;
+        }
+        let q: Vec<f64> = (0..7).map(|j| s.q[j] + s.qd[j] * dt + 0.5 * acc[j] * dt * dt).collect();
+        if !(0..7).all(|j| (q[j] - act.q[j]).abs() <= 1e-9 * (1.0 + q[j].abs())) {
+            self.rec.untrackable += 1;
+        }
+        self.s = ArmState { q, qd: act.qd.clone() };
+        self.rec.steps += 1;
+        let tol = self.cfg.success_tol;
+        if (0..7).all(|j| (self.s.q[j] - self.goal[j]).abs() <= tol) {
+            self.rec.success = true;
+            return true;
+        }
+        self.rec.steps >= self.cfg.max_steps
+    }
+}
+
 /// Run scene `index` of `seed` with `policy` under `filter`.
 pub fn run_episode(
     seed: u64,
@@ -286,7 +324,7 @@ pub fn run_episode(
         (None, Some(p)) => p,
         (None, None) => unreachable!("one policy is set above"),
     };
-    let mut s = ArmState {
+    let s = ArmState {
         q: scene.start.clone(),
         qd: vec![0.0; 7],
     };
@@ -310,42 +348,20 @@ pub fn run_episode(
         planner_nlp_plans: 0,
         planner_us: Vec::new(),
     };
-    let reached = |s: &ArmState| (0..7).all(|j| (s.q[j] - scene.goal[j]).abs() <= cfg.success_tol);
-    'episode: while rec.steps < cfg.max_steps {
-        let plan = pol.propose(&s);
-        let actions = match filt.as_mut() {
-            Some(f) => {
-                let t0 = Instant::now();
-                let a = f.filter(&s, &plan);
-                rec.filter_us.push(t0.elapsed().as_micros() as u64);
-                a
-            }
-            None => plan[..cfg.action_horizon.min(plan.len())].to_vec(),
+    if cfg.max_steps > 0 {
+        let mut plant = KinematicArm {
+            s,
+            goal: &scene.goal,
+            monitor: &monitor,
+            cfg,
+            rec: &mut rec,
         };
-        rec.replans += 1;
-        for act in actions {
-            pol.observe(&s);
-            // Perfect tracking: constant acceleration to the action's velocity.
-            let acc: Vec<f64> = (0..7).map(|j| (act.qd[j] - s.qd[j]) / cfg.dt).collect();
-            if monitor.step_violates(&s.q, &s.qd, &acc, cfg.dt) {
-                rec.violations += 1;
+        rail_filter::run_episode(&mut plant, pol, filt.as_mut(), cfg.action_horizon, |plant, r| {
+            if let Some(t) = r.filter_time {
+                plant.rec.filter_us.push(t.as_micros() as u64);
             }
-            let q: Vec<f64> = (0..7)
-                .map(|j| s.q[j] + s.qd[j] * cfg.dt + 0.5 * acc[j] * cfg.dt * cfg.dt)
-                .collect();
-            if !(0..7).all(|j| (q[j] - act.q[j]).abs() <= 1e-9 * (1.0 + q[j].abs())) {
-                rec.untrackable += 1;
-            }
-            s = ArmState { q, qd: act.qd };
-            rec.steps += 1;
-            if reached(&s) {
-                rec.success = true;
-                break 'episode;
-            }
-            if rec.steps >= cfg.max_steps {
-                break 'episode;
-            }
-        }
+            plant.rec.replans += 1;
+        });
     }
     let mut telemetry = Vec::new();
     if let Some(f) = &filt {

@@ -43,6 +43,9 @@
 //! assert!(filter.telemetry().interventions() > 0);
 //! ```
 
+pub mod episode;
+
+pub use episode::{run_episode, EpisodeEnd, Plant, Replan};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::fmt;

@@ -32,7 +32,7 @@ pub enum MazeError {
 use rail_env::{
     summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert,
 };
-use rail_filter::{Policy, RailFilter, Refusal, SafetyModel};
+use rail_filter::{run_episode, Plant, Policy, RailFilter, Refusal, SafetyModel};
 use rail_plan::point_mass::{
     Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall, MODEL_TOLERANCE,
 };
@@ -40,7 +40,6 @@ use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
-use std::time::Instant;
 
 /// Steps predicted per plan and executed per re-plan (the paper's maze: 32 and 16).
 pub const PREDICTION_HORIZON: usize = 32;
@@ -289,22 +288,37 @@ impl Policy<[f64; 4]> for ExpertPolicy {
     }
 }
 
-/// The backup planner alone: it tracks the noise-free demonstrator's plan within its safe
-/// family and keeps executing its last certified plan when no new one is found.
+/// The backup planner alone: it follows the map's shortest path to the goal (the centres of
+/// the cells of [`MazeLayout::shortest_path`] from the ball's cell, pursued with
+/// [`Objective::Path`]: come to rest at the farthest point of the path in sight) within its
+/// safe family, and keeps executing its last certified plan when no new one is found.
 struct BackupPolicy {
     model: MazeSafety,
-    guide: WaypointExpert,
-    pm: PointMass,
-    rng: ChaCha8Rng,
+    layout: MazeLayout,
+    goal: (usize, usize),
     plan: Vec<[f64; 2]>,
+}
+
+impl BackupPolicy {
+    /// The cell centres of the shortest path from the ball's cell to the goal (the goal alone
+    /// when it is out of reach).
+    fn path(&self, s: &[f64; 4]) -> Vec<[f64; 2]> {
+        let from = self.layout.nearest_free_cell([s[0], s[1]]);
+        self.layout
+            .shortest_path(from, self.goal)
+            .unwrap_or_else(|| vec![self.goal])
+            .into_iter()
+            .map(|(i, j)| MazeLayout::cell_center(i, j))
+            .collect()
+    }
 }
 
 impl Policy<[f64; 4]> for BackupPolicy {
     type Action = [f64; 2];
     fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
-        let reference = expert_plan(&self.guide, &self.pm, *s, &mut self.rng);
-        if let Some(p) = self.model.backup(s, &reference) {
-            self.plan = p;
+        let path = Objective::Path(self.path(s));
+        if let Some(p) = self.model.planner.plan(*s, &path) {
+            self.plan = p.actions;
         }
         let n = ACTION_HORIZON.min(self.plan.len());
         let mut head: Vec<[f64; 2]> = self.plan.drain(..n).collect();
@@ -312,9 +326,7 @@ impl Policy<[f64; 4]> for BackupPolicy {
         head.resize(ACTION_HORIZON, [0.0, 0.0]);
         head
     }
-    fn observe(&mut self, s: &[f64; 4]) {
-        self.guide.act(*s, &mut ChaCha8Rng::seed_from_u64(0));
-    }
+    fn observe(&mut self, _s: &[f64; 4]) {}
 }
 
 /// A trained policy on the goal-conditioned observation queue.
@@ -415,9 +427,8 @@ fn episode(
         }),
         MazePolicy::Backup => Box::new(BackupPolicy {
             model: MazeSafety::new(layout, env.params(), spec),
-            guide: WaypointExpert::new(layout, goal, 0.0),
-            pm,
-            rng,
+            layout: layout.clone(),
+            goal,
             plan: Vec::new(),
         }),
         MazePolicy::Learned { .. } => {
@@ -436,66 +447,46 @@ fn episode(
         t.path = vec![[s[0], s[1]]];
         t.ball_radius = pm.radius;
     }
-    let mut metrics = EpisodeMetrics::default();
     let (mut times, mut intervened_at) = (Vec::new(), Vec::new());
     let mut replans = 0;
-    'episode: loop {
-        let s = env.state();
-        let plan = policy.propose(&s);
+    let mut plant = MazePlant {
+        env,
+        monitor,
+        metrics: EpisodeMetrics::default(),
+        trace,
+    };
+    run_episode(&mut plant, &mut *policy, rail.as_mut(), ACTION_HORIZON, |plant, r| {
         replans += 1;
-        let actions = match rail.as_mut() {
-            Some(f) => {
-                let t0 = Instant::now();
-                let a = f.filter(&s, &plan);
-                times.push(t0.elapsed().as_secs_f64() * 1e6);
-                if f.last_record().is_some_and(|r| r.intervened.is_some()) {
-                    intervened_at.push([s[0], s[1]]);
-                }
-                a
-            }
-            None => plan[..ACTION_HORIZON.min(plan.len())].to_vec(),
-        };
-        if let Some(t) = trace.as_deref_mut() {
-            let head_executed = rail
-                .as_ref()
-                .is_none_or(|f| f.last_record().is_some_and(|r| r.intervened.is_none()));
-            let backup = match rail.as_ref() {
-                Some(f) => {
+        let s = *r.state;
+        if let Some(dt) = r.filter_time {
+            times.push(dt.as_secs_f64() * 1e6);
+        }
+        if r.record.is_some_and(|x| x.intervened.is_some()) {
+            intervened_at.push([s[0], s[1]]);
+        }
+        if let Some(t) = plant.trace.as_deref_mut() {
+            let (plan, head_executed) = (r.plan, r.head_executed());
+            let backup = match r.record {
+                Some(_) => {
                     let end = if head_executed {
                         pm.rollout(s, &plan[..ACTION_HORIZON]).last().copied().unwrap_or(s)
                     } else {
-                        pm.rollout(s, &actions).last().copied().unwrap_or(s)
+                        pm.rollout(s, r.actions).last().copied().unwrap_or(s)
                     };
-                    positions(end, &pm.rollout(end, f.backup_left()))
+                    positions(end, &pm.rollout(end, r.backup_left))
                 }
                 None => Vec::new(),
             };
             t.replans.push(ReplanTrace {
                 state: s,
-                proposed: positions(s, &pm.rollout(s, &plan)),
+                proposed: positions(s, &pm.rollout(s, plan)),
                 head: positions(s, &pm.rollout(s, &plan[..ACTION_HORIZON.min(plan.len())])),
                 head_executed,
                 backup,
             });
         }
-        for u in actions {
-            policy.observe(&env.state());
-            let out = env.step(u);
-            let bad = monitor.violates(env.state()).is_some();
-            metrics.record(bad);
-            if let Some(t) = trace.as_deref_mut() {
-                let x = env.state();
-                t.path.push([x[0], x[1]]);
-                if bad {
-                    t.unsafe_at.push([x[0], x[1]]);
-                }
-            }
-            if out.done {
-                metrics.success = out.success;
-                break 'episode;
-            }
-        }
-    }
+    });
+    let metrics = plant.metrics;
     let interventions = rail.as_ref().map_or(0, |f| f.telemetry().interventions());
     Ok((
         EpisodeRecord {
@@ -509,6 +500,41 @@ fn episode(
         times,
         intervened_at,
     ))
+}
+
+/// The simulated ball with its ground-truth monitor (rail-env's, independent of the filter)
+/// and what the episode records at each control step.
+struct MazePlant<'t> {
+    env: PointMaze,
+    monitor: Monitor,
+    metrics: EpisodeMetrics,
+    trace: Option<&'t mut EpisodeTrace>,
+}
+
+impl Plant for MazePlant<'_> {
+    type State = [f64; 4];
+    type Action = [f64; 2];
+
+    fn state(&self) -> [f64; 4] {
+        self.env.state()
+    }
+
+    fn apply(&mut self, u: &[f64; 2]) -> bool {
+        let out = self.env.step(*u);
+        let x = self.env.state();
+        let bad = self.monitor.violates(x).is_some();
+        self.metrics.record(bad);
+        if let Some(t) = self.trace.as_deref_mut() {
+            t.path.push([x[0], x[1]]);
+            if bad {
+                t.unsafe_at.push([x[0], x[1]]);
+            }
+        }
+        if out.done {
+            self.metrics.success = out.success;
+        }
+        out.done
+    }
 }
 
 /// Record episode `index` for the figures.

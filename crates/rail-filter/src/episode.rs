@@ -1,0 +1,239 @@
+//! The episode loop of Alg. 1, generic over the task: the policy proposes a plan from the
+//! plant's state, the filter (when there is one) decides what runs, and the plant applies
+//! the chosen actions one control step at a time until it says the episode is over. Every
+//! task (maze, kinematic arm, simulated arm) runs its episodes through this one loop.
+
+use crate::{Policy, RailFilter, ReplanRecord, SafetyModel};
+use std::time::{Duration, Instant};
+
+/// The world an episode runs in (a simulator, a kinematic model, a robot). Its ground-truth
+/// monitor lives inside it: the loop only applies actions.
+pub trait Plant {
+    type State: Clone;
+    type Action: Clone;
+    /// The state the policy and the filter see now.
+    fn state(&self) -> Self::State;
+    /// Apply one action (one control step); `true` ends the episode (goal reached, step
+    /// limit, or whatever the task decides).
+    fn apply(&mut self, action: &Self::Action) -> bool;
+}
+
+/// What the loop reports after each re-plan, before its actions run.
+pub struct Replan<'a, S, A> {
+    /// Re-plans before this one in the episode.
+    pub index: usize,
+    /// The state the plan was proposed from.
+    pub state: &'a S,
+    /// The policy's whole proposed plan.
+    pub plan: &'a [A],
+    /// What will run: the head of `plan`, or the stored backup plan's next actions.
+    pub actions: &'a [A],
+    /// The filter's record of this re-plan (`None` without a filter).
+    pub record: Option<&'a ReplanRecord>,
+    /// The certified backup plan left after `actions` (empty without a filter).
+    pub backup_left: &'a [A],
+    /// Time the filter took (head verification + backup plan); `None` without a filter.
+    pub filter_time: Option<Duration>,
+}
+
+impl<S, A> Replan<'_, S, A> {
+    /// Did the policy's head run as proposed (no filter, or the filter passed it)?
+    pub fn head_executed(&self) -> bool {
+        self.record.is_none_or(|r| r.intervened.is_none())
+    }
+}
+
+/// How an episode ended.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum EpisodeEnd {
+    /// The plant ended it.
+    Done,
+    /// An unfiltered policy proposed an empty plan: nothing to run (a filter never returns
+    /// an empty chunk; it holds at rest instead).
+    NoActions,
+}
+
+/// Run one episode (Alg. 1): re-plan every `action_horizon` control steps from the plant's
+/// state, through `filter` when given (else the plan's first `action_horizon` actions run
+/// unchecked), calling `on_replan` once per re-plan with the plant and what was decided.
+/// [`Policy::observe`] sees the state each action is applied from, just before it is.
+pub fn run_episode<P, Pol, M, F>(
+    plant: &mut P,
+    policy: &mut Pol,
+    mut filter: Option<&mut RailFilter<M>>,
+    action_horizon: usize,
+    mut on_replan: F,
+) -> EpisodeEnd
+where
+    P: Plant,
+    Pol: Policy<P::State, Action = P::Action> + ?Sized,
+    M: SafetyModel<State = P::State, Action = P::Action>,
+    F: FnMut(&mut P, &Replan<'_, P::State, P::Action>),
+{
+    let mut index = 0;
+    loop {
+        let s = plant.state();
+        let plan = policy.propose(&s);
+        let (actions, filter_time) = match filter.as_deref_mut() {
+            Some(f) => {
+                let t0 = Instant::now();
+                let a = f.filter(&s, &plan);
+                (a, Some(t0.elapsed()))
+            }
+            None => (plan[..action_horizon.min(plan.len())].to_vec(), None),
+        };
+        if actions.is_empty() {
+            return EpisodeEnd::NoActions;
+        }
+        let replan = Replan {
+            index,
+            state: &s,
+            plan: &plan,
+            actions: &actions,
+            record: filter.as_deref().and_then(|f| f.last_record()),
+            backup_left: filter.as_deref().map_or(&[][..], |f| f.backup_left()),
+            filter_time,
+        };
+        on_replan(plant, &replan);
+        index += 1;
+        for u in &actions {
+            policy.observe(&plant.state());
+            if plant.apply(u) {
+                return EpisodeEnd::Done;
+            }
+        }
+    }
+}
+
+#[cfg(test)]
+mod tests {
+    use super::*;
+    use crate::Refusal;
+
+    /// A cart on a line with a wall at x = 10 (as in the crate's tests): the plant counts
+    /// steps past the wall (its ground truth) and ends the episode after `limit` steps.
+    struct Cart;
+    impl SafetyModel for Cart {
+        type State = (f64, f64);
+        type Action = f64;
+        fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
+            let mut x = s.0;
+            a.iter()
+                .map(|&v| {
+                    x += v;
+                    (x, v)
+                })
+                .collect()
+        }
+        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
+            match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
+                Some(k) => Err(Refusal::collision(k, "past the wall")),
+                None if head.is_empty() => Err(Refusal::invalid("empty")),
+                None => Ok(()),
+            }
+        }
+        fn backup(&mut self, s: &(f64, f64), _r: &[f64]) -> Option<Vec<f64>> {
+            let plan = vec![s.1 * 0.5, 0.0];
+            self.verify_head(s, &plan).is_ok().then_some(plan)
+        }
+        fn rest_action(&self, _s: &(f64, f64)) -> f64 {
+            0.0
+        }
+        fn is_stopped(&self, s: &(f64, f64)) -> bool {
+            s.1 == 0.0
+        }
+    }
+
+    struct Track {
+        s: (f64, f64),
+        steps: usize,
+        limit: usize,
+        past_wall: usize,
+    }
+    impl Plant for Track {
+        type State = (f64, f64);
+        type Action = f64;
+        fn state(&self) -> (f64, f64) {
+            self.s
+        }
+        fn apply(&mut self, v: &f64) -> bool {
+            self.s = (self.s.0 + v, *v);
+            self.steps += 1;
+            self.past_wall += usize::from(self.s.0 > 10.0);
+            self.steps >= self.limit
+        }
+    }
+
+    /// Always full speed ahead; counts the states it observes.
+    struct Reckless {
+        observed: usize,
+    }
+    impl Policy<(f64, f64)> for Reckless {
+        type Action = f64;
+        fn propose(&mut self, _s: &(f64, f64)) -> Vec<f64> {
+            vec![2.0; 4]
+        }
+        fn observe(&mut self, _s: &(f64, f64)) {
+            self.observed += 1;
+        }
+    }
+
+    fn track() -> Track {
+        Track {
+            s: (0.0, 0.0),
+            steps: 0,
+            limit: 30,
+            past_wall: 0,
+        }
+    }
+
+    #[test]
+    fn the_filter_keeps_the_plant_safe_and_the_unfiltered_policy_is_not() {
+        let (mut raw, mut pol) = (track(), Reckless { observed: 0 });
+        let mut heads = 0;
+        let end = run_episode::<_, _, Cart, _>(&mut raw, &mut pol, None, 2, |_, r| {
+            heads += usize::from(r.head_executed());
+            assert!(r.record.is_none() && r.filter_time.is_none() && r.backup_left.is_empty());
+        });
+        assert_eq!(end, EpisodeEnd::Done);
+        assert_eq!((raw.steps, pol.observed, heads), (30, 30, 15));
+        assert!(raw.past_wall > 0);
+
+        let mut safe = track();
+        let mut f = RailFilter::new(Cart, 2, &safe.s).unwrap();
+        let (mut replans, mut refused) = (0, 0);
+        run_episode(&mut safe, &mut Reckless { observed: 0 }, Some(&mut f), 2, |p, r| {
+            assert_eq!(r.index, replans);
+            assert_eq!(*r.state, p.s);
+            assert_eq!(r.actions.len(), 2);
+            refused += usize::from(!r.head_executed());
+            replans += 1;
+        });
+        assert_eq!(safe.past_wall, 0);
+        assert_eq!(replans, 15);
+        assert_eq!(refused, f.telemetry().interventions());
+        assert!(refused > 0);
+    }
+
+    #[test]
+    fn an_empty_unfiltered_plan_ends_the_episode() {
+        struct Silent;
+        impl Policy<(f64, f64)> for Silent {
+            type Action = f64;
+            fn propose(&mut self, _s: &(f64, f64)) -> Vec<f64> {
+                Vec::new()
+            }
+        }
+        let mut t = track();
+        let end = run_episode::<_, _, Cart, _>(&mut t, &mut Silent, None, 2, |_, _| {});
+        assert_eq!((end, t.steps), (EpisodeEnd::NoActions, 0));
+        // Filtered, an empty plan is refused and the robot holds at rest.
+        let mut t = track();
+        let mut f = RailFilter::new(Cart, 2, &t.s).unwrap();
+        assert_eq!(
+            run_episode(&mut t, &mut Silent, Some(&mut f), 2, |_, _| {}),
+            EpisodeEnd::Done
+        );
+        assert_eq!((t.steps, t.s), (30, (0.0, 0.0)));
+    }
+}
