@@ -49,6 +49,8 @@ struct Run {
     /// Least height of the grip site above `watch_z` over the run (m).
     closest: f64,
     events: Vec<String>,
+    /// The first refusal's reason, if any.
+    first_refusal: Option<String>,
 }
 
 /// Drives `world` (reference `s`, the arm at rest on it) towards `goal` for `steps` control
@@ -80,7 +82,9 @@ fn drive(
         }
     }
     let t = filter.telemetry();
+    let first_refusal = t.records().find_map(|r| r.refusal.as_ref().map(|x| x.to_string()));
     Some(Run {
+        first_refusal,
         steps: monitor.steps(),
         violating: monitor.violating_steps(),
         interventions: t.interventions(),
@@ -95,11 +99,28 @@ fn drive(
     })
 }
 
+/// The same drive without the filter (the policy's heads executed as they are): the number of
+/// violating control steps, to show that the goals are dangerous.
+fn drive_unfiltered(world: &mut World, s: RefState, goal: Target, gripper: f64, phase: Phase, steps: usize) -> usize {
+    let mut s = s;
+    let mut monitor = Monitor::new();
+    while monitor.steps() < steps {
+        for a in propose(&s, &goal).into_iter().take(T_A) {
+            world.step(&a, gripper, phase, Some(&mut monitor)).unwrap();
+            s = s.after(&a);
+        }
+    }
+    monitor.violating_steps()
+}
+
 fn report(label: &str, r: &Run) {
     println!(
         "{label}: {} steps, {} violating, {} heads certified, {} interventions, grip site came within {:.3} m of the watched height",
         r.steps, r.violating, r.certified_heads, r.interventions, r.closest
     );
+    if let Some(f) = &r.first_refusal {
+        println!("    first refusal: {f}");
+    }
 }
 
 #[test]
@@ -107,8 +128,12 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
     let mut total = (0, 0, 0, 0);
     let mut near = 0;
     let mut not_started = 0;
+    // Runs whose goal, driven to without the filter, gives violations.
+    let mut dangerous = 0;
+    // Held-can runs that lifted the can more than 5 cm under the filter.
+    let mut lifts = 0;
     let mut failures = Vec::new();
-    for seed in 0..6u64 {
+    for seed in 0..10u64 {
         let world0 = World::new(seed).unwrap();
         let obstacles = world0.obstacles();
         let clutter = world0.layout().clutter.clone();
@@ -126,6 +151,8 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
                 };
                 let model = ArmSafety::new(ROBOT_BASE, obstacles.clone(), 16).unwrap();
                 let s = RefState::at_rest(w.q());
+                let mut w2 = World::new(seed).unwrap();
+                dangerous += usize::from(drive_unfiltered(&mut w2, s.clone(), goal, FINGER_OPEN, Phase::Pick, 120) > 0);
                 let r = drive(&mut w, model, s, goal, FINGER_OPEN, Phase::Pick, 120, top);
                 let Some(r) = r else {
                     not_started += 1;
@@ -150,6 +177,8 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
             if let Ok(goal) = w.ik([0.1, -0.005, wall_top], yaw, &w.q()) {
                 let model = ArmSafety::new(ROBOT_BASE, obstacles.clone(), 16).unwrap();
                 let s = RefState::at_rest(w.q());
+                let mut w2 = World::new(seed).unwrap();
+                dangerous += usize::from(drive_unfiltered(&mut w2, s.clone(), goal, FINGER_OPEN, Phase::Pick, 120) > 0);
                 let r = drive(&mut w, model, s, goal, FINGER_OPEN, Phase::Pick, 120, wall_top);
                 let Some(r) = r else {
                     not_started += 1;
@@ -184,7 +213,34 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
             let (cp, cq) = w.can_pose();
             let grasp = CanGrasp::from_world(ROBOT_BASE, &w.q(), cp, cq);
             let mut model = ArmSafety::new(ROBOT_BASE, obstacles.clone(), 16).unwrap();
-            model.hold_can(grasp, Support::Bin1Floor).unwrap();
+            model.hold_can(grasp.clone(), Support::Bin1Floor).unwrap();
+            // First the lift, in a copy of the world at the grasp: the can held, carried up.
+            {
+                let mut wl = World::new(seed).unwrap();
+                let mut sl = Script::new(&mut wl);
+                sl.joint_move("approach", &q_pre, 40, FINGER_OPEN, Phase::Pick).unwrap();
+                sl.line("descend", [can[0], can[1], GRASP_Z], yaw, 30, FINGER_OPEN, Phase::Pick)
+                    .unwrap();
+                sl.hold("grasp", 14, 0.0, Phase::Pick).unwrap();
+                let mut lift_model = ArmSafety::new(ROBOT_BASE, obstacles.clone(), 16).unwrap();
+                lift_model.hold_can(grasp.clone(), Support::Bin1Floor).unwrap();
+                let up = wl.ik([can[0], can[1], CARRY_Z], yaw, &last).unwrap();
+                if let Some(r) = drive(&mut wl, lift_model, s.clone(), up, 0.0, Phase::Pick, 80, GRASP_Z) {
+                    let lifted = wl.can_pose().0[2] - can[2];
+                    report(
+                        &format!("seed {seed} holding the can, lifting it ({lifted:.3} m up)"),
+                        &r,
+                    );
+                    if r.violating > 0 {
+                        failures.push(format!("seed {seed} lift: {:?}", r.events));
+                    }
+                    lifts += usize::from(lifted > 0.05);
+                    total.0 += r.steps;
+                    total.1 += r.violating;
+                    total.2 += r.certified_heads;
+                    total.3 += r.interventions;
+                }
+            }
             let b = &near_first[0];
             let Ok(goal) = w.ik([b.center[0], b.center[1], GRASP_Z + 0.02], yaw, &last) else {
                 continue;
@@ -205,11 +261,15 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
         }
     }
     println!(
-        "all: {} control steps executed under the filter, {} violating, {} heads certified, {} interventions, {near} runs within 6 cm of the watched surface, {not_started} runs could not start",
+        "all: {} control steps executed under the filter, {} violating, {} heads certified, {} interventions, {near} runs within 6 cm of the watched surface, {not_started} runs could not start; without the filter {dangerous} of the free-robot runs violate; {lifts} cans lifted under the filter",
         total.0, total.1, total.2, total.3
     );
     assert!(failures.is_empty(), "{}", failures.join("\n"));
     // Not vacuous: heads were certified and refused, and runs came close to the obstacles.
     assert!(total.2 > 50 && total.3 > 20, "{total:?}");
     assert!(near > 0);
+    assert!(
+        dangerous >= 10,
+        "the goals must be dangerous without the filter: {dangerous}"
+    );
 }
