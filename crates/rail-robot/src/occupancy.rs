@@ -90,15 +90,16 @@ pub fn forward_occupancy_of(
         }
         for vol in link.volumes.iter().filter(|_| wanted(li)) {
             let center = r.mul_const_vec(vol.center());
-            let gens = PolyZonotope3 {
-                center: Vector3::zeros(),
-                dep: Default::default(),
-                indep: (0..3)
-                    .map(|k| vol.rotation().column(k) * vol.half_extents()[k])
-                    .collect(),
+            let gens = PolyZonotope3::from_zonotope(
+                &Zonotope::new(
+                    Vector3::zeros(),
+                    (0..3)
+                        .map(|k| vol.rotation().column(k) * vol.half_extents()[k])
+                        .collect(),
+                )
                 // Each generator entry is one rounded product (rule 3).
-                rem: (vol.rotation().abs() * vol.half_extents()).map(|x| up(2.0 * EPS * x)),
-            };
+                .enlarged(&(vol.rotation().abs() * vol.half_extents()).map(|x| up(2.0 * EPS * x))),
+            );
             let set = p.add(&center).add(&r.mul_pz(&gens));
             let mut z = set.to_zonotope();
             z.reduce_girard(cfg.max_generators);
@@ -160,7 +161,7 @@ mod tests {
         for vo in &occ {
             let vol = &m.links[vo.link].volumes[0];
             let c = poses[vo.link].apply(vol.center());
-            assert!((vo.zonotope.center - c).norm() < 1e-9);
+            assert!((vo.zonotope.center() - c).norm() < 1e-9);
             let r = vo.zonotope.radius();
             let true_r = (poses[vo.link].rotation * vol.rotation()).abs() * vol.half_extents();
             assert!(

@@ -8,11 +8,13 @@ use crate::polyzonotope::PolyZonotope3;
 use crate::rounding::{dot_error, up, EPS};
 use nalgebra::{Matrix3, Vector3};
 
+/// Fields are private (the remainder is an entry-wise radius, never negative);
+/// [`MatPolyZonotope::try_new`] checks them.
 #[derive(Clone, Debug, PartialEq)]
 pub struct MatPolyZonotope {
-    pub center: Matrix3<f64>,
-    pub dep: Poly<Matrix3<f64>>,
-    pub rem: Matrix3<f64>,
+    pub(crate) center: Matrix3<f64>,
+    pub(crate) dep: Poly<Matrix3<f64>>,
+    pub(crate) rem: Matrix3<f64>,
 }
 
 #[inline]
@@ -30,6 +32,30 @@ fn is_signed_permutation(m: &Matrix3<f64>) -> bool {
 }
 
 impl MatPolyZonotope {
+    /// `{C + dep(alpha) + [-R, R]}`: refuses non-finite values and a negative remainder.
+    pub fn try_new(center: Matrix3<f64>, dep: Poly<Matrix3<f64>>, rem: Matrix3<f64>) -> Result<Self, crate::SetError> {
+        crate::zonotope::check_finite("center", center.iter())?;
+        crate::zonotope::check_radius("rem", rem.iter())?;
+        Ok(MatPolyZonotope { center, dep, rem })
+    }
+
+    #[inline]
+    pub fn center(&self) -> &Matrix3<f64> {
+        &self.center
+    }
+
+    #[inline]
+    pub fn dep(&self) -> &Poly<Matrix3<f64>> {
+        &self.dep
+    }
+
+    /// The entry-wise remainder radius (>= 0).
+    #[inline]
+    pub fn rem(&self) -> &Matrix3<f64> {
+        &self.rem
+    }
+
+    /// Any value (a non-finite one: the set may be anywhere, rule 5).
     pub fn constant(c: Matrix3<f64>) -> Self {
         MatPolyZonotope {
             center: c,
@@ -204,6 +230,21 @@ mod tests {
                 rem: r.abs() * 0.05,
             }
         })
+    }
+
+    #[test]
+    fn checked_constructors_refuse_invalid_parts() {
+        let dep = Poly::single(0, Matrix3::identity());
+        assert!(MatPolyZonotope::try_new(Matrix3::identity(), dep.clone(), Matrix3::zeros()).is_ok());
+        let mut neg = Matrix3::zeros();
+        neg[(1, 2)] = -1e-9;
+        assert!(MatPolyZonotope::try_new(Matrix3::identity(), dep.clone(), neg).is_err());
+        let mut nan = Matrix3::identity();
+        nan[(0, 0)] = f64::NAN;
+        assert!(MatPolyZonotope::try_new(nan, dep, Matrix3::zeros()).is_err());
+        assert!(Poly::try_new(vec![1, 1], vec![1, 1], vec![Matrix3::identity()]).is_err());
+        assert!(Poly::try_new(vec![1, 2], vec![1], vec![Matrix3::identity()]).is_err());
+        assert!(Poly::try_new(vec![1], vec![1], vec![nan]).is_err());
     }
 
     proptest! {

@@ -52,11 +52,23 @@ impl<const R: usize, const C: usize> Coef for SMatrix<f64, R, C> {
 }
 
 /// Dependent polynomial terms. `exps` holds `coeffs.len()` rows of `ids.len()` exponents.
+/// Fields are private: the ids are strictly increasing (the products and sums merge id
+/// lists and rely on it to keep a factor one variable) and the exponent table has one row
+/// per term, which [`Poly::try_new`] checks.
+///
+/// ```
+/// use nalgebra::Vector2;
+/// use rail_sets::Poly;
+/// // 1.0 * a0 * a3^2 + 0.5 * a3
+/// let p = Poly::try_new(vec![0, 3], vec![1, 2, 0, 1], vec![Vector2::new(1.0, 0.0), Vector2::new(0.5, 0.0)]).unwrap();
+/// assert_eq!(p.len(), 2);
+/// assert!(Poly::try_new(vec![3, 0], vec![1, 2], vec![Vector2::new(1.0, 0.0)]).is_err());
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Poly<T> {
-    pub ids: Vec<u32>,
-    pub exps: Vec<u8>,
-    pub coeffs: Vec<T>,
+    pub(crate) ids: Vec<u32>,
+    pub(crate) exps: Vec<u8>,
+    pub(crate) coeffs: Vec<T>,
 }
 
 impl<T: Coef> Default for Poly<T> {
@@ -97,6 +109,48 @@ fn merge_ids(a: &[u32], b: &[u32]) -> (Vec<u32>, Vec<usize>, Vec<usize>) {
 impl<T: Coef> Poly<T> {
     pub fn new() -> Self {
         Self::default()
+    }
+
+    /// Terms `coeffs[t] * prod_k alpha_{ids[k]}^{exps[t * ids.len() + k]}`: refuses ids not
+    /// strictly increasing, an exponent table of the wrong size and non-finite coefficients.
+    pub fn try_new(ids: Vec<u32>, exps: Vec<u8>, coeffs: Vec<T>) -> Result<Self, crate::SetError> {
+        if let Some(i) = (1..ids.len()).find(|&i| ids[i - 1] >= ids[i]) {
+            return Err(crate::SetError::new(format!(
+                "ids must be strictly increasing: ids[{}] = {} then ids[{i}] = {}",
+                i - 1,
+                ids[i - 1],
+                ids[i]
+            )));
+        }
+        if exps.len() != coeffs.len() * ids.len() {
+            return Err(crate::SetError::new(format!(
+                "exps: {} exponents, expected {} terms x {} ids",
+                exps.len(),
+                coeffs.len(),
+                ids.len()
+            )));
+        }
+        if let Some(t) = coeffs.iter().position(|c| !c.is_finite()) {
+            return Err(crate::SetError::new(format!("coeffs[{t}] is not finite")));
+        }
+        Ok(Poly { ids, exps, coeffs })
+    }
+
+    /// The factor ids, strictly increasing.
+    #[inline]
+    pub fn ids(&self) -> &[u32] {
+        &self.ids
+    }
+
+    /// The exponent table, one row of `ids().len()` per term.
+    #[inline]
+    pub fn exps(&self) -> &[u8] {
+        &self.exps
+    }
+
+    #[inline]
+    pub fn coeffs(&self) -> &[T] {
+        &self.coeffs
     }
 
     /// One term `coef * alpha_id^1`.

@@ -5,20 +5,77 @@
 
 use crate::poly::{Coef, Poly};
 use crate::rounding::{dot_error, up, EPS};
-use crate::zonotope::{abs_mat_vec, Zonotope};
+use crate::zonotope::{abs_mat_vec, check_finite, check_radius, Zonotope};
+use crate::SetError;
 use nalgebra::{SMatrix, SVector};
 
+/// Fields are private (the remainder is a radius, never negative; the dependent part is a
+/// well-formed [`Poly`]); [`SparsePolyZonotope::try_new`] checks them.
+///
+/// ```
+/// use nalgebra::Vector3;
+/// use rail_sets::{Poly, PolyZonotope3};
+/// let dep = Poly::single(0, Vector3::new(0.1, 0.0, 0.0));
+/// let x = PolyZonotope3::try_new(Vector3::zeros(), dep, vec![Vector3::z()], Vector3::zeros()).unwrap();
+/// assert!(x.to_zonotope().may_contain_point(&Vector3::new(0.1, 0.0, -1.0)));
+/// assert!(PolyZonotope3::try_new(Vector3::zeros(), Poly::new(), vec![], Vector3::new(0.0, -1e-3, 0.0)).is_err());
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct SparsePolyZonotope<const D: usize> {
-    pub center: SVector<f64, D>,
-    pub dep: Poly<SVector<f64, D>>,
-    pub indep: Vec<SVector<f64, D>>,
-    pub rem: SVector<f64, D>,
+    pub(crate) center: SVector<f64, D>,
+    pub(crate) dep: Poly<SVector<f64, D>>,
+    pub(crate) indep: Vec<SVector<f64, D>>,
+    pub(crate) rem: SVector<f64, D>,
 }
 
 pub type PolyZonotope3 = SparsePolyZonotope<3>;
 
 impl<const D: usize> SparsePolyZonotope<D> {
+    /// `{c + dep(alpha) + sum_j h_j beta_j + diag(rem) gamma}`: refuses non-finite values and
+    /// a negative remainder.
+    pub fn try_new(
+        center: SVector<f64, D>,
+        dep: Poly<SVector<f64, D>>,
+        indep: Vec<SVector<f64, D>>,
+        rem: SVector<f64, D>,
+    ) -> Result<Self, SetError> {
+        check_finite("center", center.iter())?;
+        for (i, h) in indep.iter().enumerate() {
+            check_finite(&format!("indep[{i}]"), h.iter())?;
+        }
+        check_radius("rem", rem.iter())?;
+        Ok(SparsePolyZonotope {
+            center,
+            dep,
+            indep,
+            rem,
+        })
+    }
+
+    #[inline]
+    pub fn center(&self) -> &SVector<f64, D> {
+        &self.center
+    }
+
+    /// The dependent terms (constant term in [`Self::center`]).
+    #[inline]
+    pub fn dep(&self) -> &Poly<SVector<f64, D>> {
+        &self.dep
+    }
+
+    /// The independent generators.
+    #[inline]
+    pub fn indep(&self) -> &[SVector<f64, D>] {
+        &self.indep
+    }
+
+    /// The axis-aligned remainder radius (entry-wise >= 0).
+    #[inline]
+    pub fn rem(&self) -> &SVector<f64, D> {
+        &self.rem
+    }
+
+    /// Any value (a non-finite one: the set may be anywhere, rule 5).
     pub fn point(center: SVector<f64, D>) -> Self {
         SparsePolyZonotope {
             center,

@@ -4,16 +4,31 @@
 //! place where rounding errors (rule 3 of [`crate::rounding`]) and boxed-away generators
 //! accumulate.
 
-use crate::interval::Interval;
+use crate::interval::{Interval, SetError};
 use crate::rounding::{decision_slack, dot_error, up, EPS};
 use nalgebra::{SMatrix, SVector, Vector3};
 
+/// Fields are private: a zonotope built outside this crate comes from a constructor, so its
+/// remainder is never negative (a negative radius would shrink the set below the points it
+/// claims to contain). [`Zonotope::new`], [`Zonotope::point`] and [`Zonotope::from_box`]
+/// take any values: a non-finite one gives a set that may be anywhere (rounding rule 5;
+/// every decision treats it so); [`Zonotope::try_new`] and [`Zonotope::try_from_parts`]
+/// refuse non-finite values.
+///
+/// ```
+/// use nalgebra::Vector3;
+/// use rail_sets::Zonotope;
+/// let z = Zonotope::try_new(Vector3::zeros(), vec![Vector3::x(), Vector3::y()]).unwrap();
+/// assert!(z.may_contain_point(&Vector3::new(0.5, -0.5, 0.0)));
+/// assert!(Zonotope::try_new(Vector3::new(f64::NAN, 0.0, 0.0), vec![]).is_err());
+/// assert!(Zonotope::try_from_parts(Vector3::zeros(), vec![], Vector3::new(-1.0, 0.0, 0.0)).is_err());
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct Zonotope<const D: usize> {
-    pub center: SVector<f64, D>,
-    pub generators: Vec<SVector<f64, D>>,
+    pub(crate) center: SVector<f64, D>,
+    pub(crate) generators: Vec<SVector<f64, D>>,
     /// Axis-aligned remainder radius (entry-wise >= 0).
-    pub rem: SVector<f64, D>,
+    pub(crate) rem: SVector<f64, D>,
 }
 
 /// Sound bound of `|m| * v` entry-wise plus its rounding error, for non-negative `v`.
@@ -23,7 +38,72 @@ pub(crate) fn abs_mat_vec<const D: usize>(m: &SMatrix<f64, D, D>, v: &SVector<f6
     r.map(|x| up(x * (1.0 + 4.0 * (D as f64 + 2.0) * EPS)))
 }
 
+/// Every entry finite, or the name of the first that is not.
+pub(crate) fn check_finite<'a>(what: &str, vs: impl IntoIterator<Item = &'a f64>) -> Result<(), SetError> {
+    match vs.into_iter().position(|x| !x.is_finite()) {
+        Some(i) => Err(SetError::new(format!("{what}[{i}] is not a finite number"))),
+        None => Ok(()),
+    }
+}
+
+/// Every entry finite and `>= 0`.
+pub(crate) fn check_radius<'a>(what: &str, vs: impl IntoIterator<Item = &'a f64>) -> Result<(), SetError> {
+    match vs.into_iter().position(|x| !(x.is_finite() && *x >= 0.0)) {
+        Some(i) => Err(SetError::new(format!("{what}[{i}] must be a finite number >= 0"))),
+        None => Ok(()),
+    }
+}
+
 impl<const D: usize> Zonotope<D> {
+    /// `{c + sum_i g_i beta_i}`, refusing non-finite values.
+    pub fn try_new(center: SVector<f64, D>, generators: Vec<SVector<f64, D>>) -> Result<Self, SetError> {
+        Self::try_from_parts(center, generators, SVector::zeros())
+    }
+
+    /// `{c + sum_i g_i beta_i + diag(rem) gamma}`, refusing non-finite values and a negative
+    /// remainder.
+    pub fn try_from_parts(
+        center: SVector<f64, D>,
+        generators: Vec<SVector<f64, D>>,
+        rem: SVector<f64, D>,
+    ) -> Result<Self, SetError> {
+        check_finite("center", center.iter())?;
+        for (i, g) in generators.iter().enumerate() {
+            check_finite(&format!("generators[{i}]"), g.iter())?;
+        }
+        check_radius("rem", rem.iter())?;
+        Ok(Zonotope {
+            center,
+            generators,
+            rem,
+        })
+    }
+
+    #[inline]
+    pub fn center(&self) -> &SVector<f64, D> {
+        &self.center
+    }
+
+    /// The generators, without the remainder's axis generators (see [`Self::all_generators`]).
+    #[inline]
+    pub fn generators(&self) -> &[SVector<f64, D>] {
+        &self.generators
+    }
+
+    /// The axis-aligned remainder radius (entry-wise >= 0).
+    #[inline]
+    pub fn rem(&self) -> &SVector<f64, D> {
+        &self.rem
+    }
+
+    /// The set grown by the box `diag(|r|)`: the remainder becomes `rem + |r|`, rounded up
+    /// (rule 1), so it stays a radius whatever `r` is.
+    pub fn enlarged(mut self, r: &SVector<f64, D>) -> Self {
+        self.rem = (self.rem + r.abs()).map(up);
+        self
+    }
+
+    /// Any values (a non-finite one: the set may be anywhere, rule 5).
     pub fn new(center: SVector<f64, D>, generators: Vec<SVector<f64, D>>) -> Self {
         Zonotope {
             center,
@@ -276,6 +356,10 @@ mod tests {
             prop_assert!(z.minkowski_sum(&w).may_contain_point(&(x + y)));
             let hull = z.interval_hull();
             for k in 0..3 { prop_assert!(hull[k].contains(x[k])); }
+            // Enlarging by any box (either sign) keeps the points and a valid remainder.
+            let e = z.clone().enlarged(&(y - z.center));
+            prop_assert!(e.rem.iter().all(|r| *r >= 0.0) && e.may_contain_point(&x));
+            prop_assert!(Zonotope::try_from_parts(e.center, e.generators.clone(), e.rem).is_ok());
             let mut r = z.clone();
             r.reduce_girard(2);
             prop_assert!(r.generators.len() <= 2);

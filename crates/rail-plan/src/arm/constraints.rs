@@ -80,7 +80,7 @@ impl CollisionConstraint {
             .all(|((n, o), r)| {
                 let mut reach_n = (n.dot(&reach.center) - o).abs();
                 let mut mag = n.abs().dot(&reach.center.abs()) + o.abs();
-                for g in &reach.sliceable.coeffs {
+                for g in reach.sliceable.coeffs() {
                     let s = n.dot(g).abs();
                     reach_n += s;
                     mag += s;

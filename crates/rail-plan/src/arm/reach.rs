@@ -151,10 +151,10 @@ impl LinkReach {
     /// [`Self::slice_center`] from precomputed powers (`max_exp` at least [`Self::max_exp`]).
     pub fn slice_center_pw(&self, pw: &KappaPowers) -> Vector3<f64> {
         let mut x = self.center;
-        let ids = &self.sliceable.ids;
+        let ids = self.sliceable.ids();
         let p = ids.len();
-        for (t, coef) in self.sliceable.coeffs.iter().enumerate() {
-            let e = &self.sliceable.exps[t * p..(t + 1) * p];
+        for (t, coef) in self.sliceable.coeffs().iter().enumerate() {
+            let e = &self.sliceable.exps()[t * p..(t + 1) * p];
             let mut m = 1.0;
             for q in 0..p {
                 m *= pw.get((ids[q] / 3) as usize, e[q]);
@@ -173,15 +173,15 @@ impl LinkReach {
     /// computed exactly as [`Self::slice_center_pw`] computes it.
     pub fn slice_center_jacobian_pw(&self, kappa: &[f64], pw: &KappaPowers, jac: &mut [Vector3<f64>]) -> Vector3<f64> {
         jac.iter_mut().for_each(|g| *g = Vector3::zeros());
-        let ids = &self.sliceable.ids;
+        let ids = self.sliceable.ids();
         let p = ids.len();
         if p > TABLE_IDS {
             return self.slice_center_jacobian_general(kappa, jac);
         }
         let mut x = self.center;
         let mut suffix = [1.0f64; TABLE_IDS + 1];
-        for (t, coef) in self.sliceable.coeffs.iter().enumerate() {
-            let e = &self.sliceable.exps[t * p..(t + 1) * p];
+        for (t, coef) in self.sliceable.coeffs().iter().enumerate() {
+            let e = &self.sliceable.exps()[t * p..(t + 1) * p];
             let mut m = 1.0;
             for q in 0..p {
                 m *= pw.get((ids[q] / 3) as usize, e[q]);
@@ -209,10 +209,10 @@ impl LinkReach {
 
     fn slice_center_jacobian_general(&self, kappa: &[f64], jac: &mut [Vector3<f64>]) -> Vector3<f64> {
         let mut x = self.center;
-        let ids = &self.sliceable.ids;
+        let ids = self.sliceable.ids();
         for t in 0..self.sliceable.len() {
             let e = self.sliceable.exps_of(t);
-            let coef = self.sliceable.coeffs[t];
+            let coef = self.sliceable.coeffs()[t];
             let mut m = 1.0;
             for (p, &id) in ids.iter().enumerate() {
                 if e[p] > 0 {
@@ -288,14 +288,10 @@ pub fn cos_sin_window(w: JointWindow, id: u32) -> SparsePolyZonotope<2> {
     // d = g kappa + e eps; d^2 = g^2 kappa^2 + 2 g e kappa eps + e^2 eps^2.
     let (ka, ep) = (id, id + 1);
     // Terms over the sorted ids [kappa, eps], exponents per term.
-    let mut dep = Poly {
-        ids: vec![ka, ep],
-        exps: Vec::with_capacity(10),
-        coeffs: Vec::with_capacity(5),
-    };
+    let (mut exps, mut coeffs) = (Vec::with_capacity(10), Vec::with_capacity(5));
     let mut push = |ek: u8, ee: u8, c: Vector2<f64>| {
-        dep.exps.extend([ek, ee]);
-        dep.coeffs.push(c);
+        exps.extend([ek, ee]);
+        coeffs.push(c);
     };
     if g > 0.0 {
         push(1, 0, mp * g);
@@ -308,15 +304,16 @@ pub fn cos_sin_window(w: JointWindow, id: u32) -> SparsePolyZonotope<2> {
             push(1, 1, m * (-g * e));
         }
     }
-    dep.compact();
     let h2 = h * h;
     let rem = m.abs() * (h2 * h2 / 24.0) + mp.abs() * (h2 * h / 6.0) + Vector2::repeat(1e-14 * (1.0 + h));
-    SparsePolyZonotope {
-        center: m,
-        dep,
-        indep: Vec::new(),
-        rem,
-    }
+    // Non-finite window data (a state of absurd size): the whole circle, as Lemma 1's
+    // rectangle of an unbounded arc is.
+    let Ok(mut dep) = Poly::try_new(vec![ka, ep], exps, coeffs) else {
+        return arc_rectangle(Interval::ENTIRE, id + 1, id + 2);
+    };
+    dep.compact();
+    SparsePolyZonotope::try_new(m, dep, Vec::new(), rem)
+        .unwrap_or_else(|_| arc_rectangle(Interval::ENTIRE, id + 1, id + 2))
 }
 
 /// Reachable sets of every link volume over every knot interval of the family from
@@ -503,14 +500,12 @@ fn window_sets(
         let wanted = near.is_none_or(|nr| !nr[li].is_empty());
         for vol in link.volumes.iter().filter(|_| wanted) {
             let center = r.mul_const_vec(vol.center());
-            let gens = PolyZonotope3 {
-                center: Vector3::zeros(),
-                dep: Default::default(),
-                indep: (0..3)
+            let gens = PolyZonotope3::from_zonotope(&Zonotope::new(
+                Vector3::zeros(),
+                (0..3)
                     .map(|k| vol.rotation().column(k) * vol.half_extents()[k])
                     .collect(),
-                rem: Vector3::zeros(),
-            };
+            ));
             let set = p.add(&center).add(&r.mul_pz(&gens));
             let mut lr = split_sliceable(&set, window, li, cfg.max_nonslice);
             lr.near = near.map(|nr| nr[li].clone());
@@ -522,42 +517,42 @@ fn window_sets(
 
 /// Split a link set into `c(kappa)` (terms in `kappa` ids only) and non-sliceable generators.
 fn split_sliceable(set: &PolyZonotope3, window: usize, link: usize, max_nonslice: usize) -> LinkReach {
-    let ids = &set.dep.ids;
+    let dep = set.dep();
+    let ids = dep.ids();
     let kappa_cols: Vec<bool> = ids.iter().map(|id| id % 3 == 0).collect();
     let kappa_ids: Vec<u32> = ids.iter().copied().filter(|id| id % 3 == 0).collect();
-    let mut sliceable = Poly {
-        ids: kappa_ids,
-        exps: Vec::new(),
-        coeffs: Vec::new(),
-    };
-    let mut rest = Zonotope::new(set.center * 0.0, set.indep.clone());
-    rest.rem = set.rem;
-    let mut center = set.center;
-    for t in 0..set.dep.len() {
-        let e = set.dep.exps_of(t);
-        let coef = set.dep.coeffs[t];
+    let (mut s_exps, mut s_coeffs) = (Vec::new(), Vec::new());
+    let mut rest_gens = set.indep().to_vec();
+    let mut center = *set.center();
+    for t in 0..dep.len() {
+        let e = dep.exps_of(t);
+        let coef = dep.coeffs()[t];
         let pure = e.iter().zip(&kappa_cols).all(|(&x, &is_k)| is_k || x == 0);
         if pure {
-            sliceable
-                .exps
-                .extend(e.iter().zip(&kappa_cols).filter(|(_, &k)| k).map(|(&x, _)| x));
-            sliceable.coeffs.push(coef);
-        } else if set.dep.all_even(t) {
+            s_exps.extend(e.iter().zip(&kappa_cols).filter(|(_, &k)| k).map(|(&x, _)| x));
+            s_coeffs.push(coef);
+        } else if dep.all_even(t) {
             // A monomial with even exponents lies in [0, 1].
             center += coef * 0.5;
-            rest.generators.push(coef * 0.5);
+            rest_gens.push(coef * 0.5);
         } else {
-            rest.generators.push(coef);
+            rest_gens.push(coef);
         }
     }
+    // The ids are a sorted subset of the set's sorted ids and the table has one row per
+    // term, so this only fails on a non-finite coefficient (a state of absurd size): then
+    // `full` (below) is non-finite too, the planner's constraints mean nothing, and the
+    // verifier, which certifies every plan returned, refuses what the NLP proposes.
+    let mut sliceable = Poly::try_new(kappa_ids, s_exps, s_coeffs).unwrap_or_default();
     sliceable.compact();
-    let sliceable_max_exp = sliceable.exps.iter().copied().max().unwrap_or(0);
+    let sliceable_max_exp = sliceable.exps().iter().copied().max().unwrap_or(0);
+    let mut rest = Zonotope::new(Vector3::zeros(), rest_gens).enlarged(set.rem());
     rest.reduce_girard(max_nonslice);
-    let mut nonslice = rest.generators.clone();
+    let mut nonslice = rest.generators().to_vec();
     for k in 0..3 {
-        if rest.rem[k] > 0.0 {
+        if rest.rem()[k] > 0.0 {
             let mut g = Vector3::zeros();
-            g[k] = rest.rem[k];
+            g[k] = rest.rem()[k];
             nonslice.push(g);
         }
     }
