@@ -13,4 +13,6 @@ pub mod data;
 pub mod eval;
 #[cfg(feature = "mujoco")]
 pub mod policies;
+#[cfg(feature = "mujoco")]
+pub mod filtered;
 pub mod safety;

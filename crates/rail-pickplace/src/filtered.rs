@@ -1,0 +1,225 @@
+//! The RAIL filter as the episode runner's executor (feature `mujoco`): what runs of each
+//! proposal is what [`rail_filter::RailFilter`] with the [`ArmSafety`] model returns (the
+//! certified head, or the next part of the last certified backup plan).
+//!
+//! - The model's state is the controller's reference (the last target and the cubic's velocity
+//!   there), advanced by every action this executor hands to the runner (the runner executes
+//!   all of them before proposing again).
+//! - The gripper: the policy's commands pass through with its certified heads (the finger box
+//!   holds the fingers at any opening); while a backup runs, the gripper keeps its last
+//!   command (a held can is not dropped by the filter).
+//! - The can: held from the proposal at which both pads touch it (MuJoCo's contacts), released
+//!   when neither does; its support follows the monitor's phase (bin 1's floor while picking,
+//!   bin 2's while placing). Each change builds a new model and a new filter from the current
+//!   reference, so the stored backup is always certified with the can as it is now. If no
+//!   backup is certified there (the filter cannot start) and the arm is at rest, it stays at
+//!   rest (the targets repeat, the reference stays at rest) and the filter is tried again at
+//!   the next proposal; if it is not at rest the old filter's backup continues (counted in
+//!   `unsafe_fallbacks`; the held can is then not covered by a certificate).
+
+use crate::eval::{Action, EvalError, Executor, StepContext};
+use crate::safety::{ArmSafety, CanGrasp, RefState, Support, Target};
+use rail_filter::{RailFilter, SafetyModel};
+use rail_mujoco::layout::ROBOT_BASE;
+use rail_mujoco::monitor::Phase;
+use rail_mujoco::sim::World;
+use serde::Serialize;
+
+/// ARMTD's planning steps (t_p = 16 x 50 ms).
+pub const PLAN_STEPS: usize = 16;
+
+/// What the executor did in one episode.
+#[derive(Clone, Debug, Default, Serialize)]
+pub struct FilterReport {
+    pub proposals: usize,
+    /// Proposals whose head was executed.
+    pub heads_certified: usize,
+    pub interventions: usize,
+    pub refusals_collision: usize,
+    pub refusals_limit: usize,
+    pub refusals_invalid: usize,
+    /// Proposals at which no filter could start (held at rest instead).
+    pub held_at_rest: usize,
+    /// Proposals at which the model changed and no new filter could start while moving.
+    pub unsafe_fallbacks: usize,
+    pub grasps: usize,
+    pub releases: usize,
+    /// The first refusals, for the record.
+    pub first_refusals: Vec<String>,
+}
+
+/// The RAIL executor of one episode.
+pub struct RailExecutor {
+    obstacles: Vec<rail_mujoco::ObstacleBox>,
+    s: RefState,
+    filter: Option<RailFilter<ArmSafety>>,
+    /// The can as held now (`None`: not held) and its support.
+    held: Option<Support>,
+    gripper: f64,
+    report: FilterReport,
+    /// Telemetry of filters replaced during the episode (their counts are added on).
+    done: (usize, usize, usize, usize, usize),
+}
+
+fn both_pads_on_can(world: &World) -> bool {
+    let c = world.contacts();
+    let touches = |pad: &str| {
+        c.iter()
+            .any(|(a, b)| (a == pad && b == "can") || (b == pad && a == "can"))
+    };
+    touches("grip:pad1") && touches("grip:pad2")
+}
+
+impl RailExecutor {
+    /// For the episode of `world` at its initial state.
+    pub fn new(world: &World) -> RailExecutor {
+        RailExecutor {
+            obstacles: world.obstacles(),
+            s: RefState::at_rest(world.q()),
+            filter: None,
+            held: None,
+            gripper: rail_mujoco::sim::FINGER_OPEN,
+            report: FilterReport::default(),
+            done: (0, 0, 0, 0, 0),
+        }
+    }
+
+    fn model(&self, world: &World, held: Option<Support>) -> Result<ArmSafety, EvalError> {
+        let mut m = ArmSafety::new(ROBOT_BASE, self.obstacles.clone(), PLAN_STEPS).map_err(|e| EvalError::Input {
+            field: e.field,
+            message: e.message,
+        })?;
+        if let Some(support) = held {
+            let (p, q) = world.can_pose();
+            let g = CanGrasp::from_world(ROBOT_BASE, &world.q(), p, q);
+            m.hold_can(g, support).map_err(|e| EvalError::Input {
+                field: e.field,
+                message: e.message,
+            })?;
+        }
+        Ok(m)
+    }
+
+    fn retire(&mut self) {
+        if let Some(f) = self.filter.take() {
+            let t = f.telemetry();
+            self.done.0 += t.replans - t.interventions();
+            self.done.1 += t.interventions();
+            self.done.2 += t.refusals_collision;
+            self.done.3 += t.refusals_limit;
+            self.done.4 += t.refusals_invalid_plan;
+        }
+    }
+}
+
+impl Executor for RailExecutor {
+    fn select(
+        &mut self,
+        ctx: &StepContext,
+        proposal: Vec<Action>,
+        action_steps: usize,
+    ) -> Result<Vec<Action>, EvalError> {
+        self.report.proposals += 1;
+        let world = ctx.world;
+        // The can: held when both pads touch it, with the phase's support.
+        let want = if both_pads_on_can(world) {
+            Some(match ctx.phase {
+                Phase::Pick => Support::Bin1Floor,
+                Phase::Place => Support::Bin2Floor,
+            })
+        } else {
+            None
+        };
+        let changed = want != self.held;
+        if changed {
+            match (self.held, want) {
+                (None, Some(_)) => self.report.grasps += 1,
+                (Some(_), None) => self.report.releases += 1,
+                _ => {}
+            }
+        }
+        if changed || self.filter.is_none() {
+            let model = self.model(world, want)?;
+            match RailFilter::new(model, action_steps, &self.s) {
+                Ok(f) => {
+                    self.retire();
+                    self.filter = Some(f);
+                    self.held = want;
+                }
+                Err(_) => {
+                    let at_rest = self.s.qd.iter().all(|v| *v == 0.0);
+                    if at_rest || self.filter.is_none() {
+                        // Stay at rest on the reference (certified nowhere, but not moving:
+                        // the targets repeat and the reference keeps still).
+                        self.report.held_at_rest += 1;
+                        if at_rest {
+                            let a = hold(&self.s, self.gripper);
+                            return Ok(vec![a; action_steps]);
+                        }
+                    } else {
+                        self.report.unsafe_fallbacks += 1;
+                    }
+                }
+            }
+        }
+        let Some(filter) = self.filter.as_mut() else {
+            // No filter and not at rest: only the initial state can be here (a moving start
+            // never happens: episodes start at rest), so this is unreachable in practice;
+            // refuse to run anything uncertified.
+            return Err(EvalError::Policy(
+                "the RAIL filter has no certified backup and the arm is moving".into(),
+            ));
+        };
+        let plan: Vec<Target> = proposal.iter().map(|a| std::array::from_fn(|j| a[j])).collect();
+        let before = filter.telemetry().interventions();
+        let run = filter.filter(&self.s, &plan);
+        let intervened = filter.telemetry().interventions() > before;
+        if let Some(r) = filter.last_record().and_then(|r| r.refusal.as_ref()) {
+            if intervened && self.report.first_refusals.len() < 8 {
+                self.report.first_refusals.push(format!("step {}: {r}", ctx.step));
+            }
+        }
+        let mut out = Vec::with_capacity(run.len());
+        for (k, q) in run.iter().enumerate() {
+            if !intervened {
+                self.gripper = proposal[k][7];
+            }
+            let mut a = [0.0; 8];
+            a[..7].copy_from_slice(q);
+            a[7] = self.gripper;
+            out.push(a);
+        }
+        self.s = filter
+            .model
+            .predict(&self.s, &run)
+            .pop()
+            .unwrap_or_else(|| self.s.clone());
+        Ok(out)
+    }
+
+    fn report(&self) -> serde_json::Value {
+        let mut r = self.report.clone();
+        let (mut h, mut i, mut c, mut l, mut v) = self.done;
+        if let Some(f) = &self.filter {
+            let t = f.telemetry();
+            h += t.replans - t.interventions();
+            i += t.interventions();
+            c += t.refusals_collision;
+            l += t.refusals_limit;
+            v += t.refusals_invalid_plan;
+        }
+        r.heads_certified = h;
+        r.interventions = i;
+        r.refusals_collision = c;
+        r.refusals_limit = l;
+        r.refusals_invalid = v;
+        serde_json::to_value(r).unwrap_or(serde_json::Value::Null)
+    }
+}
+
+fn hold(s: &RefState, gripper: f64) -> Action {
+    let mut a = [0.0; 8];
+    a[..7].copy_from_slice(&s.q);
+    a[7] = gripper;
+    a
+}
