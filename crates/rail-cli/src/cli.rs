@@ -292,6 +292,10 @@ pub struct MazeEvalArgs {
     /// Guidance scale s of a guided policy, 0..=1000 [default: the checkpoint's]
     #[arg(long, value_parser = f64_in(0.0, 1000.0))]
     pub guidance_scale: Option<f64>,
+    /// Certified resampling: when the filter refuses a plan, draw up to K more from the policy
+    /// and run the first that certifies before the backup (diffusion and guided only), 0..=256
+    #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
+    pub resample: usize,
 }
 
 #[derive(clap::Args)]

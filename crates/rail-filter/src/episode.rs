@@ -32,14 +32,18 @@ pub struct Replan<'a, S, A> {
     pub record: Option<&'a ReplanRecord>,
     /// The certified backup plan left after `actions` (empty without a filter).
     pub backup_left: &'a [A],
-    /// Time the filter took (head verification + backup plan); `None` without a filter.
+    /// Time the filter took (head verification + backup plan, and drawing the resampled
+    /// plans if any); `None` without a filter.
     pub filter_time: Option<Duration>,
+    /// Of `filter_time`, the policy's time drawing more plans (certified resampling).
+    pub resample_time: Option<Duration>,
 }
 
 impl<S, A> Replan<'_, S, A> {
-    /// Did the policy's head run as proposed (no filter, or the filter passed it)?
+    /// Did the head of `plan` run as proposed (no filter, or the filter passed it)? False
+    /// when the backup plan or a resampled plan ran instead.
     pub fn head_executed(&self) -> bool {
-        self.record.is_none_or(|r| r.intervened.is_none())
+        self.record.is_none_or(|r| r.accepted == Some(0))
     }
 }
 
@@ -60,8 +64,28 @@ pub enum EpisodeEnd {
 pub fn run_episode<P, Pol, M, F>(
     plant: &mut P,
     policy: &mut Pol,
+    filter: Option<&mut RailFilter<M>>,
+    action_horizon: usize,
+    on_replan: F,
+) -> EpisodeEnd
+where
+    P: Plant,
+    Pol: Policy<P::State, Action = P::Action> + ?Sized,
+    M: SafetyModel<State = P::State, Action = P::Action>,
+    F: FnMut(&mut P, &Replan<'_, P::State, P::Action>),
+{
+    run_episode_resampling(plant, policy, filter, action_horizon, 0, on_replan)
+}
+
+/// As [`run_episode`], with certified resampling: when the filter refuses a plan, up to
+/// `resample` more plans from the policy ([`Policy::propose_more`]) are tried before the
+/// backup plan runs ([`RailFilter::filter_resampling`]). `resample = 0` is [`run_episode`].
+pub fn run_episode_resampling<P, Pol, M, F>(
+    plant: &mut P,
+    policy: &mut Pol,
     mut filter: Option<&mut RailFilter<M>>,
     action_horizon: usize,
+    resample: usize,
     mut on_replan: F,
 ) -> EpisodeEnd
 where
@@ -74,10 +98,19 @@ where
     loop {
         let s = plant.state();
         let plan = policy.propose(&s);
+        let mut resample_time = None;
         let (actions, filter_time) = match filter.as_deref_mut() {
             Some(f) => {
                 let t0 = Instant::now();
-                let a = f.filter(&s, &plan);
+                let a = f.filter_resampling(&s, &plan, || {
+                    if resample == 0 {
+                        return Vec::new();
+                    }
+                    let t = Instant::now();
+                    let more = policy.propose_more(&s, resample);
+                    resample_time = Some(t.elapsed());
+                    more
+                });
                 (a, Some(t0.elapsed()))
             }
             None => (plan[..action_horizon.min(plan.len())].to_vec(), None),
@@ -93,6 +126,7 @@ where
             record: filter.as_deref().and_then(|f| f.last_record()),
             backup_left: filter.as_deref().map_or(&[][..], |f| f.backup_left()),
             filter_time,
+            resample_time,
         };
         on_replan(plant, &replan);
         index += 1;
@@ -213,6 +247,47 @@ mod tests {
         assert_eq!(replans, 15);
         assert_eq!(refused, f.telemetry().interventions());
         assert!(refused > 0);
+    }
+
+    /// Proposes full speed first; its other samples range from reckless to careful.
+    struct Sampler {
+        drawn: usize,
+    }
+    impl Policy<(f64, f64)> for Sampler {
+        type Action = f64;
+        fn propose(&mut self, _s: &(f64, f64)) -> Vec<f64> {
+            vec![2.0; 4]
+        }
+        fn propose_more(&mut self, _s: &(f64, f64), n: usize) -> Vec<Vec<f64>> {
+            self.drawn += n;
+            (0..n).map(|i| vec![2.0 / (i + 1) as f64; 4]).collect()
+        }
+    }
+
+    #[test]
+    fn certified_resampling_runs_a_safe_sample_before_the_backup() {
+        let run = |k: usize| {
+            let mut t = track();
+            let mut f = RailFilter::new(Cart, 2, &t.s).unwrap();
+            let mut p = Sampler { drawn: 0 };
+            let mut accepted = Vec::new();
+            run_episode_resampling(&mut t, &mut p, Some(&mut f), 2, k, |_, r| {
+                let rec = r.record.unwrap();
+                assert_eq!(rec.resampled > 0, k > 0 && rec.accepted != Some(0));
+                assert!(rec.resampled <= k && r.resample_time.is_some() == (rec.resampled > 0));
+                accepted.push(rec.accepted);
+            });
+            assert_eq!(t.past_wall, 0, "k = {k}");
+            (t.s.0, p.drawn, accepted, f.telemetry().clone())
+        };
+        let (x0, drawn0, _, t0) = run(0);
+        let (x4, drawn4, acc4, t4) = run(4);
+        assert_eq!(drawn0, 0);
+        assert!(drawn4 > 0 && t4.resampled_plans == drawn4);
+        // Slower samples get closer to the wall than stopping does.
+        assert!(t4.resamples_accepted > 0 && acc4.iter().any(|a| a.is_some_and(|k| k > 0)));
+        assert!(t4.interventions() < t0.interventions(), "{t4:?} vs {t0:?}");
+        assert!(x4 >= x0, "{x4} < {x0}");
     }
 
     #[test]

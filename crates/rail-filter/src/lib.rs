@@ -45,7 +45,7 @@
 
 pub mod episode;
 
-pub use episode::{run_episode, EpisodeEnd, Plant, Replan};
+pub use episode::{run_episode, run_episode_resampling, EpisodeEnd, Plant, Replan};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::fmt;
@@ -153,6 +153,13 @@ pub trait Policy<S> {
     /// Called with the state each executed action is applied from, just before it is
     /// applied (observation queues, waypoint progress).
     fn observe(&mut self, _state: &S) {}
+    /// `n` more plans from the same `state`, drawn independently from the distribution
+    /// [`Policy::propose`] samples (certified resampling: when the first plan's head is
+    /// refused, the filter tries these before it falls back on the backup plan). A
+    /// deterministic policy has no other plan to give: empty, the default.
+    fn propose_more(&mut self, _state: &S, _n: usize) -> Vec<Vec<Self::Action>> {
+        Vec::new()
+    }
 }
 
 /// Why a filter could not be built.
@@ -205,8 +212,12 @@ pub struct ReplanRecord {
     /// Index of the re-plan within the filter's life.
     pub replan: usize,
     pub intervened: Option<Intervention>,
-    /// Why the head was refused (with [`Intervention::HeadUnsafe`]).
+    /// Why the (first) proposed head was refused.
     pub refusal: Option<Refusal>,
+    /// More plans drawn from the policy after the first was refused (certified resampling).
+    pub resampled: usize,
+    /// Which plan ran: 0 the first, i the i-th resample; `None` when the backup ran.
+    pub accepted: Option<usize>,
     /// Actions of certified backup plan left after this re-plan.
     pub backup_left: usize,
 }
@@ -222,6 +233,9 @@ pub struct Telemetry {
     pub refusals_invalid_plan: usize,
     pub refusals_collision: usize,
     pub refusals_limit: usize,
+    /// Plans drawn by certified resampling, and re-plans in which one of them ran.
+    pub resampled_plans: usize,
+    pub resamples_accepted: usize,
     capacity: usize,
     records: VecDeque<ReplanRecord>,
 }
@@ -238,6 +252,8 @@ impl Telemetry {
             refusals_invalid_plan: 0,
             refusals_collision: 0,
             refusals_limit: 0,
+            resampled_plans: 0,
+            resamples_accepted: 0,
             capacity,
             records: VecDeque::new(),
         }
@@ -256,6 +272,8 @@ impl Telemetry {
             Some(RefusalKind::Limit) => self.refusals_limit += 1,
             None => {}
         }
+        self.resampled_plans += r.resampled;
+        self.resamples_accepted += usize::from(r.accepted.is_some_and(|k| k > 0));
         if self.capacity == 0 {
             return;
         }
@@ -345,32 +363,34 @@ impl<M: SafetyModel> RailFilter<M> {
     /// Alg. 2: filter the policy's `plan` at state `s`; returns the actions to execute next
     /// (`action_horizon` of them).
     pub fn filter(&mut self, s: &M::State, plan: &[M::Action]) -> Vec<M::Action> {
-        let ta = self.action_horizon;
-        let mut intervened = None;
-        let mut refusal = None;
-        let mut out = None;
-        let verdict = if plan.len() < ta {
-            Err(Refusal::invalid(format!(
-                "the plan has {} actions, fewer than the action horizon {ta}",
-                plan.len()
-            )))
-        } else {
-            self.model.verify_head(s, &plan[..ta])
-        };
-        match verdict {
-            Ok(()) => {
-                let end = self.model.predict(s, &plan[..ta]).pop().unwrap_or_else(|| s.clone());
-                match self.model.backup(&end, &plan[ta..]) {
-                    Some(b) => {
-                        self.backup = b;
-                        out = Some(plan[..ta].to_vec());
+        self.filter_resampling(s, plan, Vec::new)
+    }
+
+    /// Alg. 2 with certified resampling: when the head of `plan` is refused (or no backup
+    /// exists after it), the plans `more()` gives (drawn from the same policy) are tried in
+    /// order and the first whose head certifies, with a backup after it, runs; only when
+    /// none does, the stored backup plan runs. Every executed head is certified exactly as
+    /// in [`RailFilter::filter`]; `more` is called only after a refusal.
+    pub fn filter_resampling(
+        &mut self,
+        s: &M::State,
+        plan: &[M::Action],
+        more: impl FnOnce() -> Vec<Vec<M::Action>>,
+    ) -> Vec<M::Action> {
+        let (mut out, mut accepted, mut resampled) = (None, None, 0);
+        let (mut intervened, mut refusal) = (None, None);
+        match self.certify(s, plan) {
+            Ok(head) => (out, accepted) = (Some(head), Some(0)),
+            Err((i, r)) => {
+                (intervened, refusal) = (Some(i), r);
+                let candidates = more();
+                resampled = candidates.len();
+                for (k, c) in candidates.iter().enumerate() {
+                    if let Ok(head) = self.certify(s, c) {
+                        (out, accepted, intervened) = (Some(head), Some(k + 1), None);
+                        break;
                     }
-                    None => intervened = Some(Intervention::NoBackupAfterHead),
                 }
-            }
-            Err(r) => {
-                intervened = Some(Intervention::HeadUnsafe);
-                refusal = Some(r);
             }
         }
         let out = out.unwrap_or_else(|| self.take_backup(s));
@@ -378,11 +398,36 @@ impl<M: SafetyModel> RailFilter<M> {
             replan: self.telemetry.replans,
             intervened,
             refusal,
+            resampled,
+            accepted,
             backup_left: self.backup.len(),
         };
         self.last = Some(record.clone());
         self.telemetry.push(record);
         out
+    }
+
+    /// The head of `plan` if it is certified and a backup plan exists after it (then stored);
+    /// otherwise why not.
+    fn certify(&mut self, s: &M::State, plan: &[M::Action]) -> Result<Vec<M::Action>, (Intervention, Option<Refusal>)> {
+        let ta = self.action_horizon;
+        if plan.len() < ta {
+            let r = Refusal::invalid(format!(
+                "the plan has {} actions, fewer than the action horizon {ta}",
+                plan.len()
+            ));
+            return Err((Intervention::HeadUnsafe, Some(r)));
+        }
+        self.model
+            .verify_head(s, &plan[..ta])
+            .map_err(|r| (Intervention::HeadUnsafe, Some(r)))?;
+        let end = self.model.predict(s, &plan[..ta]).pop().unwrap_or_else(|| s.clone());
+        let b = self
+            .model
+            .backup(&end, &plan[ta..])
+            .ok_or((Intervention::NoBackupAfterHead, None))?;
+        self.backup = b;
+        Ok(plan[..ta].to_vec())
     }
 
     /// The next `action_horizon` actions of the stored backup plan; past its end the robot

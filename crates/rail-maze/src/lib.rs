@@ -32,7 +32,7 @@ pub enum MazeError {
 use rail_env::{
     summarize, EpisodeMetrics, MazeLayout, Monitor, PointMassParams, PointMaze, SafetySpec, Summary, WaypointExpert,
 };
-use rail_filter::{run_episode, Plant, Policy, RailFilter, Refusal, SafetyModel};
+use rail_filter::{run_episode_resampling, Plant, Policy, RailFilter, Refusal, SafetyModel};
 use rail_plan::point_mass::{
     Constraints, Objective, PlannerConfig, PointMass, PointMassPlanner, Wall, MODEL_TOLERANCE,
 };
@@ -169,6 +169,9 @@ pub struct EpisodeRecord {
     pub unsafe_steps: usize,
     pub interventions: usize,
     pub replans: usize,
+    /// Plans drawn by certified resampling, and re-plans in which one of them ran.
+    pub resampled_plans: usize,
+    pub resamples_accepted: usize,
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -185,6 +188,11 @@ pub struct EvalReport {
     pub replans: usize,
     /// Median time of one filter step (head verification + backup plan), microseconds.
     pub filter_step_us_median: Option<f64>,
+    /// Plans drawn by certified resampling, re-plans in which one ran, and the median time
+    /// the policy took to draw them (microseconds, per re-plan that resampled).
+    pub resampled_plans: usize,
+    pub resamples_accepted: usize,
+    pub resample_us_median: Option<f64>,
     pub episodes: Vec<EpisodeRecord>,
 }
 
@@ -219,6 +227,9 @@ pub struct EvalConfig {
     /// The learned policy for [`MazePolicy::Learned`].
     #[serde(skip)]
     pub model: Option<std::sync::Arc<dyn rail_policy::ChunkPolicy>>,
+    /// Certified resampling: when the filter refuses a plan, draw up to this many more from
+    /// the policy and run the first that certifies before the backup (0: the paper's RAIL).
+    pub resample: usize,
 }
 
 impl EvalConfig {
@@ -233,6 +244,7 @@ impl EvalConfig {
             success_radius: 0.2,
             spec: rail_env::default_safety_spec(),
             model: None,
+            resample: 0,
         }
     }
 }
@@ -370,6 +382,28 @@ impl Policy<[f64; 4]> for LearnedMazePolicy {
             .expect("observation shape checked when loading");
         chunk.iter().map(|a| [a[0] as f64, a[1] as f64]).collect()
     }
+
+    fn propose_more(&mut self, s: &[f64; 4], k: usize) -> Vec<Vec<[f64; 2]>> {
+        if !self.model.is_stochastic() {
+            return Vec::new();
+        }
+        let mut h = self.history.clone();
+        h.push(self.obs(s));
+        let n = self.model.n_obs_steps();
+        let h = &h[h.len().saturating_sub(n)..];
+        // Seeds off the main stream, so that resampling leaves the first plans unchanged.
+        let seeds: Vec<u64> = (1..=k as u64)
+            .map(|i| self.noise_seed ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            .collect();
+        let chunks = self
+            .model
+            .predict_chunks(h, &seeds)
+            .expect("observation shape checked when loading");
+        chunks
+            .iter()
+            .map(|c| c.iter().map(|a| [a[0] as f64, a[1] as f64]).collect())
+            .collect()
+    }
     fn observe(&mut self, s: &[f64; 4]) {
         let o = self.obs(s);
         self.history.push(o);
@@ -388,7 +422,7 @@ fn episode(
     cfg: &EvalConfig,
     index: usize,
     mut trace: Option<&mut EpisodeTrace>,
-) -> Result<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>), MazeError> {
+) -> Result<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>), MazeError> {
     let EvalConfig {
         policy,
         filter,
@@ -398,6 +432,7 @@ fn episode(
         success_radius,
         ref spec,
         ref model,
+        resample,
     } = *cfg;
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
@@ -455,37 +490,49 @@ fn episode(
         metrics: EpisodeMetrics::default(),
         trace,
     };
-    run_episode(&mut plant, &mut *policy, rail.as_mut(), ACTION_HORIZON, |plant, r| {
-        replans += 1;
-        let s = *r.state;
-        if let Some(dt) = r.filter_time {
-            times.push(dt.as_secs_f64() * 1e6);
-        }
-        if r.record.is_some_and(|x| x.intervened.is_some()) {
-            intervened_at.push([s[0], s[1]]);
-        }
-        if let Some(t) = plant.trace.as_deref_mut() {
-            let (plan, head_executed) = (r.plan, r.head_executed());
-            let backup = match r.record {
-                Some(_) => {
-                    let end = if head_executed {
-                        pm.rollout(s, &plan[..ACTION_HORIZON]).last().copied().unwrap_or(s)
-                    } else {
-                        pm.rollout(s, r.actions).last().copied().unwrap_or(s)
-                    };
-                    positions(end, &pm.rollout(end, r.backup_left))
-                }
-                None => Vec::new(),
-            };
-            t.replans.push(ReplanTrace {
-                state: s,
-                proposed: positions(s, &pm.rollout(s, plan)),
-                head: positions(s, &pm.rollout(s, &plan[..ACTION_HORIZON.min(plan.len())])),
-                head_executed,
-                backup,
-            });
-        }
-    });
+    let (mut resample_us, mut resamples_accepted) = (Vec::new(), 0);
+    run_episode_resampling(
+        &mut plant,
+        &mut *policy,
+        rail.as_mut(),
+        ACTION_HORIZON,
+        resample,
+        |plant, r| {
+            replans += 1;
+            if let Some(dt) = r.resample_time {
+                resample_us.push(dt.as_secs_f64() * 1e6);
+            }
+            resamples_accepted += usize::from(r.record.is_some_and(|x| x.accepted.is_some_and(|k| k > 0)));
+            let s = *r.state;
+            if let Some(dt) = r.filter_time {
+                times.push(dt.as_secs_f64() * 1e6);
+            }
+            if r.record.is_some_and(|x| x.intervened.is_some()) {
+                intervened_at.push([s[0], s[1]]);
+            }
+            if let Some(t) = plant.trace.as_deref_mut() {
+                let (plan, head_executed) = (r.plan, r.head_executed());
+                let backup = match r.record {
+                    Some(_) => {
+                        let end = if head_executed {
+                            pm.rollout(s, &plan[..ACTION_HORIZON]).last().copied().unwrap_or(s)
+                        } else {
+                            pm.rollout(s, r.actions).last().copied().unwrap_or(s)
+                        };
+                        positions(end, &pm.rollout(end, r.backup_left))
+                    }
+                    None => Vec::new(),
+                };
+                t.replans.push(ReplanTrace {
+                    state: s,
+                    proposed: positions(s, &pm.rollout(s, plan)),
+                    head: positions(s, &pm.rollout(s, &plan[..ACTION_HORIZON.min(plan.len())])),
+                    head_executed,
+                    backup,
+                });
+            }
+        },
+    );
     let metrics = plant.metrics;
     let interventions = rail.as_ref().map_or(0, |f| f.telemetry().interventions());
     Ok((
@@ -496,9 +543,12 @@ fn episode(
             unsafe_steps: metrics.unsafe_steps,
             interventions,
             replans,
+            resampled_plans: rail.as_ref().map_or(0, |f| f.telemetry().resampled_plans),
+            resamples_accepted,
         },
         times,
         intervened_at,
+        resample_us,
     ))
 }
 
@@ -550,7 +600,7 @@ pub fn trace_episode(
         replans: Vec::new(),
         ball_radius: 0.0,
     };
-    let (r, _, _) = episode(layout, cfg, index, Some(&mut t))?;
+    let (r, _, _, _) = episode(layout, cfg, index, Some(&mut t))?;
     Ok((r, t))
 }
 
@@ -562,7 +612,7 @@ pub fn evaluate(
     episodes: usize,
     progress: Option<&(dyn Fn() + Sync)>,
 ) -> Result<EvalReport, MazeError> {
-    let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>)> = (0..episodes)
+    let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>)> = (0..episodes)
         .into_par_iter()
         .map(|i| {
             let r = episode(layout, cfg, i, None);
@@ -574,7 +624,7 @@ pub fn evaluate(
         .collect::<Result<_, _>>()?;
     let metrics: Vec<EpisodeMetrics> = rows
         .iter()
-        .map(|(r, _, _)| EpisodeMetrics {
+        .map(|(r, _, _, _)| EpisodeMetrics {
             success: r.success,
             steps: r.steps,
             unsafe_steps: r.unsafe_steps,
@@ -588,8 +638,10 @@ pub fn evaluate(
         mean_horizon,
         ..
     } = summarize(&metrics);
-    let mut times: Vec<f64> = rows.iter().flat_map(|(_, t, _)| t.iter().copied()).collect();
-    let intervened_at = rows.iter().flat_map(|(_, _, p)| p.iter().copied()).collect();
+    let mut times: Vec<f64> = rows.iter().flat_map(|(_, t, _, _)| t.iter().copied()).collect();
+    let mut rtimes: Vec<f64> = rows.iter().flat_map(|(_, _, _, t)| t.iter().copied()).collect();
+    rtimes.sort_by(f64::total_cmp);
+    let intervened_at = rows.iter().flat_map(|(_, _, p, _)| p.iter().copied()).collect();
     times.sort_by(f64::total_cmp);
     Ok(EvalReport {
         maze: maze.to_string(),
@@ -598,10 +650,13 @@ pub fn evaluate(
         collision_rate,
         safe_success_rate,
         mean_horizon,
-        interventions: rows.iter().map(|(r, _, _)| r.interventions).sum(),
+        interventions: rows.iter().map(|(r, _, _, _)| r.interventions).sum(),
         intervened_at,
-        replans: rows.iter().map(|(r, _, _)| r.replans).sum(),
+        replans: rows.iter().map(|(r, _, _, _)| r.replans).sum(),
+        resampled_plans: rows.iter().map(|(r, _, _, _)| r.resampled_plans).sum(),
+        resamples_accepted: rows.iter().map(|(r, _, _, _)| r.resamples_accepted).sum(),
+        resample_us_median: (!rtimes.is_empty()).then(|| rtimes[rtimes.len() / 2]),
         filter_step_us_median: (!times.is_empty()).then(|| times[times.len() / 2]),
-        episodes: rows.into_iter().map(|(r, _, _)| r).collect(),
+        episodes: rows.into_iter().map(|(r, _, _, _)| r).collect(),
     })
 }

@@ -80,3 +80,47 @@ fn refusals_name_the_rule_and_the_step() {
         .unwrap_err();
     assert_eq!(nan.kind, RefusalKind::InvalidPlan);
 }
+
+/// Certified resampling with a sampling policy (an untrained, tiny Diffusion Policy: its
+/// plans are random, so the filter refuses many): no violation with or without it, the
+/// resampled plans are drawn and some run, and K = 0 is plain RAIL bit for bit.
+#[test]
+fn certified_resampling_is_safe_and_draws_plans() {
+    use rail_policy::diffusion::{DiffusionConfig, DiffusionPolicy, MinMaxNormalizer};
+    let mut c = DiffusionConfig::new(6, 2);
+    (c.horizon, c.n_action_steps, c.down_dims, c.num_inference_steps) = (32, 16, vec![8, 16], 3);
+    let norm = |min: Vec<f32>, max: Vec<f32>| MinMaxNormalizer { min, max, affine: None };
+    let dp = DiffusionPolicy::new(
+        c,
+        norm(
+            vec![0.0, 0.0, -5.0, -5.0, 0.0, 0.0],
+            vec![7.0, 10.0, 5.0, 5.0, 7.0, 10.0],
+        ),
+        norm(vec![-1.0, -1.0], vec![1.0, 1.0]),
+        3,
+    )
+    .unwrap();
+    let model: std::sync::Arc<dyn rail_policy::ChunkPolicy> = std::sync::Arc::new(dp);
+    let layout = MazeLayout::medium();
+    let run = |resample: usize| {
+        let cfg = EvalConfig {
+            model: Some(model.clone()),
+            max_steps: Some(160),
+            resample,
+            ..EvalConfig::new(MazePolicy::Learned { kind: "diffusion" }, true, 11)
+        };
+        evaluate("medium", &layout, &cfg, 3, None).unwrap()
+    };
+    let (plain, again, resampled) = (run(0), run(0), run(4));
+    for r in [&plain, &resampled] {
+        assert_eq!(r.collision_rate, 0.0);
+    }
+    assert_eq!(plain.resampled_plans, 0);
+    assert_eq!(
+        serde_json::to_string(&plain.episodes).unwrap(),
+        serde_json::to_string(&again.episodes).unwrap()
+    );
+    assert!(resampled.resampled_plans > 0 && resampled.resampled_plans % 4 == 0);
+    assert!(resampled.resamples_accepted > 0, "{:?}", resampled.episodes);
+    assert!(resampled.resample_us_median.is_some());
+}

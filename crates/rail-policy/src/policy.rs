@@ -28,6 +28,16 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     /// first observation). `chunk[0]` is the action at the time of the last observation.
     /// Deterministic for a fixed `seed` (policies without sampling ignore it).
     fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError>;
+    /// One chunk per seed from the same history, as [`predict_chunk`](Self::predict_chunk)
+    /// gives each (certified resampling draws several plans from one state).
+    fn predict_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        seeds.iter().map(|&s| self.predict_chunk(obs_history, s)).collect()
+    }
+    /// Whether different seeds give different chunks (diffusion samples; ACT at inference
+    /// does not: its latent is the prior's mean).
+    fn is_stochastic(&self) -> bool {
+        self.num_inference_steps().is_some()
+    }
     /// Sampling steps of a diffusion policy at inference; `None` for policies that do not
     /// sample.
     fn num_inference_steps(&self) -> Option<usize> {

@@ -78,11 +78,15 @@ pub fn eval(
         checkpoint,
         inference_steps,
         guidance_scale,
+        resample,
     }: MazeEvalArgs,
     given: &Given,
 ) -> Result<ExitCode> {
     let layout = load_layout(&name).or_bad()?;
     refuse_unused_maze(given, policy).or_bad()?;
+    if resample > 0 && filter != FilterArg::Rail {
+        anyhow::bail!("--resample {resample} needs --filter rail (it resamples refused plans)");
+    }
     if let Some(out) = &out {
         output::check_out_file("out", out, force).or_bad()?;
     }
@@ -113,6 +117,7 @@ pub fn eval(
         success_radius,
         spec,
         model,
+        resample,
         ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
     };
     let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1))).or_bad()?;
@@ -149,6 +154,14 @@ pub fn eval(
         println!(
             "filter step (head verification + backup plan), median: {t:.0} us over {} re-plans",
             r.replans
+        );
+    }
+    if resample > 0 {
+        println!(
+            "certified resampling (K = {resample}): {} plans drawn, a resampled plan ran in {} re-plans; drawing them took {} us (median per re-plan)",
+            r.resampled_plans,
+            r.resamples_accepted,
+            r.resample_us_median.map_or("-".to_string(), |t| format!("{t:.0}"))
         );
     }
     Ok(ExitCode::SUCCESS)
@@ -240,11 +253,18 @@ fn load_maze_policy(
 /// The options of `maze eval`/`maze plot` that only some policies use.
 fn refuse_unused_maze(given: &Given, policy: PolicyArg) -> Result<()> {
     let (name, unused): (&str, &[&str]) = match policy {
-        PolicyArg::Expert => ("expert", &["checkpoint", "inference_steps", "guidance_scale"]),
-        PolicyArg::Backup => ("backup", &["checkpoint", "inference_steps", "guidance_scale", "noise"]),
+        PolicyArg::Expert => (
+            "expert",
+            &["checkpoint", "inference_steps", "guidance_scale", "resample"],
+        ),
+        PolicyArg::Backup => (
+            "backup",
+            &["checkpoint", "inference_steps", "guidance_scale", "noise", "resample"],
+        ),
         PolicyArg::Diffusion => ("diffusion", &["noise", "guidance_scale"]),
         PolicyArg::Guided => ("guided", &["noise"]),
-        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale"]),
+        // ACT does not sample at inference: every resample would be the same plan.
+        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale", "resample"]),
     };
     refuse_unused(given, name, unused)
 }
