@@ -35,32 +35,110 @@ fn median<T: Copy + Ord>(v: &mut [T]) -> T {
     v[v.len() / 2]
 }
 
-/// `cases` planning problems from `seed`: scene `i`, the straight-line policy driven for a
-/// few steps towards the goal (so the arm moves), its plan's configuration at `t_p` as the
-/// reference. Each case is planned once untimed, then timed (cold start, deterministic).
-pub fn bench_plan(cases: usize, seed: u64) -> PlanBench {
-    let cfg = ArmTaskConfig::default();
+/// Case `i` of `seed`: scene `i`, the straight-line policy driven for a few steps towards
+/// the goal (so the arm moves), its plan's configuration at `t_p` as the reference.
+fn bench_case(seed: u64, i: u64, cfg: &ArmTaskConfig) -> (TaskScene, ArmState, ArmTarget) {
     let robot = panda();
     let a = robot.limits.qdd_max.clone().expect("the Panda has acceleration limits");
+    let scene = TaskScene::generate(seed, i, cfg);
+    let pol = StraightPolicy {
+        goal: scene.goal.clone(),
+        dt: cfg.dt,
+        horizon: cfg.plan_horizon,
+        vmax: robot.limits.qd_max.iter().map(|v| v * cfg.speed_fraction).collect(),
+        amax: a.iter().map(|x| x * cfg.accel_fraction).collect(),
+    };
+    let start = ArmState {
+        q: scene.start.clone(),
+        qd: vec![0.0; 7],
+    };
+    let s = pol.rollout(&start)[4].clone();
+    let plan = pol.rollout(&s);
+    let target = ArmTarget::Reference(plan[cfg.action_horizon - 1].q.clone());
+    (scene, s, target)
+}
+
+/// One case of [`bench_plan`] as data, for timing another implementation on the same
+/// problem (scripts/bench-peer-zonopy.py): the state, the reference, the boxes, the family's
+/// times, and rail's planner time on it (median of 11 calls after one untimed).
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct PlanCase {
+    pub q: Vec<f64>,
+    pub qd: Vec<f64>,
+    pub reference: Vec<f64>,
+    /// Boxes: centre, half extents, rotation matrix rows.
+    pub obstacles: Vec<CaseBox>,
+    pub dt: f64,
+    pub t_p: f64,
+    pub t_f: f64,
+    pub k_span: f64,
+    pub rail_us_median: u64,
+    pub found: bool,
+    pub nlp_certified: bool,
+}
+
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct CaseBox {
+    pub center: [f64; 3],
+    pub half: [f64; 3],
+    pub rot: [[f64; 3]; 3],
+}
+
+/// The first `cases` cases of [`bench_plan`] with `seed`, as data.
+pub fn bench_cases(cases: usize, seed: u64) -> Vec<PlanCase> {
+    let cfg = ArmTaskConfig::default();
+    (0..cases as u64)
+        .map(|i| {
+            let (scene, s, target) = bench_case(seed, i, &cfg);
+            let pcfg = ArmPlannerConfig {
+                warm_start: false,
+                ..ArmPlannerConfig::default()
+            };
+            let vs = scene.verifier_scene();
+            let mut planner = ArmPlanner::new(vs.clone(), pcfg).expect("valid planner config");
+            let _ = planner.plan(&s.q, &s.qd, &target);
+            let mut t: Vec<u64> = (0..11)
+                .map(|_| planner.plan(&s.q, &s.qd, &target).expect("valid state").elapsed_us)
+                .collect();
+            let out = planner.plan(&s.q, &s.qd, &target).expect("valid state");
+            let fam = planner.family();
+            let ArmTarget::Reference(reference) = target else {
+                unreachable!("bench cases carry a reference")
+            };
+            PlanCase {
+                q: s.q.clone(),
+                qd: s.qd.clone(),
+                reference,
+                obstacles: vs
+                    .obstacles
+                    .iter()
+                    .map(|b| CaseBox {
+                        center: (*b.center()).into(),
+                        half: (*b.half_extents()).into(),
+                        rot: std::array::from_fn(|r| std::array::from_fn(|c| b.rotation()[(r, c)])),
+                    })
+                    .collect(),
+                dt: fam.dt,
+                t_p: fam.t_p(),
+                t_f: fam.t_f(),
+                k_span: planner.config().k_span,
+                rail_us_median: median(&mut t),
+                found: out.backup.is_some(),
+                nlp_certified: out.nlp_certified,
+            }
+        })
+        .collect()
+}
+
+/// `cases` planning problems from `seed` ([`bench_case`]). Each case is planned once
+/// untimed, then timed (cold start, deterministic).
+pub fn bench_plan(cases: usize, seed: u64) -> PlanBench {
+    let cfg = ArmTaskConfig::default();
     let (mut total, mut reach, mut cons, mut nlp, mut ver, mut ncons) =
         (vec![], vec![], vec![], vec![], vec![], vec![]);
     let (mut found, mut nlp_found, mut brake, mut brake_none, mut refused) = (0, 0, 0, 0, 0);
     for i in 0..cases as u64 {
-        let scene = TaskScene::generate(seed, i, &cfg);
-        let pol = StraightPolicy {
-            goal: scene.goal.clone(),
-            dt: cfg.dt,
-            horizon: cfg.plan_horizon,
-            vmax: robot.limits.qd_max.iter().map(|v| v * cfg.speed_fraction).collect(),
-            amax: a.iter().map(|x| x * cfg.accel_fraction).collect(),
-        };
-        let start = ArmState {
-            q: scene.start.clone(),
-            qd: vec![0.0; 7],
-        };
-        let s = pol.rollout(&start)[4].clone();
-        let plan = pol.rollout(&s);
-        let target = ArmTarget::Reference(plan[cfg.action_horizon - 1].q.clone());
+        let (scene, s, target) = bench_case(seed, i, &cfg);
         let pcfg = ArmPlannerConfig {
             warm_start: false,
             ..ArmPlannerConfig::default()

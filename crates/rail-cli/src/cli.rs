@@ -183,6 +183,10 @@ pub struct BenchPlanArgs {
     /// Seed of the scenes (any u64)
     #[arg(long, default_value_t = 1)]
     pub seed: u64,
+    /// Also write the cases (state, reference, boxes, rail's time on each) as JSON here, for
+    /// timing another implementation on the same problems (scripts/bench-peer-zonopy.py)
+    #[arg(long)]
+    pub cases_out: Option<PathBuf>,
 }
 
 #[derive(clap::Args)]

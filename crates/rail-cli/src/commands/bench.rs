@@ -85,8 +85,12 @@ pub fn verify(
     Ok(ExitCode::SUCCESS)
 }
 
-pub fn plan(BenchPlanArgs { cases, seed }: BenchPlanArgs) -> Result<ExitCode> {
+pub fn plan(BenchPlanArgs { cases, seed, cases_out }: BenchPlanArgs) -> Result<ExitCode> {
     let (_, text) = arm_cmd::bench(cases, seed);
     println!("{text}");
+    if let Some(path) = cases_out {
+        let json = serde_json::to_string(&rail_arm::bench::bench_cases(cases, seed))?;
+        std::fs::write(&path, json).map_err(|e| anyhow::anyhow!("--cases-out {}: {e}", path.display()))?;
+    }
     Ok(ExitCode::SUCCESS)
 }
