@@ -16,6 +16,10 @@
 //!   rest (the targets repeat, the reference stays at rest) and the filter is tried again at
 //!   the next proposal; if it is not at rest the old filter's backup continues (counted in
 //!   `unsafe_fallbacks`; the held can is then not covered by a certificate).
+//! - When a head is refused the stored backup runs; once it has brought the arm to rest the
+//!   filter sets up a new backup, which ARMTD plans towards the policy's latest plan at t_p
+//!   ([`ArmSafety::reference_hint`]): certified plans only, but the arm keeps moving where the
+//!   policy asks.
 
 use crate::eval::{Action, EvalError, Executor, StepContext};
 use crate::safety::{ArmSafety, CanGrasp, RefState, Support, Target};
@@ -44,6 +48,12 @@ pub struct FilterReport {
     pub unsafe_fallbacks: usize,
     pub grasps: usize,
     pub releases: usize,
+    /// ARMTD backups found whose NLP plan (not braking) passed, braking ones, none found.
+    pub nlp_backups: usize,
+    pub braking_backups: usize,
+    pub no_backup: usize,
+    /// How far (rad, max over joints) the reference got from the start.
+    pub max_travel: f64,
     /// The first refusals, for the record.
     pub first_refusals: Vec<String>,
 }
@@ -59,6 +69,7 @@ pub struct RailExecutor {
     report: FilterReport,
     /// Telemetry of filters replaced during the episode (their counts are added on).
     done: (usize, usize, usize, usize, usize),
+    start: [f64; 7],
 }
 
 fn both_pads_on_can(world: &World) -> bool {
@@ -81,6 +92,7 @@ impl RailExecutor {
             gripper: rail_mujoco::sim::FINGER_OPEN,
             report: FilterReport::default(),
             done: (0, 0, 0, 0, 0),
+            start: world.q(),
         }
     }
 
@@ -108,6 +120,9 @@ impl RailExecutor {
             self.done.2 += t.refusals_collision;
             self.done.3 += t.refusals_limit;
             self.done.4 += t.refusals_invalid_plan;
+            self.report.nlp_backups += f.model.telemetry.nlp_backups;
+            self.report.braking_backups += f.model.telemetry.braking_backups;
+            self.report.no_backup += f.model.telemetry.no_backup;
         }
     }
 }
@@ -171,6 +186,10 @@ impl Executor for RailExecutor {
             ));
         };
         let plan: Vec<Target> = proposal.iter().map(|a| std::array::from_fn(|j| a[j])).collect();
+        // A backup set up once the arm has stopped heads for the policy's plan at t_p (ARMTD's
+        // projection), so that refused heads still leave the arm moving where it is asked to,
+        // through certified plans only.
+        filter.model.reference_hint = plan.get(PLAN_STEPS - 1).or(plan.last()).copied();
         let before = filter.telemetry().interventions();
         let run = filter.filter(&self.s, &plan);
         let intervened = filter.telemetry().interventions() > before;
@@ -194,6 +213,9 @@ impl Executor for RailExecutor {
             .predict(&self.s, &run)
             .pop()
             .unwrap_or_else(|| self.s.clone());
+        for j in 0..7 {
+            self.report.max_travel = self.report.max_travel.max((self.s.q[j] - self.start[j]).abs());
+        }
         Ok(out)
     }
 
@@ -207,6 +229,9 @@ impl Executor for RailExecutor {
             c += t.refusals_collision;
             l += t.refusals_limit;
             v += t.refusals_invalid_plan;
+            r.nlp_backups += f.model.telemetry.nlp_backups;
+            r.braking_backups += f.model.telemetry.braking_backups;
+            r.no_backup += f.model.telemetry.no_backup;
         }
         r.heads_certified = h;
         r.interventions = i;

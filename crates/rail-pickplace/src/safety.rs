@@ -331,6 +331,10 @@ pub struct ArmSafety {
     planner_cfg: ArmPlannerConfig,
     verifier: VerifierConfig,
     pub telemetry: SafetyTelemetry,
+    /// What a backup asked for with no reference plan heads towards (the filter sets up a new
+    /// backup with none once the robot has stopped): the policy's latest wish, set by the
+    /// caller; `None`: stop.
+    pub reference_hint: Option<Target>,
 }
 
 impl ArmSafety {
@@ -350,7 +354,8 @@ impl ArmSafety {
         let planner_cfg = ArmPlannerConfig {
             dt: DT,
             plan_steps,
-            accel_bound: Some(admitted_accel().iter().map(|a| a / 4.0).collect()),
+            // 0.9: a plan at the family's bound must not hit the admitted peak after rounding.
+            accel_bound: Some(admitted_accel().iter().map(|a| 0.9 * a / 4.0).collect()),
             verifier,
             ..ArmPlannerConfig::default()
         };
@@ -372,6 +377,7 @@ impl ArmSafety {
             planner_cfg,
             verifier,
             telemetry: SafetyTelemetry::default(),
+            reference_hint: None,
         })
     }
 
@@ -566,9 +572,9 @@ impl SafetyModel for ArmSafety {
 
     fn backup(&mut self, s: &RefState, reference: &[Target]) -> Option<Vec<Target>> {
         let steps = self.planner_cfg.plan_steps;
-        let target = match reference.get(steps - 1).or(reference.last()) {
-            Some(r) => ArmTarget::Reference(r.to_vec()),
-            None => ArmTarget::Stop,
+        let target = match (reference.get(steps - 1).or(reference.last()), &self.reference_hint) {
+            (Some(r), _) | (None, Some(r)) => ArmTarget::Reference(r.to_vec()),
+            (None, None) => ArmTarget::Stop,
         };
         self.backup_towards(s, &target)
     }
