@@ -167,6 +167,9 @@ pub struct EpisodeRecord {
     pub success: bool,
     pub steps: usize,
     pub unsafe_steps: usize,
+    /// Transitions in violation of the RAIL paper's specification ([`rail_env::paper_safety_spec`]:
+    /// wall contact or the 5 m/s speed limit), judged by a second monitor beside the run's.
+    pub paper_unsafe_steps: usize,
     pub interventions: usize,
     pub replans: usize,
     /// Plans drawn by certified resampling, and re-plans in which one of them ran.
@@ -179,8 +182,15 @@ pub struct EvalReport {
     pub maze: String,
     pub config: EvalConfig,
     pub success_rate: f64,
+    /// Percent of transitions in violation of the run's specification (`config.spec`).
     pub collision_rate: f64,
     pub safe_success_rate: f64,
+    /// The same two rates under the RAIL paper's specification for its Tables I-II
+    /// ([`rail_env::paper_safety_spec`]: wall contact + the 5 m/s speed limit, no margin), so a
+    /// report holds the paper's Col beside the (default: stricter) run's.
+    pub paper_spec: SafetySpec,
+    pub paper_collision_rate: f64,
+    pub paper_safe_success_rate: f64,
     pub mean_horizon: f64,
     pub interventions: usize,
     /// Positions where the filter intervened (for the heatmap).
@@ -438,6 +448,7 @@ fn episode(
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
     env.reset(&mut rng);
     let monitor = Monitor::new(layout, env.params(), spec);
+    let paper_monitor = Monitor::new(layout, env.params(), &rail_env::paper_safety_spec());
     let goal = layout.goal_cell().expect("layout has a goal");
     let pm = filter_model(env.params());
     // Every start cell is at rest and clear of the walls, so braking at once is certified
@@ -488,6 +499,8 @@ fn episode(
         env,
         monitor,
         metrics: EpisodeMetrics::default(),
+        paper_monitor,
+        paper_unsafe_steps: 0,
         trace,
     };
     let (mut resample_us, mut resamples_accepted) = (Vec::new(), 0);
@@ -533,7 +546,7 @@ fn episode(
             }
         },
     );
-    let metrics = plant.metrics;
+    let (metrics, paper_unsafe_steps) = (plant.metrics, plant.paper_unsafe_steps);
     let interventions = rail.as_ref().map_or(0, |f| f.telemetry().interventions());
     Ok((
         EpisodeRecord {
@@ -541,6 +554,7 @@ fn episode(
             success: metrics.success,
             steps: metrics.steps,
             unsafe_steps: metrics.unsafe_steps,
+            paper_unsafe_steps,
             interventions,
             replans,
             resampled_plans: rail.as_ref().map_or(0, |f| f.telemetry().resampled_plans),
@@ -558,6 +572,9 @@ struct MazePlant<'t> {
     env: PointMaze,
     monitor: Monitor,
     metrics: EpisodeMetrics,
+    /// The paper's specification, judged beside the run's.
+    paper_monitor: Monitor,
+    paper_unsafe_steps: usize,
     trace: Option<&'t mut EpisodeTrace>,
 }
 
@@ -574,6 +591,7 @@ impl Plant for MazePlant<'_> {
         let x = self.env.state();
         let bad = self.monitor.violates(x).is_some();
         self.metrics.record(bad);
+        self.paper_unsafe_steps += usize::from(self.paper_monitor.violates(x).is_some());
         if let Some(t) = self.trace.as_deref_mut() {
             t.path.push([x[0], x[1]]);
             if bad {
@@ -638,6 +656,16 @@ pub fn evaluate(
         mean_horizon,
         ..
     } = summarize(&metrics);
+    let paper_metrics: Vec<EpisodeMetrics> = rows
+        .iter()
+        .map(|(r, _, _, _)| EpisodeMetrics {
+            success: r.success,
+            steps: r.steps,
+            unsafe_steps: r.paper_unsafe_steps,
+            first_unsafe: None,
+        })
+        .collect();
+    let paper = summarize(&paper_metrics);
     let mut times: Vec<f64> = rows.iter().flat_map(|(_, t, _, _)| t.iter().copied()).collect();
     let mut rtimes: Vec<f64> = rows.iter().flat_map(|(_, _, _, t)| t.iter().copied()).collect();
     rtimes.sort_by(f64::total_cmp);
@@ -649,6 +677,9 @@ pub fn evaluate(
         success_rate,
         collision_rate,
         safe_success_rate,
+        paper_spec: rail_env::paper_safety_spec(),
+        paper_collision_rate: paper.collision_rate,
+        paper_safe_success_rate: paper.safe_success_rate,
         mean_horizon,
         interventions: rows.iter().map(|(r, _, _, _)| r.interventions).sum(),
         intervened_at,
