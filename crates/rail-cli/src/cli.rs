@@ -173,6 +173,10 @@ pub enum Cmd {
     Arm(ArmCmd),
     /// Verify a head plan (or a JSON array of plans) against a scene; prints JSON
     Verify(VerifyArgs),
+    /// The Panda can pick-and-place among clutter in MuJoCo: the demonstrator's dataset, the
+    /// unfiltered evaluation (needs a build with --features mujoco)
+    #[command(subcommand)]
+    Pickplace(crate::pickplace::PickplaceCmd),
 }
 
 #[derive(clap::Args)]

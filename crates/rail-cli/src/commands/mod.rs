@@ -29,6 +29,7 @@ pub fn run(cmd: Cmd, given: &Given) -> Result<ExitCode> {
         Cmd::Plan(a) => arm::plan(a),
         Cmd::Arm(ArmCmd::Eval(a)) => arm::eval(a),
         Cmd::Verify(a) => arm::verify(a),
+        Cmd::Pickplace(c) => crate::pickplace::run(c).or_bad(),
     }
 }
 
