@@ -179,6 +179,34 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         }
     }
     println!("demonstrations: {kept} safe and successful of seeds 0..{n_demos}");
+    {
+        // Their targets' mean step acceleration (dv / dt) and its change per step, per joint,
+        // as fractions of QDD_MAX: what the smooth walks below must cover.
+        let mut acc = [0.0f64; 7];
+        let mut jerk = [0.0f64; 7];
+        for d in demonstrate_seeds(&seeds).into_iter().flatten() {
+            let p: Vec<[f64; 7]> = std::iter::once(World::new(d.seed)?.q())
+                .chain(d.frames.iter().map(|f| std::array::from_fn(|j| f.action[j])))
+                .collect();
+            let dt = rail_mujoco::controller::CONTROL_DT;
+            let v: Vec<[f64; 7]> = std::iter::once([0.0; 7])
+                .chain(p.windows(2).map(|w| std::array::from_fn(|j| (w[1][j] - w[0][j]) / dt)))
+                .collect();
+            let a: Vec<[f64; 7]> = v
+                .windows(2)
+                .map(|w| std::array::from_fn(|j| (w[1][j] - w[0][j]) / dt))
+                .collect();
+            for k in 0..a.len() {
+                for j in 0..7 {
+                    acc[j] = acc[j].max(a[k][j].abs() / QDD_MAX[j]);
+                    if k > 0 {
+                        jerk[j] = jerk[j].max((a[k][j] - a[k - 1][j]).abs() / QDD_MAX[j]);
+                    }
+                }
+            }
+        }
+        println!("  demonstrations' mean step acceleration / QDD_MAX per joint {acc:.4?}, its change per step / QDD_MAX {jerk:.4?}");
+    }
     show("demonstrations, free space (approach, descend, retreat)", &cats[0]);
     show("demonstrations, touching the can (grasp, release)", &cats[1]);
     show("demonstrations, carrying the can (lift, carry, lower)", &cats[2]);
