@@ -273,7 +273,7 @@ pub struct MazeEvalArgs {
     /// Gaussian action noise of the expert (D4RL: 0.5; --policy expert only), 0..=100
     #[arg(long, default_value_t = 0.5, value_parser = f64_in(0.0, 100.0))]
     pub noise: f64,
-    /// Step limit per episode, 1..=1000000 [default: the maze's, U 300, medium 600, large 800]
+    /// Step limit per episode, 1..=1000000 [default: the RAIL paper's, U 300, medium 1000, large 2000; D4RL's: 300, 600, 800]
     #[arg(long, value_parser = usize_in(1, 1_000_000))]
     pub max_steps: Option<usize>,
     /// Success within this distance of the goal (m; the paper's evaluation: 0.2), in (0, 100]

@@ -130,7 +130,7 @@ pub fn eval(
         }
     }
     println!(
-        "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {}",
+        "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {} | paper Col/SSucc: the RAIL paper's spec (wall contact, 5 m/s)",
         r.maze,
         episodes,
         seed,
@@ -138,8 +138,8 @@ pub fn eval(
         spec.speed_limit.map_or("none".to_string(), |v| format!("{v} m/s"))
     );
     println!(
-        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14}",
-        "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions"
+        "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14} {:>12} {:>14}",
+        "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions", "paper Col %", "paper SSucc %"
     );
     let method = format!(
         "{}{}",
@@ -147,8 +147,15 @@ pub fn eval(
         if r.config.filter { "+rail" } else { "" }
     );
     println!(
-        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14}",
-        method, r.success_rate, r.collision_rate, r.safe_success_rate, r.mean_horizon, r.interventions
+        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14} {:>12.2} {:>14.1}",
+        method,
+        r.success_rate,
+        r.collision_rate,
+        r.safe_success_rate,
+        r.mean_horizon,
+        r.interventions,
+        r.paper_collision_rate,
+        r.paper_safe_success_rate
     );
     if let Some(t) = r.filter_step_us_median {
         println!(
