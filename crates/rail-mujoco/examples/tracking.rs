@@ -20,6 +20,7 @@ fn main() {
 }
 
 #[cfg(feature = "mujoco")]
+#[allow(clippy::type_complexity)]
 fn main() -> Result<(), Box<dyn std::error::Error>> {
     use rail_mujoco::demo::demonstrate_seeds;
     use rail_mujoco::script::{grip_yaw, CARRY_Z, GRASP_Z};
@@ -240,14 +241,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                             -v[j].signum() * (v[j].abs() / dv).min(1.0)
                         } else {
                             let off = q[j] - q_pre[j];
-                            let toward = if off.abs() > 0.15 || v[j].abs() > 0.5 * QD_MAX[j] {
+                            if off.abs() > 0.15 || v[j].abs() > 0.5 * QD_MAX[j] {
                                 -(off + 0.1 * v[j]).signum()
                             } else if rng.gen_bool(0.5) {
                                 1.0
                             } else {
                                 -1.0
-                            };
-                            toward
+                            }
                         };
                         v[j] += u * dv;
                         q[j] += v[j] * dt;

@@ -8,6 +8,9 @@
 //! - The built-in DH Panda (`rail_robot::panda`): its arm frames are robosuite's; its hand is
 //!   pinned 0.5 mm / 0.028 degrees away from robosuite's (why the robosuite model exists).
 #![cfg(feature = "mujoco")]
+// Rounding rule 5: "not certainly inside" is written as a negated comparison on purpose, so
+// that a NaN fails the test.
+#![allow(clippy::neg_cmp_op_on_partial_ord)]
 
 use mujoco_rs::mujoco_c::{_mjtGeomBase as GeomType, _mjtObjBase as ObjType};
 use nalgebra::{Matrix3, Vector3};

@@ -435,6 +435,8 @@ impl ArmSafety {
 
     /// The executed form of `targets` from `s`: knots `(p_k, (p_k - p_{k-1}) / dt)` and each
     /// joint's peak cubic acceleration, or why not admitted.
+    // Rule 5: the admission test is a negated comparison so that a NaN is refused.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     pub fn executed_plan(&self, s: &RefState, targets: &[Target]) -> Result<HeadPlan, Refusal> {
         if targets.is_empty() {
             return Err(Refusal::invalid("empty plan"));

@@ -53,6 +53,7 @@ struct Run {
     first_refusal: Option<String>,
 }
 
+#[allow(clippy::too_many_arguments)]
 /// Drives `world` (reference `s`, the arm at rest on it) towards `goal` for `steps` control
 /// steps through the filter; every executed step is shown to a fresh monitor under `phase`.
 fn drive(
