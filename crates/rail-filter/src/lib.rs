@@ -44,8 +44,10 @@
 //! ```
 
 pub mod episode;
+pub mod realtime;
 
 pub use episode::{run_episode, run_episode_resampling, EpisodeEnd, Plant, Replan};
+pub use realtime::{run_episode_realtime, Chunk, RealtimeStats};
 use serde::Serialize;
 use std::collections::VecDeque;
 use std::fmt;
@@ -195,6 +197,9 @@ pub enum Intervention {
     HeadUnsafe,
     /// The head plan is safe but no backup plan exists from its end.
     NoBackupAfterHead,
+    /// The filter's answer came after its deadline (the real-time loop, paper Sec. VII): the
+    /// stored backup plan ran, whatever the answer would have been.
+    Late,
 }
 
 impl Intervention {
@@ -202,6 +207,7 @@ impl Intervention {
         match self {
             Intervention::HeadUnsafe => "head_unsafe",
             Intervention::NoBackupAfterHead => "no_backup_after_head",
+            Intervention::Late => "late",
         }
     }
 }
@@ -229,6 +235,8 @@ pub struct Telemetry {
     pub replans: usize,
     pub head_unsafe: usize,
     pub no_backup_after_head: usize,
+    /// Re-plans whose answer missed its deadline (the real-time loop).
+    pub late: usize,
     /// Refusals by kind: invalid plan, collision, limit.
     pub refusals_invalid_plan: usize,
     pub refusals_collision: usize,
@@ -249,6 +257,7 @@ impl Telemetry {
             replans: 0,
             head_unsafe: 0,
             no_backup_after_head: 0,
+            late: 0,
             refusals_invalid_plan: 0,
             refusals_collision: 0,
             refusals_limit: 0,
@@ -264,6 +273,7 @@ impl Telemetry {
         match r.intervened {
             Some(Intervention::HeadUnsafe) => self.head_unsafe += 1,
             Some(Intervention::NoBackupAfterHead) => self.no_backup_after_head += 1,
+            Some(Intervention::Late) => self.late += 1,
             None => {}
         }
         match r.refusal.as_ref().map(|x| x.kind) {
@@ -283,9 +293,9 @@ impl Telemetry {
         self.records.push_back(r);
     }
 
-    /// Re-plans in which the filter intervened.
+    /// Re-plans in which the filter intervened (a late answer included).
     pub fn interventions(&self) -> usize {
-        self.head_unsafe + self.no_backup_after_head
+        self.head_unsafe + self.no_backup_after_head + self.late
     }
 
     /// The last records kept, oldest first.
@@ -377,23 +387,81 @@ impl<M: SafetyModel> RailFilter<M> {
         plan: &[M::Action],
         more: impl FnOnce() -> Vec<Vec<M::Action>>,
     ) -> Vec<M::Action> {
-        let (mut out, mut accepted, mut resampled) = (None, None, 0);
+        self.filter_if(s, plan, more, || true)
+            .expect("always allowed to commit")
+    }
+
+    /// [`RailFilter::filter_resampling`] that commits its answer only if `may_commit()` says
+    /// so when the answer is ready (the real-time loop asks whether the deadline has passed).
+    /// Otherwise nothing is changed (the stored backup plan is as before, for the caller to
+    /// continue with [`RailFilter::continue_backup`]) and `None` is returned.
+    pub fn filter_if(
+        &mut self,
+        s: &M::State,
+        plan: &[M::Action],
+        more: impl FnOnce() -> Vec<Vec<M::Action>>,
+        may_commit: impl FnOnce() -> bool,
+    ) -> Option<Vec<M::Action>> {
+        let (mut passed, mut accepted, mut resampled) = (None, None, 0);
         let (mut intervened, mut refusal) = (None, None);
         match self.certify(s, plan) {
-            Ok(head) => (out, accepted) = (Some(head), Some(0)),
+            Ok(hb) => (passed, accepted) = (Some(hb), Some(0)),
             Err((i, r)) => {
                 (intervened, refusal) = (Some(i), r);
                 let candidates = more();
                 resampled = candidates.len();
                 for (k, c) in candidates.iter().enumerate() {
-                    if let Ok(head) = self.certify(s, c) {
-                        (out, accepted, intervened) = (Some(head), Some(k + 1), None);
+                    if let Ok(hb) = self.certify(s, c) {
+                        (passed, accepted, intervened) = (Some(hb), Some(k + 1), None);
                         break;
                     }
                 }
             }
         }
-        let out = out.unwrap_or_else(|| self.take_backup(s));
+        if !may_commit() {
+            return None;
+        }
+        let out = match passed {
+            Some((head, backup)) => {
+                self.backup = backup;
+                head
+            }
+            None => self.take_backup(s),
+        };
+        self.record(intervened, refusal, resampled, accepted);
+        Some(out)
+    }
+
+    /// The next `action_horizon` actions of the stored backup plan from `s` (past its end:
+    /// holding at rest, with no new backup plan set up, so that a caller that mirrors the
+    /// stored plan runs exactly these), recorded as a late answer: what runs when the filter's
+    /// answer misses its deadline.
+    pub fn continue_backup(&mut self, s: &M::State) -> Vec<M::Action> {
+        let out = self.drain_backup(s);
+        self.record(Some(Intervention::Late), None, 0, None);
+        out
+    }
+
+    /// The stored backup plan's next `action_horizon` actions from `s`, padded with the
+    /// action that holds at rest at its end.
+    fn drain_backup(&mut self, s: &M::State) -> Vec<M::Action> {
+        let n = self.action_horizon.min(self.backup.len());
+        let mut out: Vec<M::Action> = self.backup.drain(..n).collect();
+        if out.len() < self.action_horizon {
+            let last = self.model.predict(s, &out).pop().unwrap_or_else(|| s.clone());
+            let rest = self.model.rest_action(&last);
+            out.resize(self.action_horizon, rest);
+        }
+        out
+    }
+
+    fn record(
+        &mut self,
+        intervened: Option<Intervention>,
+        refusal: Option<Refusal>,
+        resampled: usize,
+        accepted: Option<usize>,
+    ) {
         let record = ReplanRecord {
             replan: self.telemetry.replans,
             intervened,
@@ -404,12 +472,16 @@ impl<M: SafetyModel> RailFilter<M> {
         };
         self.last = Some(record.clone());
         self.telemetry.push(record);
-        out
     }
 
-    /// The head of `plan` if it is certified and a backup plan exists after it (then stored);
-    /// otherwise why not.
-    fn certify(&mut self, s: &M::State, plan: &[M::Action]) -> Result<Vec<M::Action>, (Intervention, Option<Refusal>)> {
+    /// The head of `plan` and the backup plan after it, if the head is certified and such a
+    /// backup exists (nothing stored yet); otherwise why not.
+    #[allow(clippy::type_complexity)]
+    fn certify(
+        &mut self,
+        s: &M::State,
+        plan: &[M::Action],
+    ) -> Result<(Vec<M::Action>, Vec<M::Action>), (Intervention, Option<Refusal>)> {
         let ta = self.action_horizon;
         if plan.len() < ta {
             let r = Refusal::invalid(format!(
@@ -426,8 +498,7 @@ impl<M: SafetyModel> RailFilter<M> {
             .model
             .backup(&end, &plan[ta..])
             .ok_or((Intervention::NoBackupAfterHead, None))?;
-        self.backup = b;
-        Ok(plan[..ta].to_vec())
+        Ok((plan[..ta].to_vec(), b))
     }
 
     /// The next `action_horizon` actions of the stored backup plan; past its end the robot
