@@ -1,6 +1,8 @@
 //! `rail data maze`: demonstrations of the D4RL waypoint expert written as a
-//! LeRobotDataset v3.0 (goal-conditioned observation `[x, y, vx, vy, gx, gy]`, action
-//! `[fx, fy]`, 100 fps).
+//! LeRobotDataset v3.0 (`observation.state` `[x, y, vx, vy]`, the goal `[gx, gy]` as
+//! `observation.environment_state`, LeRobot's low-dimensional environment input, action
+//! `[fx, fy]`, 100 fps). `read_dataset` gives the goal-conditioned observation
+//! `[x, y, vx, vy, gx, gy]` back.
 
 use indicatif::{ProgressBar, ProgressStyle};
 use rail_env::{for_each_demonstration, MazeLayout};
@@ -37,10 +39,7 @@ pub fn write_maze_dataset(
     let meta = DatasetMeta {
         fps: 100.0,
         robot_type: format!("point_maze_{maze}"),
-        observation_names: ["x", "y", "vx", "vy", "goal_x", "goal_y"]
-            .iter()
-            .map(|s| s.to_string())
-            .collect(),
+        observation_names: ["x", "y", "vx", "vy"].iter().map(|s| s.to_string()).collect(),
         action_names: vec!["fx".into(), "fy".into()],
     };
     let pb = ProgressBar::new(steps as u64);
@@ -53,21 +52,29 @@ pub fn write_maze_dataset(
         .unwrap_or_default();
     let tmp = out.with_file_name(format!(".{name}.tmp-{}", std::process::id()));
     let written = (|| {
-        let mut w = DatasetWriter::new(&tmp, &meta)?;
+        let env_state = vec![(
+            rail_policy::dataset::ENVIRONMENT_STATE.to_string(),
+            vec!["goal_x".to_string(), "goal_y".to_string()],
+        )];
+        let mut w = DatasetWriter::with_extra_features(&tmp, &meta, env_state)?;
         let mut failed = None;
         for_each_demonstration(layout, steps, noise, &mut rng, |d| {
             if failed.is_some() || d.actions.is_empty() {
                 return;
             }
+            // The policy's observation `[x, y, vx, vy, gx, gy]`, split as LeRobot keeps it:
+            // the ball's state, then the goal as the environment state.
+            let obs: Vec<Vec<f32>> = d.states[..d.actions.len()]
+                .iter()
+                .map(|s| crate::maze::policy_observation(s, d.goal))
+                .collect();
             let ep = EpisodeData {
-                observation: d.states[..d.actions.len()]
-                    .iter()
-                    .map(|s| crate::maze::policy_observation(s, d.goal))
-                    .collect(),
+                observation: obs.iter().map(|o| o[..4].to_vec()).collect(),
                 action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
                 task: TASK.to_string(),
             };
-            match w.push(&ep) {
+            let goal: Vec<Vec<f32>> = obs.iter().map(|o| o[4..].to_vec()).collect();
+            match w.push_with_extra(&ep, &[goal]) {
                 Ok(()) => pb.set_position(w.frames() as u64),
                 Err(e) => failed = Some(e),
             }

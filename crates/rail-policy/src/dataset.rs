@@ -631,8 +631,15 @@ pub fn read_feature(dir: &Path, feature: &str) -> Result<Vec<Vec<Vec<f32>>>, Dat
     Ok(out)
 }
 
+/// LeRobot's low-dimensional environment input (the maze's goal): a dataset that has it reads
+/// with each observation as `observation.state` followed by it.
+pub const ENVIRONMENT_STATE: &str = "observation.environment_state";
+
 /// Read a LeRobotDataset v3.0 directory (the layout [`write_dataset`] writes; also data
-/// files whose vectors are variable-length lists).
+/// files whose vectors are variable-length lists). A dataset with an
+/// [`ENVIRONMENT_STATE`] feature reads with every observation (and `observation_names`) as
+/// `observation.state` followed by it, the input order of LeRobot's policies and of rail's
+/// LeRobot checkpoint import.
 pub fn read_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
     let info_path = dir.join("meta/info.json");
     let text = std::fs::read_to_string(&info_path).map_err(io(&info_path))?;
@@ -707,6 +714,38 @@ pub fn read_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
                 ep.action.push(act[r].clone());
             }
         }
+    }
+    let mut meta = meta;
+    if info["features"].get(ENVIRONMENT_STATE).is_some() {
+        let env = read_feature(dir, ENVIRONMENT_STATE)?;
+        let env_names = names(&info, ENVIRONMENT_STATE, &info_path)?;
+        for (e, ep) in episodes.iter_mut().enumerate() {
+            let rows = env.get(e).map_or(&[][..], Vec::as_slice);
+            if rows.len() != ep.observation.len() {
+                return Err(fmt(
+                    dir,
+                    format!(
+                        "episode {e}: {} rows of {ENVIRONMENT_STATE} for {} frames",
+                        rows.len(),
+                        ep.observation.len()
+                    ),
+                ));
+            }
+            for (o, extra) in ep.observation.iter_mut().zip(rows) {
+                if extra.len() != env_names.len() {
+                    return Err(fmt(
+                        dir,
+                        format!(
+                            "episode {e}: {ENVIRONMENT_STATE} rows of {} values, expected {}",
+                            extra.len(),
+                            env_names.len()
+                        ),
+                    ));
+                }
+                o.extend_from_slice(extra);
+            }
+        }
+        meta.observation_names.extend(env_names);
     }
     Ok(Dataset { meta, info, episodes })
 }
