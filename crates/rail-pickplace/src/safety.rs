@@ -643,6 +643,42 @@ mod tests {
     }
 
     #[test]
+    fn the_can_box_has_the_grasp_s_pose_and_the_buffer() {
+        // A can tilted by 0.3 rad about x and turned by 0.5 about z, in the hand frame.
+        let (a, b) = (0.3f64, 0.5f64);
+        let rx = [1.0, 0.0, 0.0, 0.0, a.cos(), -a.sin(), 0.0, a.sin(), a.cos()];
+        let rz = [b.cos(), -b.sin(), 0.0, b.sin(), b.cos(), 0.0, 0.0, 0.0, 1.0];
+        let mut r = [0.0; 9];
+        for i in 0..3 {
+            for k in 0..3 {
+                r[3 * i + k] = (0..3).map(|j| rz[3 * i + j] * rx[3 * j + k]).sum();
+            }
+        }
+        let g = CanGrasp {
+            center: [0.001, 0.0, 0.11],
+            rotation: r,
+            radius: 0.025,
+            half_height: 0.04,
+        };
+        let m = robot_with_can(&g, true);
+        let can = &m.links[m.link_index("can").unwrap()];
+        assert!(m.links.iter().filter(|l| l.name != "can").all(|l| l.volumes.is_empty()));
+        let bx = &can.volumes[0];
+        for k in 0..9 {
+            assert!(
+                (bx.rotation()[(k / 3, k % 3)] - r[k]).abs() < 1e-12,
+                "rotation entry {k}"
+            );
+        }
+        for k in 0..3 {
+            assert!((bx.center()[k] - g.center[k]).abs() < 1e-15);
+        }
+        let grow = buffer::MARGIN * (7.91e-3 + CAN_SLIP) + buffer::EXTRA;
+        assert!((bx.half_extents()[2] - (0.04 + grow)).abs() < 1e-12);
+        assert!((bx.half_extents()[0] - (0.025 + grow)).abs() < 1e-12);
+    }
+
+    #[test]
     fn cubic_peak_matches_the_simulator_s_formula() {
         // Same numbers as rail-mujoco's tracking test: from rest to 0.01 rad in 50 ms.
         assert!((cubic_peak_acc(0.0, 0.0, 0.01) - 16.0).abs() < 1e-12);

@@ -274,3 +274,64 @@ fn certified_plans_replayed_in_mujoco_never_violate() {
         "the goals must be dangerous without the filter: {dangerous}"
     );
 }
+
+/// The held can's pose in the hand frame ([`CanGrasp::from_world`], from rail's kinematics at
+/// the measured joints) against the same from MuJoCo's own grip-site frame: points sampled in
+/// the can's cylinder land on the same hand-frame points to 1e-9 m.
+#[test]
+fn can_grasp_pose_matches_the_simulator() {
+    use rand::{Rng, SeedableRng};
+    for seed in 0..3u64 {
+        let mut w = World::new(seed).unwrap();
+        let (can, _) = w.can_pose();
+        let yaw = grip_yaw(&w);
+        let q_pre = w.ik([can[0], can[1], CARRY_Z], yaw, &w.q()).unwrap();
+        let mut sc = Script::new(&mut w);
+        sc.joint_move("approach", &q_pre, 40, FINGER_OPEN, Phase::Pick).unwrap();
+        sc.line("descend", [can[0], can[1], GRASP_Z], yaw, 30, FINGER_OPEN, Phase::Pick)
+            .unwrap();
+        sc.hold("grasp", 14, 0.0, Phase::Pick).unwrap();
+        sc.line("lift", [can[0], can[1], CARRY_Z], yaw, 20, 0.0, Phase::Pick)
+            .unwrap();
+        let (cp, cq) = w.can_pose();
+        let g = CanGrasp::from_world(ROBOT_BASE, &w.q(), cp, cq);
+        // MuJoCo's hand: R_site = R_hand Rz(-pi/2) (robosuite's right_gripper), so
+        // R_hand = R_site Rz(pi/2), the site 0.097 m along the hand's z axis.
+        let (sp, sr) = w.grip_site();
+        let rh: [f64; 9] = [sr[1], -sr[0], sr[2], sr[4], -sr[3], sr[5], sr[7], -sr[6], sr[8]];
+        let ph = [0, 1, 2].map(|i| sp[i] - rh[3 * i + 2] * 0.097);
+        let [qw, qx, qy, qz] = cq;
+        let rc = [
+            1.0 - 2.0 * (qy * qy + qz * qz),
+            2.0 * (qx * qy - qw * qz),
+            2.0 * (qx * qz + qw * qy),
+            2.0 * (qx * qy + qw * qz),
+            1.0 - 2.0 * (qx * qx + qz * qz),
+            2.0 * (qy * qz - qw * qx),
+            2.0 * (qx * qz - qw * qy),
+            2.0 * (qy * qz + qw * qx),
+            1.0 - 2.0 * (qx * qx + qy * qy),
+        ];
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
+        let mut worst: f64 = 0.0;
+        for _ in 0..200 {
+            let x = [
+                rng.gen_range(-0.025..0.025),
+                rng.gen_range(-0.025..0.025),
+                rng.gen_range(-0.04..0.04),
+            ];
+            let world: [f64; 3] = std::array::from_fn(|i| cp[i] + (0..3).map(|k| rc[3 * i + k] * x[k]).sum::<f64>());
+            let mj: [f64; 3] = std::array::from_fn(|i| (0..3).map(|k| rh[3 * k + i] * (world[k] - ph[k])).sum());
+            let ours: [f64; 3] =
+                std::array::from_fn(|i| g.center[i] + (0..3).map(|k| g.rotation[3 * i + k] * x[k]).sum::<f64>());
+            for i in 0..3 {
+                worst = worst.max((mj[i] - ours[i]).abs());
+            }
+        }
+        println!(
+            "seed {seed}: the can's points in the hand frame agree to {worst:.2e} m; centre {:?}",
+            g.center
+        );
+        assert!(worst < 1e-9, "seed {seed}: {worst:.3e} m");
+    }
+}
