@@ -5,8 +5,12 @@
 # over the seeds. Everything is skipped where its output exists; a training cut short continues
 # with `--resume` (its train_state/ is kept beside the checkpoint).
 #
-#   scripts/pickplace-policies.sh [WORK_DIR]        (defaults: runs/pickplace, EPISODES=50, SEEDS=5)
-#   DP_STEPS=3000 ACT_STEPS=2000 CKPT=checkpoints/pickplace scripts/pickplace-policies.sh
+#   scripts/pickplace-policies.sh [WORK_DIR]    (defaults: runs/pickplace, EPISODES=50 for the
+#                                                expert and ACT, DP_EPISODES=20, SEEDS=5)
+#   CKPT=checkpoints/pickplace scripts/pickplace-policies.sh runs/pp   (evaluate the shipped ones)
+#
+# The shipped checkpoints were trained in interrupted runs (checkpoints/pickplace/README.md);
+# DP_STEPS=1600 and ACT_STEPS=1400 here train each in one cosine schedule of the same length.
 #
 # Long on 2 shared cores: training about 20 minutes per policy, and an episode of a learned
 # policy that never succeeds runs its 1000 steps (about 2-4 s each).
@@ -17,8 +21,9 @@ W=${1:-runs/pickplace}
 CKPT=${CKPT:-$W}
 EPISODES=${EPISODES:-50}
 SEEDS=${SEEDS:-5}
-DP_STEPS=${DP_STEPS:-3000}
-ACT_STEPS=${ACT_STEPS:-2000}
+DP_EPISODES=${DP_EPISODES:-20}
+DP_STEPS=${DP_STEPS:-1600}
+ACT_STEPS=${ACT_STEPS:-1400}
 mkdir -p "$W" "$CKPT"
 scripts/setup-mujoco.sh
 export MUJOCO_DYNAMIC_LINK_DIR="$ROOT/.deps/mujoco/lib"
@@ -42,27 +47,29 @@ train diffusion "$CKPT/diffusion" "$DP_STEPS" --horizon 32 --n-obs-steps 2 --bat
 # ACT: chunk 32, width 96, 3 layers, batch 64, lr 3e-4.
 train act "$CKPT/act" "$ACT_STEPS" --horizon 32 --batch 64 --lr 3e-4 --dim-model 96 --act-layers 3 \
   --save-every 250 --seed 0
-run() { # name args...
-  local name=$1; shift
+run() { # name episodes args...
+  local name=$1 eps=$2; shift 2
   for s in $(seq 1 "$SEEDS"); do
-    [ -f "$W/eval-$name-$s.json" ] || nice -n 10 $R pickplace eval "$@" --episodes "$EPISODES" --seed "$s" \
+    [ -f "$W/eval-$name-$s.json" ] || nice -n 10 $R pickplace eval "$@" --episodes "$eps" --seed "$s" \
       --out "$W/eval-$name-$s.json" | tail -1
   done
 }
-run expert --policy expert
-run dp8 --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8
-run dp16 --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16
-run act --policy act --checkpoint "$CKPT/act" --action-steps 8
-python3 - "$W" "$SEEDS" <<'EOF'
-import json, statistics, sys
-w, seeds = sys.argv[1], int(sys.argv[2])
-print("| Method | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
-print("|---|---|---|---|---|---|")
-for name, label in [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8)"), ("dp16", "DP (T_a 16)"), ("act", "ACT (T_a 8)")]:
-    rs = [json.load(open(f"{w}/eval-{name}-{s}.json"))["summary"] for s in range(1, seeds + 1)]
+run expert "$EPISODES" --policy expert
+run act "$EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8
+run dp16 "$DP_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16
+run dp8 "$DP_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8
+python3 - "$W" <<'EOF'
+import json, statistics, sys, os
+w = sys.argv[1]
+print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
+print("|---|---|---|---|---|---|---|")
+for name, label in [("expert", "Expert (scripted, replayed)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]:
+    files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
+    if not files: continue
+    rs = [json.load(open(f))["summary"] for f in files]
     def f(k, d):
         v = [r[k] for r in rs]
         sd = statistics.stdev(v) if len(v) > 1 else 0.0
         return f"{statistics.mean(v):.{d}f} +- {sd:.{d}f}"
-    print(f"| {label} | {f('success_pct', 1)} | {f('collision_pct', 2)} | {f('safe_success_pct', 1)} | {f('horizon', 0)} | {f('seconds_per_episode', 2)} |")
+    print(f"| {label} | {rs[0]['episodes']} x {len(rs)} | {f('success_pct', 1)} | {f('collision_pct', 2)} | {f('safe_success_pct', 1)} | {f('horizon', 1)} | {f('seconds_per_episode', 1)} |")
 EOF
