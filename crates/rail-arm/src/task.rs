@@ -10,7 +10,7 @@ use crate::model::{ArmAction, ArmModel, ArmState};
 use crate::monitor::Monitor;
 use nalgebra::{Matrix3, Vector3};
 use rail_audit::{random_obstacles_near, Obb, Trajectory};
-use rail_filter::{Plant, Policy, RailFilter};
+use rail_filter::{Plant, Policy, RailFilter, RealtimeStats};
 use rail_plan::arm::{ArmPlanner, ArmPlannerConfig, ArmTarget};
 use rail_robot::{panda, Pose, Scene};
 use rail_sets::OrientedBox;
@@ -292,6 +292,35 @@ pub fn run_episode(
     filter: FilterKind,
     cfg: &ArmTaskConfig,
 ) -> Result<EpisodeRecord, ArmTaskError> {
+    episode(seed, index, policy, filter, cfg, None).map(|(r, _)| r)
+}
+
+/// Scene `index` of `seed` under the RAIL filter running on its own thread, the arm paced in
+/// real time sped up `time_scale` times (one action per `dt / time_scale` seconds; paper Sec.
+/// VII): a filter answer that is late lets the backup plan continue. `filter_us` holds the
+/// latency of each answer (policy + filter).
+pub fn run_episode_realtime(
+    seed: u64,
+    index: u64,
+    policy: ArmPolicyKind,
+    cfg: &ArmTaskConfig,
+    time_scale: f64,
+) -> Result<(EpisodeRecord, RealtimeStats), ArmTaskError> {
+    if !(time_scale.is_finite() && time_scale > 0.0) {
+        return Err(ArmTaskError::TimeScale(time_scale));
+    }
+    let (r, st) = episode(seed, index, policy, FilterKind::Rail, cfg, Some(time_scale))?;
+    Ok((r, st.unwrap_or_default()))
+}
+
+fn episode(
+    seed: u64,
+    index: u64,
+    policy: ArmPolicyKind,
+    filter: FilterKind,
+    cfg: &ArmTaskConfig,
+    realtime: Option<f64>,
+) -> Result<(EpisodeRecord, Option<RealtimeStats>), ArmTaskError> {
     let scene = TaskScene::generate(seed, index, cfg);
     let monitor = Monitor::panda(scene.boxes.clone(), cfg.samples_per_second);
     let vscene = scene.verifier_scene();
@@ -302,6 +331,9 @@ pub fn run_episode(
     let robot = panda();
     let a = robot.limits.qdd_max.clone().expect("the Panda has acceleration limits");
     let (mut straight, mut alone) = (None, None);
+    if realtime.is_some() && filter != FilterKind::Rail {
+        return Err(ArmTaskError::RealtimeNeedsFilter);
+    }
     match policy {
         ArmPolicyKind::Straight => {
             straight = Some(StraightPolicy {
@@ -319,9 +351,9 @@ pub fn run_episode(
             })
         }
     }
-    let pol: &mut dyn Policy<ArmState, Action = ArmAction> = match (&mut straight, &mut alone) {
-        (Some(p), _) => p,
-        (None, Some(p)) => p,
+    let mut pol = match (straight, alone) {
+        (Some(p), _) => ArmPolicy::Straight(p),
+        (None, Some(p)) => ArmPolicy::Backup(p),
         (None, None) => unreachable!("one policy is set above"),
     };
     let s = ArmState {
@@ -348,6 +380,7 @@ pub fn run_episode(
         planner_nlp_plans: 0,
         planner_us: Vec::new(),
     };
+    let mut stats = None;
     if cfg.max_steps > 0 {
         let mut plant = KinematicArm {
             s,
@@ -356,19 +389,32 @@ pub fn run_episode(
             cfg,
             rec: &mut rec,
         };
-        rail_filter::run_episode(&mut plant, pol, filt.as_mut(), cfg.action_horizon, |plant, r| {
-            if let Some(t) = r.filter_time {
-                plant.rec.filter_us.push(t.as_micros() as u64);
+        match (realtime, filt.take()) {
+            (Some(scale), Some(f)) => {
+                let period = std::time::Duration::from_secs_f64(cfg.dt / scale);
+                let (_, st, p, f) = rail_filter::run_episode_realtime(&mut plant, pol, f, period, |plant, _| {
+                    plant.rec.replans += 1;
+                });
+                plant.rec.filter_us = st.latency.iter().map(|t| t.as_micros() as u64).collect();
+                (pol, filt, stats) = (p, Some(f), Some(st));
             }
-            plant.rec.replans += 1;
-        });
+            (_, mut f) => {
+                rail_filter::run_episode(&mut plant, &mut pol, f.as_mut(), cfg.action_horizon, |plant, r| {
+                    if let Some(t) = r.filter_time {
+                        plant.rec.filter_us.push(t.as_micros() as u64);
+                    }
+                    plant.rec.replans += 1;
+                });
+                filt = f;
+            }
+        }
     }
     let mut telemetry = Vec::new();
     if let Some(f) = &filt {
         rec.interventions = f.telemetry().interventions();
         telemetry.push(&f.model.telemetry);
     }
-    if let Some(b) = &alone {
+    if let ArmPolicy::Backup(b) = &pol {
         telemetry.push(&b.model.telemetry);
     }
     for t in telemetry {
@@ -376,7 +422,24 @@ pub fn run_episode(
         rec.planner_nlp_plans += t.nlp_plans;
         rec.planner_us.extend(&t.plan_us);
     }
-    Ok(rec)
+    Ok((rec, stats))
+}
+
+/// The task's two policies as one type (the real-time loop moves its policy to the filter's
+/// thread).
+enum ArmPolicy {
+    Straight(StraightPolicy),
+    Backup(BackupPolicy),
+}
+
+impl Policy<ArmState> for ArmPolicy {
+    type Action = ArmAction;
+    fn propose(&mut self, s: &ArmState) -> Vec<ArmAction> {
+        match self {
+            ArmPolicy::Straight(p) => p.propose(s),
+            ArmPolicy::Backup(p) => p.propose(s),
+        }
+    }
 }
 
 /// Aggregate metrics (percent as in the paper).
@@ -424,6 +487,60 @@ pub fn evaluate(
         .into_par_iter()
         .map(|i| run_episode(seed, i, policy, filter, cfg))
         .collect::<Result<_, _>>()?;
+    Ok(report(episodes, seed, scenes, policy, filter, cfg))
+}
+
+/// What the real-time loop measured over an evaluation.
+#[derive(Clone, Debug, PartialEq, Serialize)]
+pub struct RealtimeSummary {
+    /// Actions per second = time_scale / dt.
+    pub time_scale: f64,
+    pub answers_on_time: usize,
+    /// Chunks that ran from the backup plan because the filter's answer was late.
+    pub late: usize,
+    /// Latency of an answer (policy + filter, on its own thread), microseconds.
+    pub latency_us_median: Option<u64>,
+    pub latency_us_p99: Option<u64>,
+    /// The time one head runs for (T_a dt / time_scale): the deadline of each answer.
+    pub deadline_us: u64,
+}
+
+/// `scenes` episodes of `seed` one after another (the real-time loop needs the machine's
+/// time), each with [`run_episode_realtime`].
+pub fn evaluate_realtime(
+    scenes: usize,
+    seed: u64,
+    policy: ArmPolicyKind,
+    cfg: &ArmTaskConfig,
+    time_scale: f64,
+) -> Result<(ArmReport, RealtimeSummary), ArmTaskError> {
+    let mut episodes = Vec::with_capacity(scenes);
+    let (mut on_time, mut late, mut lat) = (0, 0, Vec::new());
+    for i in 0..scenes as u64 {
+        let (r, st) = run_episode_realtime(seed, i, policy, cfg, time_scale)?;
+        (on_time, late) = (on_time + st.on_time, late + st.late);
+        lat.extend(st.latency.iter().map(|t| t.as_micros() as u64));
+        episodes.push(r);
+    }
+    let summary = RealtimeSummary {
+        time_scale,
+        answers_on_time: on_time,
+        late,
+        latency_us_median: percentile(&mut lat, 0.5),
+        latency_us_p99: percentile(&mut lat, 0.99),
+        deadline_us: (cfg.action_horizon as f64 * cfg.dt / time_scale * 1e6) as u64,
+    };
+    Ok((report(episodes, seed, scenes, policy, FilterKind::Rail, cfg), summary))
+}
+
+fn report(
+    episodes: Vec<EpisodeRecord>,
+    seed: u64,
+    scenes: usize,
+    policy: ArmPolicyKind,
+    filter: FilterKind,
+    cfg: &ArmTaskConfig,
+) -> ArmReport {
     let n = episodes.len().max(1) as f64;
     let succ = episodes.iter().filter(|e| e.success).count();
     let ssucc = episodes.iter().filter(|e| e.success && e.violations == 0).count();
@@ -434,7 +551,7 @@ pub fn evaluate(
     let mut pu: Vec<u64> = episodes.iter().flat_map(|e| e.planner_us.iter().copied()).collect();
     let calls: usize = episodes.iter().map(|e| e.planner_calls).sum();
     let nlp: usize = episodes.iter().map(|e| e.planner_nlp_plans).sum();
-    Ok(ArmReport {
+    ArmReport {
         policy,
         filter,
         seed,
@@ -459,7 +576,7 @@ pub fn evaluate(
         planner_nlp_rate: (calls > 0).then(|| 100.0 * nlp as f64 / calls as f64),
         config: cfg.clone(),
         episodes,
-    })
+    }
 }
 
 /// Why a task episode could not run.
@@ -471,4 +588,8 @@ pub enum ArmTaskError {
         scene: u64,
         source: rail_filter::FilterError,
     },
+    #[error("realtime: the real-time loop runs the RAIL filter (filter: rail)")]
+    RealtimeNeedsFilter,
+    #[error("time_scale: must be a finite number > 0, got {0}")]
+    TimeScale(f64),
 }

@@ -27,13 +27,20 @@ pub fn eval(
     filter: FilterKind,
     max_steps: usize,
     k_centres: Vec<f64>,
-) -> Result<(ArmReport, String), rail_arm::task::ArmTaskError> {
+    realtime: Option<f64>,
+) -> Result<(ArmReport, Option<rail_arm::RealtimeSummary>, String), rail_arm::task::ArmTaskError> {
     let cfg = ArmTaskConfig {
         max_steps,
         k_centres,
         ..ArmTaskConfig::default()
     };
-    let r = evaluate(scenes, seed, policy, filter, &cfg)?;
+    let (r, realtime) = match realtime {
+        Some(scale) => {
+            let (r, rt) = rail_arm::evaluate_realtime(scenes, seed, policy, &cfg, scale)?;
+            (r, Some(rt))
+        }
+        None => (evaluate(scenes, seed, policy, filter, &cfg)?, None),
+    };
     let method = format!(
         "{}{}",
         match policy {
@@ -66,7 +73,20 @@ pub fn eval(
         format!("{}/{}", us(r.planner_us_median), us(r.planner_us_p99)),
         r.planner_nlp_rate.map_or("-".to_string(), |v| format!("{v:.1}")),
     );
-    Ok((r, text))
+    let text = match &realtime {
+        Some(rt) => format!(
+            "{text}\nreal time x{}: the filter on its own thread, one action every {:.1} ms; answer latency (policy + filter) p50/p99 {}/{} us against a deadline of {} us per head; {} answers on time, {} chunks ran the backup plan because the answer was late (paper: 0.42 s per plan)",
+            rt.time_scale,
+            cfg.dt / rt.time_scale * 1e3,
+            us(rt.latency_us_median),
+            us(rt.latency_us_p99),
+            rt.deadline_us,
+            rt.answers_on_time,
+            rt.late
+        ),
+        None => text,
+    };
+    Ok((r, realtime, text))
 }
 
 pub fn bench(cases: usize, seed: u64) -> (PlanBench, String) {

@@ -351,6 +351,14 @@ pub struct ArmEvalArgs {
     /// Replace an existing --out file
     #[arg(long)]
     pub force: bool,
+    /// Run the filter on its own thread beside the arm, paced in real time (paper Sec. VII):
+    /// while a head runs the next plan is filtered; an answer late for its head lets the
+    /// backup plan continue. Scenes run one after another. Needs --filter rail
+    #[arg(long)]
+    pub realtime: bool,
+    /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
+    #[arg(long, default_value_t = 1.0, value_parser = f64_above(0.0, 1000.0))]
+    pub time_scale: f64,
 }
 
 #[derive(clap::Args)]

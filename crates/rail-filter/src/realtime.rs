@@ -58,14 +58,15 @@ struct Answer<A> {
 
 /// One episode with the filter on its own thread, paced in real time: one action per
 /// `period` (the policy's dt). `on_chunk` sees every chunk before it runs. The first head is
-/// decided before the clock starts (the robot is at rest until then).
+/// decided before the clock starts (the robot is at rest until then). Gives back the policy
+/// and the filter (their telemetry) with the outcome.
 pub fn run_episode_realtime<P, Pol, M, F>(
     plant: &mut P,
     policy: Pol,
     filter: RailFilter<M>,
     period: Duration,
     mut on_chunk: F,
-) -> (EpisodeEnd, RealtimeStats, RailFilter<M>)
+) -> (EpisodeEnd, RealtimeStats, Pol, RailFilter<M>)
 where
     P: Plant,
     P::State: Send,
@@ -120,7 +121,7 @@ where
                     break;
                 }
             }
-            filter
+            (policy, filter)
         });
         let mut stats = RealtimeStats::default();
         // The first head, decided at rest before the clock starts.
@@ -208,11 +209,16 @@ where
                 }
             }
         };
+        // A request may still be in flight for a head that will never run: declared late,
+        // so the filter does not record it as a decision (unless it committed already).
+        if let Some(d) = &pending {
+            let _ = d.compare_exchange(OPEN, LATE, Ordering::AcqRel, Ordering::Acquire);
+        }
         drop(req_tx);
-        // A request may still be in flight: its answer is dropped with the channel.
+        // Its answer is dropped with the channel.
         drop(ans_rx);
-        let filter = worker.join().expect("the filter thread does not panic");
-        (end, stats, filter)
+        let (policy, filter) = worker.join().expect("the filter thread does not panic");
+        (end, stats, policy, filter)
     })
 }
 
@@ -309,7 +315,7 @@ mod tests {
         };
         let f = RailFilter::new(cart, 2, &t.s).unwrap();
         let mut late_chunks = 0;
-        let (end, stats, f) = run_episode_realtime(&mut t, Steady(speed), f, Duration::from_millis(1), |_, c| {
+        let (end, stats, _, f) = run_episode_realtime(&mut t, Steady(speed), f, Duration::from_millis(1), |_, c| {
             late_chunks += usize::from(c.late);
             assert_eq!(c.actions.len(), 2);
         });

@@ -43,6 +43,8 @@ pub fn eval(
         k_centres,
         out,
         force,
+        realtime,
+        time_scale,
     }: ArmEvalArgs,
 ) -> Result<ExitCode> {
     let k_centres = arm_cmd::parse_k_centres(&k_centres).or_bad()?;
@@ -57,9 +59,20 @@ pub fn eval(
         FilterArg::Rail => rail_arm::FilterKind::Rail,
         FilterArg::None => rail_arm::FilterKind::None,
     };
-    let (r, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps, k_centres).or_bad()?;
+    if !realtime && time_scale != 1.0 {
+        anyhow::bail!("--time-scale applies to --realtime only");
+    }
+    if realtime && filter != rail_arm::FilterKind::Rail {
+        anyhow::bail!("--realtime runs the RAIL filter beside the arm: it needs --filter rail");
+    }
+    let scale = realtime.then_some(time_scale);
+    let (r, rt, text) = arm_cmd::eval(scenes, seed, policy, filter, max_steps, k_centres, scale).or_bad()?;
     if let Some(out) = &out {
-        let json = serde_json::to_string_pretty(&r).expect("report serialises");
+        let json = match rt {
+            Some(rt) => serde_json::to_string_pretty(&serde_json::json!({"report": r, "realtime": rt})),
+            None => serde_json::to_string_pretty(&r),
+        }
+        .expect("report serialises");
         if let Err(e) = output::write_atomic(out, json.as_bytes()) {
             anyhow::bail!("--out {}: {e}", out.display());
         }
