@@ -155,3 +155,24 @@ fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
     let plan = m.head_plan(&s, &b);
     assert!(m.planner.certified(&plan));
 }
+
+/// The filter on its own thread, paced 20 times faster than real time: whatever its answers'
+/// latency on this machine, no executed step is in violation, and every chunk is accounted
+/// for (on time or late).
+#[test]
+fn realtime_filter_never_violates() {
+    let c = ArmTaskConfig {
+        max_steps: 120,
+        ..Default::default()
+    };
+    for scene in 0..2 {
+        let (r, st) = rail_arm::run_episode_realtime(3, scene, ArmPolicyKind::Straight, &c, 20.0).unwrap();
+        assert_eq!(r.violations, 0, "scene {scene}: {r:?}");
+        assert!(
+            st.on_time >= 1 && st.on_time + st.late >= r.replans.saturating_sub(1),
+            "{st:?} {r:?}"
+        );
+        assert_eq!(r.filter_us.len(), st.latency.len());
+    }
+    assert!(rail_arm::run_episode_realtime(3, 0, ArmPolicyKind::Straight, &c, 0.0).is_err());
+}
