@@ -150,14 +150,14 @@ impl PointMassPlanner {
         // horizon); a point beyond is never worth aiming at.
         let speed = s[2].hypot(s[3]).max(self.cfg.k_max);
         let reach = speed * self.pm.dt * self.horizon() as f64 + 2.0 * LOS_STEP;
-        let mut best = entry;
-        for k in entry + 1..samples.len() {
-            if d(&samples[k]) > reach || !sees(samples[k]) {
+        let mut best = samples[entry];
+        for &q in &samples[entry + 1..] {
+            if d(&q) > reach || !sees(q) {
                 break;
             }
-            best = k;
+            best = q;
         }
-        samples[best]
+        best
     }
 
     /// The unconstrained minimiser of the quadratic objective, per axis in closed form.
