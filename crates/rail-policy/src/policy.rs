@@ -28,8 +28,10 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     /// first observation). `chunk[0]` is the action at the time of the last observation.
     /// Deterministic for a fixed `seed` (policies without sampling ignore it).
     fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError>;
-    /// One chunk per seed from the same history, as [`predict_chunk`](Self::predict_chunk)
-    /// gives each (certified resampling draws several plans from one state).
+    /// `seeds.len()` chunks from the same history, drawn independently and deterministic for
+    /// the seeds (certified resampling draws several plans from one state). By default one
+    /// [`predict_chunk`](Self::predict_chunk) per seed; a policy that samples in batches (the
+    /// Diffusion Policy) draws them in one batched run from one noise stream instead.
     fn predict_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
         seeds.iter().map(|&s| self.predict_chunk(obs_history, s)).collect()
     }

@@ -259,6 +259,14 @@ impl crate::policy::ChunkPolicy for DiffusionPolicy {
     fn predict_chunk(&self, obs_history: &[Vec<f32>], seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
         DiffusionPolicy::predict_chunk(self, obs_history, seed)
     }
+    /// One batched DDIM run for all the chunks (the noise stream seeded by the first seed):
+    /// one U-Net pass per step for the whole batch instead of one per chunk.
+    fn predict_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        match seeds.first() {
+            None => Ok(Vec::new()),
+            Some(&seed) => DiffusionPolicy::predict_chunks(self, &vec![obs_history.to_vec(); seeds.len()], seed),
+        }
+    }
     fn num_inference_steps(&self) -> Option<usize> {
         Some(self.config.num_inference_steps)
     }
