@@ -142,61 +142,8 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
-    use crate::Refusal;
 
-    /// A cart on a line with a wall at x = 10 (as in the crate's tests): the plant counts
-    /// steps past the wall (its ground truth) and ends the episode after `limit` steps.
-    struct Cart;
-    impl SafetyModel for Cart {
-        type State = (f64, f64);
-        type Action = f64;
-        fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
-            let mut x = s.0;
-            a.iter()
-                .map(|&v| {
-                    x += v;
-                    (x, v)
-                })
-                .collect()
-        }
-        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
-            match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
-                Some(k) => Err(Refusal::collision(k, "past the wall")),
-                None if head.is_empty() => Err(Refusal::invalid("empty")),
-                None => Ok(()),
-            }
-        }
-        fn backup(&mut self, s: &(f64, f64), _r: &[f64]) -> Option<Vec<f64>> {
-            let plan = vec![s.1 * 0.5, 0.0];
-            self.verify_head(s, &plan).is_ok().then_some(plan)
-        }
-        fn rest_action(&self, _s: &(f64, f64)) -> f64 {
-            0.0
-        }
-        fn is_stopped(&self, s: &(f64, f64)) -> bool {
-            s.1 == 0.0
-        }
-    }
-
-    struct Track {
-        s: (f64, f64),
-        steps: usize,
-        limit: usize,
-        past_wall: usize,
-    }
-    impl Plant for Track {
-        type State = (f64, f64);
-        type Action = f64;
-        fn state(&self) -> (f64, f64) {
-            self.s
-        }
-        fn apply(&mut self, v: &f64) -> bool {
-            self.s = (self.s.0 + v, *v);
-            self.steps += 1;
-            self.past_wall += usize::from(self.s.0 > 10.0);
-            self.steps >= self.limit
-        }
-    }
+    use crate::test_cart::{Cart, Track};
 
     /// Always full speed ahead; counts the states it observes.
     struct Reckless {
@@ -213,12 +160,7 @@ mod tests {
     }
 
     fn track() -> Track {
-        Track {
-            s: (0.0, 0.0),
-            steps: 0,
-            limit: 30,
-            past_wall: 0,
-        }
+        Track::new(30)
     }
 
     #[test]
@@ -230,7 +172,7 @@ mod tests {
             assert!(r.record.is_none() && r.filter_time.is_none() && r.backup_left.is_empty());
         });
         assert_eq!(end, EpisodeEnd::Done);
-        assert_eq!((raw.steps, pol.observed, heads), (30, 30, 15));
+        assert_eq!((raw.steps(), pol.observed, heads), (30, 30, 15));
         assert!(raw.past_wall > 0);
 
         let mut safe = track();
@@ -301,7 +243,7 @@ mod tests {
         }
         let mut t = track();
         let end = run_episode::<_, _, Cart, _>(&mut t, &mut Silent, None, 2, |_, _| {});
-        assert_eq!((end, t.steps), (EpisodeEnd::NoActions, 0));
+        assert_eq!((end, t.steps()), (EpisodeEnd::NoActions, 0));
         // Filtered, an empty plan is refused and the robot holds at rest.
         let mut t = track();
         let mut f = RailFilter::new(Cart, 2, &t.s).unwrap();
@@ -309,6 +251,6 @@ mod tests {
             run_episode(&mut t, &mut Silent, Some(&mut f), 2, |_, _| {}),
             EpisodeEnd::Done
         );
-        assert_eq!((t.steps, t.s), (30, (0.0, 0.0)));
+        assert_eq!((t.steps(), t.s), (30, (0.0, 0.0)));
     }
 }

@@ -45,6 +45,8 @@
 
 pub mod episode;
 pub mod realtime;
+#[cfg(test)]
+mod test_cart;
 
 pub use episode::{run_episode, run_episode_resampling, EpisodeEnd, Plant, Replan};
 pub use realtime::{run_episode_realtime, Chunk, RealtimeStats};
@@ -526,43 +528,7 @@ impl<M: SafetyModel> RailFilter<M> {
 mod tests {
     use super::*;
 
-    /// A 1-D cart on a line with a wall at x = 10; state (x, v), action = velocity for one
-    /// unit of time. Safe means x <= 10 at every integer time and in between (monotone).
-    struct Cart;
-
-    impl SafetyModel for Cart {
-        type State = (f64, f64);
-        type Action = f64;
-        fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
-            let mut x = s.0;
-            a.iter()
-                .map(|&v| {
-                    x += v;
-                    (x, v)
-                })
-                .collect()
-        }
-        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
-            if head.is_empty() {
-                return Err(Refusal::invalid("empty head"));
-            }
-            match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
-                Some(k) => Err(Refusal::collision(k, "past the wall")),
-                None => Ok(()),
-            }
-        }
-        fn backup(&mut self, s: &(f64, f64), _r: &[f64]) -> Option<Vec<f64>> {
-            // Brake: velocity halves then stops; safe if it stays left of the wall.
-            let plan = vec![s.1 * 0.5, 0.0];
-            self.verify_head(s, &plan).is_ok().then_some(plan)
-        }
-        fn rest_action(&self, _s: &(f64, f64)) -> f64 {
-            0.0
-        }
-        fn is_stopped(&self, s: &(f64, f64)) -> bool {
-            s.1 == 0.0
-        }
-    }
+    use crate::test_cart::Cart;
 
     #[test]
     fn passes_safe_heads_and_falls_back_on_the_backup() {

@@ -225,29 +225,24 @@ where
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_cart::{Cart, Track};
     use crate::Refusal;
     use std::sync::atomic::AtomicUsize;
 
-    /// The crate's cart (wall at x = 10). With `late`, every head verification after the
-    /// first waits until the robot has applied an action past the end of the head that
-    /// was running when it started: its answer is late by construction, whatever the
-    /// machine's speed (it gives up waiting after 2 s).
-    struct Cart {
+    /// The crate's cart. With `late`, every head verification after the first waits until
+    /// the robot has applied an action past the end of the head that was running when it
+    /// started: its answer is late by construction, whatever the machine's speed (it gives
+    /// up waiting after 2 s).
+    struct LateCart {
         late: bool,
         applied: Arc<AtomicUsize>,
         verified: AtomicUsize,
     }
-    impl SafetyModel for Cart {
+    impl SafetyModel for LateCart {
         type State = (f64, f64);
         type Action = f64;
         fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
-            let mut x = s.0;
-            a.iter()
-                .map(|&v| {
-                    x += v;
-                    (x, v)
-                })
-                .collect()
+            Cart.predict(s, a)
         }
         fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
             let k0 = self.applied.load(Ordering::SeqCst);
@@ -257,39 +252,16 @@ mod tests {
                     std::thread::sleep(Duration::from_micros(200));
                 }
             }
-            match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
-                Some(k) => Err(Refusal::collision(k, "past the wall")),
-                None if head.is_empty() => Err(Refusal::invalid("empty")),
-                None => Ok(()),
-            }
+            Cart.verify_head(s, head)
         }
-        fn backup(&mut self, s: &(f64, f64), _r: &[f64]) -> Option<Vec<f64>> {
-            let plan = vec![s.1 * 0.5, 0.0];
-            self.predict(s, &plan).iter().all(|p| p.0 <= 10.0).then_some(plan)
+        fn backup(&mut self, s: &(f64, f64), r: &[f64]) -> Option<Vec<f64>> {
+            Cart.backup(s, r)
         }
-        fn rest_action(&self, _s: &(f64, f64)) -> f64 {
-            0.0
+        fn rest_action(&self, s: &(f64, f64)) -> f64 {
+            Cart.rest_action(s)
         }
         fn is_stopped(&self, s: &(f64, f64)) -> bool {
-            s.1 == 0.0
-        }
-    }
-
-    struct Track {
-        s: (f64, f64),
-        applied: Arc<AtomicUsize>,
-        past_wall: usize,
-    }
-    impl Plant for Track {
-        type State = (f64, f64);
-        type Action = f64;
-        fn state(&self) -> (f64, f64) {
-            self.s
-        }
-        fn apply(&mut self, v: &f64) -> bool {
-            self.s = (self.s.0 + v, *v);
-            self.past_wall += usize::from(self.s.0 > 10.0);
-            self.applied.fetch_add(1, Ordering::SeqCst) + 1 >= 40
+            Cart.is_stopped(s)
         }
     }
 
@@ -302,15 +274,10 @@ mod tests {
     }
 
     fn run(late: bool, speed: f64) -> (Track, RealtimeStats, crate::Telemetry) {
-        let applied = Arc::new(AtomicUsize::new(0));
-        let mut t = Track {
-            s: (0.0, 0.0),
-            applied: applied.clone(),
-            past_wall: 0,
-        };
-        let cart = Cart {
+        let mut t = Track::new(40);
+        let cart = LateCart {
             late,
-            applied,
+            applied: t.applied.clone(),
             verified: AtomicUsize::new(0),
         };
         let f = RailFilter::new(cart, 2, &t.s).unwrap();
