@@ -293,11 +293,14 @@ pub struct EvalReport {
     pub episodes: Vec<EpisodeRecord>,
 }
 
+/// A fresh executor for an episode, from its world at the initial state.
+pub type MakeExecutor = dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync;
+
 /// Episodes `0..episodes` of a run with seed `seed`, in parallel on rayon's current pool, each
 /// with a fresh executor from `make_executor` (given the episode's world at its initial state).
 pub fn evaluate(
     policy: &dyn Policy,
-    make_executor: &(dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync),
+    make_executor: &MakeExecutor,
     episodes: usize,
     seed: u64,
     cfg: &EpisodeConfig,
