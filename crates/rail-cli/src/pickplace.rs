@@ -20,6 +20,17 @@ pub enum PickplacePolicy {
     Act,
 }
 
+/// What decides which actions of each proposal run.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, clap::ValueEnum)]
+pub enum PickplaceFilter {
+    /// No filter: the first T_a actions of every proposal
+    #[value(name = "none")]
+    NoFilter,
+    /// The RAIL filter (rail-pickplace's safety model: certified heads, ARMTD backups, the
+    /// measured tracking buffer)
+    Rail,
+}
+
 #[derive(Clone, Debug, clap::Subcommand)]
 pub enum PickplaceCmd {
     /// The scripted demonstrator's safe, successful episodes as a LeRobotDataset v3.0 (20 fps):
@@ -35,7 +46,7 @@ pub enum PickplaceCmd {
         #[arg(long)]
         out: PathBuf,
     },
-    /// Evaluate a policy (no filter): Succ %, Col %, SSucc %, Horizon, per-episode records
+    /// Evaluate a policy (unfiltered, or `--filter rail`): Succ %, Col %, SSucc %, Horizon, records
     Eval {
         #[arg(long, value_enum, default_value_t = PickplacePolicy::Expert)]
         policy: PickplacePolicy,
@@ -62,6 +73,9 @@ pub enum PickplaceCmd {
         /// Worker threads (default: all cores; the result does not depend on it), 1..=1024
         #[arg(long, value_parser = usize_in(1, 1024))]
         threads: Option<usize>,
+        /// Safety filter between the policy and the robot
+        #[arg(long, value_enum, default_value_t = PickplaceFilter::NoFilter)]
+        filter: PickplaceFilter,
         /// Report file (JSON: settings, figures, every episode's record)
         #[arg(long)]
         out: PathBuf,
@@ -94,6 +108,7 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
             max_steps,
             inference_steps,
             threads,
+            filter,
             out,
             force,
             svg,
@@ -142,7 +157,16 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                 max_steps,
                 record_frames: false,
             };
-            eval(policy.as_ref(), episodes, seed, &cfg, threads, &out, svg.as_deref())
+            eval(
+                policy.as_ref(),
+                episodes,
+                seed,
+                &cfg,
+                threads,
+                filter,
+                &out,
+                svg.as_deref(),
+            )
         }
     }
 }
@@ -192,31 +216,40 @@ fn data(episodes: usize, seed: u64, out: PathBuf) -> Result<ExitCode, String> {
 }
 
 #[cfg(feature = "mujoco")]
+#[allow(clippy::too_many_arguments)]
 fn eval(
     policy: &dyn rail_pickplace::eval::Policy,
     episodes: usize,
     seed: u64,
     cfg: &rail_pickplace::eval::EpisodeConfig,
     threads: Option<usize>,
+    filter: PickplaceFilter,
     out: &std::path::Path,
     svg: Option<&std::path::Path>,
 ) -> Result<ExitCode, String> {
-    use rail_pickplace::eval::{evaluate, run_episode, EvalError, Executor, Unfiltered};
-    let unfiltered =
-        |_: &rail_pickplace::eval::World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
+    use rail_pickplace::eval::{evaluate, run_episode, EvalError, Executor, Unfiltered, World};
+    let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
+    let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> {
+        Ok(Box::new(rail_pickplace::filtered::RailExecutor::new(w)))
+    };
+    let make: &(dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync) = match filter {
+        PickplaceFilter::NoFilter => &unfiltered,
+        PickplaceFilter::Rail => &rail,
+    };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))
         .build()
         .map_err(|e| format!("--threads: {e}"))?;
     let report = pool
-        .install(|| evaluate(policy, &unfiltered, episodes, seed, cfg))
+        .install(|| evaluate(policy, make, episodes, seed, cfg))
         .map_err(|e| e.to_string())?;
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     crate::output::write_atomic(out, json.as_bytes()).map_err(|e| format!("--out {}: {e}", out.display()))?;
     let s = &report.summary;
     println!(
-        "{} (T_p {}, T_a {}), {} episodes, seed {}: Succ {:.1} %, Col {:.2} %, SSucc {:.1} %, Horizon {:.1}; {:.2} s per episode, {:.1} s on {} threads; report in {}",
+        "{}{} (T_p {}, T_a {}), {} episodes, seed {}: Succ {:.1} %, Col {:.2} %, SSucc {:.1} %, Horizon {:.1}; {:.2} s per episode, {:.1} s on {} threads; report in {}",
         report.policy,
+        if filter == PickplaceFilter::Rail { " + RAIL" } else { "" },
         report.chunk_len,
         cfg.action_steps,
         s.episodes,
@@ -238,7 +271,8 @@ fn eval(
             record_frames: true,
             ..cfg.clone()
         };
-        let r = run_episode(&mut world, policy, &mut Unfiltered, &rec_cfg, 0).map_err(|e| e.to_string())?;
+        let mut ex = make(&world).map_err(|e| e.to_string())?;
+        let r = run_episode(&mut world, policy, ex.as_mut(), &rec_cfg, 0).map_err(|e| e.to_string())?;
         let text = rail_pickplace::eval::episode_svg(&world, &r, &report.policy);
         crate::output::write_atomic(svg, text.as_bytes()).map_err(|e| format!("--svg {}: {e}", svg.display()))?;
         println!("picture of episode 0 in {}", svg.display());
