@@ -353,7 +353,7 @@ fn episode(
     }
     let mut pol = match (straight, alone) {
         (Some(p), _) => ArmPolicy::Straight(p),
-        (None, Some(p)) => ArmPolicy::Backup(p),
+        (None, Some(p)) => ArmPolicy::Backup(Box::new(p)),
         (None, None) => unreachable!("one policy is set above"),
     };
     let s = ArmState {
@@ -429,7 +429,7 @@ fn episode(
 /// thread).
 enum ArmPolicy {
     Straight(StraightPolicy),
-    Backup(BackupPolicy),
+    Backup(Box<BackupPolicy>),
 }
 
 impl Policy<ArmState> for ArmPolicy {

@@ -104,6 +104,8 @@ impl SafetyModel for MazeSafety {
         for (k, x) in states.iter().enumerate() {
             if !c.states_safe(&self.planner.pm, prev, std::slice::from_ref(x)) {
                 let speed = x[2].hypot(x[3]);
+                // Rounding rule 5: "not certainly within" (a NaN speed is over the limit).
+                #[allow(clippy::neg_cmp_op_on_partial_ord)]
                 return Err(match c.speed_limit {
                     Some(v) if !(speed <= v - MODEL_TOLERANCE) => {
                         Refusal::limit(k, format!("speed {speed:.3} m/s may exceed the limit {v} m/s"))
@@ -424,6 +426,10 @@ impl Policy<[f64; 4]> for LearnedMazePolicy {
     }
 }
 
+/// What one episode gives: its record, the filter step times (us), where the filter
+/// intervened, and the times the policy took to draw resampled plans (us).
+type EpisodeOut = (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>);
+
 /// One episode of Alg. 1; returns its metrics, the filter step times, and where the filter
 /// intervened. With `trace`, records the episode for the figures.
 #[allow(clippy::too_many_arguments)]
@@ -432,7 +438,7 @@ fn episode(
     cfg: &EvalConfig,
     index: usize,
     mut trace: Option<&mut EpisodeTrace>,
-) -> Result<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>), MazeError> {
+) -> Result<EpisodeOut, MazeError> {
     let EvalConfig {
         policy,
         filter,
@@ -630,7 +636,7 @@ pub fn evaluate(
     episodes: usize,
     progress: Option<&(dyn Fn() + Sync)>,
 ) -> Result<EvalReport, MazeError> {
-    let rows: Vec<(EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>)> = (0..episodes)
+    let rows: Vec<EpisodeOut> = (0..episodes)
         .into_par_iter()
         .map(|i| {
             let r = episode(layout, cfg, i, None);
