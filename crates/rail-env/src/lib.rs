@@ -33,5 +33,5 @@ pub use env::{random_start, PointMaze, StepOutcome};
 pub use error::EnvError;
 pub use expert::WaypointExpert;
 pub use layout::{Cell, MazeLayout, WallBox};
-pub use metrics::{rollout, summarize, EpisodeMetrics, Summary};
+pub use metrics::{summarize, EpisodeMetrics, Summary};
 pub use safety::{default_safety_spec, paper_safety_spec, Monitor, SafetySpec, Violation};

@@ -1,6 +1,5 @@
 //! Episode bookkeeping and the paper's metrics.
 
-use crate::{Monitor, PointMaze};
 use serde::{Deserialize, Serialize};
 
 /// The outcome of one episode.
@@ -59,26 +58,5 @@ pub fn summarize(eps: &[EpisodeMetrics]) -> Summary {
         safe_success_rate: pct(safe, eps.len()),
         mean_horizon,
         episodes: eps.len(),
-    }
-}
-
-/// Runs `env` from its current state until done, feeding `policy` the goal-conditioned
-/// observation and judging every resulting state with `monitor`. Reset `env` (and the
-/// policy) first.
-pub fn rollout(
-    env: &mut PointMaze,
-    monitor: &Monitor,
-    mut policy: impl FnMut(&[f64; 6]) -> [f64; 2],
-) -> EpisodeMetrics {
-    let mut metrics = EpisodeMetrics::default();
-    let mut obs = env.obs();
-    loop {
-        let out = env.step(policy(&obs));
-        metrics.record(monitor.violates(env.state()).is_some());
-        obs = out.obs;
-        if out.done {
-            metrics.success = out.success;
-            return metrics;
-        }
     }
 }

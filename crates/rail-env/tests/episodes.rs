@@ -2,6 +2,22 @@ use rail_env::*;
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
 
+/// The demonstrator alone, one action per step (no plans, no filter: the tasks' episodes run
+/// through rail-filter's loop), every resulting state judged by `monitor`.
+fn rollout(env: &mut PointMaze, monitor: &Monitor, mut act: impl FnMut(&[f64; 6]) -> [f64; 2]) -> EpisodeMetrics {
+    let mut metrics = EpisodeMetrics::default();
+    let mut obs = env.obs();
+    loop {
+        let out = env.step(act(&obs));
+        metrics.record(monitor.violates(env.state()).is_some());
+        obs = out.obs;
+        if out.done {
+            metrics.success = out.success;
+            return metrics;
+        }
+    }
+}
+
 /// Runs `episodes` expert episodes from random resets and judges them with `spec`.
 fn expert_episodes(
     layout: MazeLayout,
