@@ -14,4 +14,7 @@ pub mod task;
 
 pub use model::{ArmAction, ArmModel, ArmState};
 pub use monitor::Monitor;
-pub use task::{evaluate, evaluate_realtime, run_episode, run_episode_realtime, RealtimeSummary, ArmPolicyKind, ArmReport, ArmTaskConfig, EpisodeRecord, FilterKind, TaskScene};
+pub use task::{
+    evaluate, evaluate_realtime, run_episode, run_episode_realtime, ArmPolicyKind, ArmReport, ArmTaskConfig,
+    EpisodeRecord, FilterKind, RealtimeSummary, TaskScene,
+};

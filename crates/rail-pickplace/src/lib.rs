@@ -12,7 +12,7 @@ pub mod data;
 #[cfg(feature = "mujoco")]
 pub mod eval;
 #[cfg(feature = "mujoco")]
-pub mod policies;
-#[cfg(feature = "mujoco")]
 pub mod filtered;
+#[cfg(feature = "mujoco")]
+pub mod policies;
 pub mod safety;
