@@ -73,7 +73,7 @@ def main():
     ap = argparse.ArgumentParser()
     ap.add_argument("--checkpoint", default=str(ROOT / "crates/rail-policy/tests/fixtures/lerobot-0.4"))
     ap.add_argument("--episodes", type=int, default=10)
-    ap.add_argument("--max-steps", type=int, default=600)
+    ap.add_argument("--max-steps", type=int, default=1000, help="steps per episode (the RAIL paper's medium-maze limit; D4RL used 600)")
     ap.add_argument("--seed", type=int, default=1)
     a = ap.parse_args()
     torch.manual_seed(a.seed)
