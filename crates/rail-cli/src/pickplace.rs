@@ -232,7 +232,9 @@ fn eval(
     let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> {
         Ok(Box::new(rail_pickplace::filtered::RailExecutor::new(w)))
     };
-    let make: &(dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync) = match filter {
+    /// What chooses the executed actions in each episode's world.
+    type MakeExecutor = dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync;
+    let make: &MakeExecutor = match filter {
         PickplaceFilter::NoFilter => &unfiltered,
         PickplaceFilter::Rail => &rail,
     };

@@ -103,6 +103,8 @@ impl Monitor {
             return Some(Violation::Wall);
         }
         let speed = state[2].hypot(state[3]);
+        // Not certainly within the limit (a NaN speed too) is a violation.
+        #[allow(clippy::neg_cmp_op_on_partial_ord)]
         match self.speed_limit {
             Some(limit) if !(speed <= limit) => Some(Violation::Speed),
             _ => None,
