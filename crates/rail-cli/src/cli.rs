@@ -304,6 +304,14 @@ pub struct MazeEvalArgs {
     /// and run the first that certifies before the backup (diffusion and guided only), 0..=256
     #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
     pub resample: usize,
+    /// Run the filter on its own thread beside the ball, paced in real time (paper Sec. VII):
+    /// an answer late for its head lets the backup plan continue. Episodes run one after
+    /// another. Needs --filter rail
+    #[arg(long)]
+    pub realtime: bool,
+    /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
+    #[arg(long, default_value_t = 1.0, value_parser = f64_above(0.0, 1000.0))]
+    pub time_scale: f64,
 }
 
 #[derive(clap::Args)]

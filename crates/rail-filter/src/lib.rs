@@ -166,6 +166,20 @@ pub trait Policy<S> {
     }
 }
 
+/// A boxed policy is a policy (the real-time loop moves its policy to the filter's thread).
+impl<S, P: Policy<S> + ?Sized> Policy<S> for Box<P> {
+    type Action = P::Action;
+    fn propose(&mut self, state: &S) -> Vec<Self::Action> {
+        (**self).propose(state)
+    }
+    fn observe(&mut self, state: &S) {
+        (**self).observe(state)
+    }
+    fn propose_more(&mut self, state: &S, n: usize) -> Vec<Vec<Self::Action>> {
+        (**self).propose_more(state, n)
+    }
+}
+
 /// Why a filter could not be built.
 #[derive(Clone, Debug, PartialEq, Eq)]
 pub enum FilterError {

@@ -15,9 +15,11 @@
 
 pub mod label;
 mod policies;
+mod realtime;
 
-use policies::{BackupPolicy, ExpertPolicy, LearnedMazePolicy};
 pub use policies::policy_observation;
+use policies::{BackupPolicy, ExpertPolicy, LearnedMazePolicy};
+pub use realtime::{evaluate_realtime, RealtimeSummary};
 
 /// Why an evaluation could not run.
 #[derive(Debug, thiserror::Error)]
@@ -31,6 +33,8 @@ pub enum MazeError {
     /// A learned policy was asked for without its model.
     #[error("policy: a learned policy needs EvalConfig::model (a loaded checkpoint)")]
     MissingModel,
+    #[error("time_scale: must be a finite number > 0, got {0}")]
+    TimeScale(f64),
 }
 
 use rail_env::{
@@ -285,19 +289,17 @@ fn positions(s: [f64; 4], states: &[[f64; 4]]) -> Vec<[f64; 2]> {
         .collect()
 }
 
-/// What one episode gives: its record, the filter step times (us), where the filter
-/// intervened, and the times the policy took to draw resampled plans (us).
-type EpisodeOut = (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>);
+/// An episode's world, ground truth, filter and policy, from its seed.
+struct Setup {
+    env: PointMaze,
+    monitor: Monitor,
+    paper_monitor: Monitor,
+    pm: PointMass,
+    rail: Option<RailFilter<MazeSafety>>,
+    policy: Box<dyn Policy<[f64; 4], Action = [f64; 2]> + Send>,
+}
 
-/// One episode of Alg. 1; returns its metrics, the filter step times, and where the filter
-/// intervened. With `trace`, records the episode for the figures.
-#[allow(clippy::too_many_arguments)]
-fn episode(
-    layout: &MazeLayout,
-    cfg: &EvalConfig,
-    index: usize,
-    mut trace: Option<&mut EpisodeTrace>,
-) -> Result<EpisodeOut, MazeError> {
+fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, MazeError> {
     let EvalConfig {
         policy,
         filter,
@@ -307,7 +309,7 @@ fn episode(
         success_radius,
         ref spec,
         ref model,
-        resample,
+        ..
     } = *cfg;
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
@@ -318,7 +320,7 @@ fn episode(
     let pm = filter_model(env.params());
     // Every start cell is at rest and clear of the walls, so braking at once is certified
     // there; with a specification under which it is not, the episode cannot be filtered.
-    let mut rail = match filter {
+    let rail = match filter {
         true => Some(
             RailFilter::new(
                 MazeSafety::new(layout, env.params(), spec),
@@ -330,7 +332,7 @@ fn episode(
         false => None,
     };
     // The policy takes over the episode's random stream after the reset.
-    let mut policy: Box<dyn Policy<[f64; 4], Action = [f64; 2]>> = match policy {
+    let policy: Box<dyn Policy<[f64; 4], Action = [f64; 2]> + Send> = match policy {
         MazePolicy::Expert => Box::new(ExpertPolicy {
             expert: WaypointExpert::new(layout, goal, noise),
             pm,
@@ -352,6 +354,38 @@ fn episode(
             })
         }
     };
+    Ok(Setup {
+        env,
+        monitor,
+        paper_monitor,
+        pm,
+        rail,
+        policy,
+    })
+}
+
+/// What one episode gives: its record, the filter step times (us), where the filter
+/// intervened, and the times the policy took to draw resampled plans (us).
+type EpisodeOut = (EpisodeRecord, Vec<f64>, Vec<[f64; 2]>, Vec<f64>);
+
+/// One episode of Alg. 1; returns its metrics, the filter step times, and where the filter
+/// intervened. With `trace`, records the episode for the figures.
+#[allow(clippy::too_many_arguments)]
+fn episode(
+    layout: &MazeLayout,
+    cfg: &EvalConfig,
+    index: usize,
+    mut trace: Option<&mut EpisodeTrace>,
+) -> Result<EpisodeOut, MazeError> {
+    let resample = cfg.resample;
+    let Setup {
+        env,
+        monitor,
+        paper_monitor,
+        pm,
+        mut rail,
+        mut policy,
+    } = setup(layout, cfg, index)?;
     if let Some(t) = trace.as_deref_mut() {
         let s = env.state();
         t.goal = env.goal();
@@ -505,6 +539,11 @@ pub fn evaluate(
             r
         })
         .collect::<Result<_, _>>()?;
+    Ok(report(maze, cfg, rows))
+}
+
+/// The report over episodes' outputs.
+fn report(maze: &str, cfg: &EvalConfig, rows: Vec<EpisodeOut>) -> EvalReport {
     let metrics: Vec<EpisodeMetrics> = rows
         .iter()
         .map(|(r, _, _, _)| EpisodeMetrics {
@@ -536,7 +575,7 @@ pub fn evaluate(
     rtimes.sort_by(f64::total_cmp);
     let intervened_at = rows.iter().flat_map(|(_, _, p, _)| p.iter().copied()).collect();
     times.sort_by(f64::total_cmp);
-    Ok(EvalReport {
+    EvalReport {
         maze: maze.to_string(),
         config: cfg.clone(),
         success_rate,
@@ -554,5 +593,5 @@ pub fn evaluate(
         resample_us_median: (!rtimes.is_empty()).then(|| rtimes[rtimes.len() / 2]),
         filter_step_us_median: (!times.is_empty()).then(|| times[times.len() / 2]),
         episodes: rows.into_iter().map(|(r, _, _, _)| r).collect(),
-    })
+    }
 }

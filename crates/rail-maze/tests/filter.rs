@@ -124,3 +124,18 @@ fn certified_resampling_is_safe_and_draws_plans() {
     assert!(resampled.resamples_accepted > 0, "{:?}", resampled.episodes);
     assert!(resampled.resample_us_median.is_some());
 }
+
+/// The filter on its own thread beside the ball, 20 times faster than real time: whatever
+/// the answers' latency on this machine, the monitor finds no violation.
+#[test]
+fn realtime_filter_never_violates() {
+    let layout = MazeLayout::medium();
+    let cfg = EvalConfig {
+        max_steps: Some(200),
+        ..EvalConfig::new(MazePolicy::Expert, true, 3)
+    };
+    let (r, rt) = rail_maze::evaluate_realtime("medium", &layout, &cfg, 2, 20.0, None).unwrap();
+    assert_eq!(r.collision_rate, 0.0, "{:?}", r.episodes);
+    assert!(rt.answers_on_time >= 2 && rt.latency_us_median.is_some(), "{rt:?}");
+    assert!(rail_maze::evaluate_realtime("medium", &layout, &cfg, 1, 0.0, None).is_err());
+}

@@ -79,11 +79,19 @@ pub fn eval(
         inference_steps,
         guidance_scale,
         resample,
+        realtime,
+        time_scale,
     }: MazeEvalArgs,
     given: &Given,
 ) -> Result<ExitCode> {
     let layout = load_layout(&name).or_bad()?;
     refuse_unused_maze(given, policy).or_bad()?;
+    if !realtime && time_scale != 1.0 {
+        anyhow::bail!("--time-scale applies to --realtime only");
+    }
+    if realtime && (filter != FilterArg::Rail || resample > 0) {
+        anyhow::bail!("--realtime runs the RAIL filter beside the ball: it needs --filter rail and no --resample");
+    }
     if resample > 0 && filter != FilterArg::Rail {
         anyhow::bail!("--resample {resample} needs --filter rail (it resamples refused plans)");
     }
@@ -120,11 +128,24 @@ pub fn eval(
         resample,
         ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
     };
-    let r = maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1))).or_bad()?;
+    let (r, rt) = if realtime {
+        let (r, rt) =
+            maze::evaluate_realtime(&name, &layout, &cfg, episodes, time_scale, Some(&|| pb.inc(1))).or_bad()?;
+        (r, Some(rt))
+    } else {
+        (
+            maze::evaluate(&name, &layout, &cfg, episodes, Some(&|| pb.inc(1))).or_bad()?,
+            None,
+        )
+    };
     pb.finish_and_clear();
     // The report first: a reader that closes stdout early must not cost the file.
     if let Some(out) = &out {
-        let json = serde_json::to_string_pretty(&r).expect("report serialises");
+        let json = match &rt {
+            Some(rt) => serde_json::to_string_pretty(&serde_json::json!({"report": r, "realtime": rt})),
+            None => serde_json::to_string_pretty(&r),
+        }
+        .expect("report serialises");
         if let Err(e) = output::write_atomic(out, json.as_bytes()) {
             anyhow::bail!("--out {}: {e}", out.display());
         }
@@ -161,6 +182,19 @@ pub fn eval(
         println!(
             "filter step (head verification + backup plan), median: {t:.0} us over {} re-plans",
             r.replans
+        );
+    }
+    if let Some(rt) = &rt {
+        let us = |x: Option<f64>| x.map_or("-".to_string(), |v| format!("{v:.0}"));
+        println!(
+            "real time x{}: the filter on its own thread, one action every {:.2} ms; answer latency (policy + filter) p50/p99 {}/{} us against a deadline of {:.0} us per head; {} answers on time, {} chunks ran the backup plan because the answer was late",
+            rt.time_scale,
+            rt.deadline_us / maze::ACTION_HORIZON as f64 / 1e3,
+            us(rt.latency_us_median),
+            us(rt.latency_us_p99),
+            rt.deadline_us,
+            rt.answers_on_time,
+            rt.late
         );
     }
     if resample > 0 {
