@@ -69,9 +69,8 @@ fn names(info: &Value, feature: &str, path: &Path) -> Result<Vec<String>, Datase
     })
 }
 
-/// The rows of one vector feature (e.g. an extra feature of
-/// [`DatasetWriter::with_extra_features`]) per episode, in index order.
-pub fn read_feature(dir: &Path, feature: &str) -> Result<Vec<Vec<Vec<f32>>>, DatasetError> {
+/// The dataset's data files in order (chunk directories, then files, by name).
+fn data_files(dir: &Path) -> Result<Vec<PathBuf>, DatasetError> {
     let data = dir.join("data");
     let mut files: Vec<PathBuf> = Vec::new();
     let mut chunks: Vec<PathBuf> = std::fs::read_dir(&data)
@@ -88,6 +87,13 @@ pub fn read_feature(dir: &Path, feature: &str) -> Result<Vec<Vec<Vec<f32>>>, Dat
         fs.sort();
         files.extend(fs);
     }
+    Ok(files)
+}
+
+/// The rows of one vector feature (e.g. an extra feature of
+/// [`DatasetWriter::with_extra_features`]) per episode, in index order.
+pub fn read_feature(dir: &Path, feature: &str) -> Result<Vec<Vec<Vec<f32>>>, DatasetError> {
+    let files = data_files(dir)?;
     let mut out: Vec<Vec<Vec<f32>>> = Vec::new();
     for path in &files {
         for b in read_batches(path)? {
@@ -143,23 +149,7 @@ pub fn read_dataset(dir: &Path) -> Result<Dataset, DatasetError> {
         let t = column::<StringArray>(&b, "task", &tasks_path)?;
         tasks.extend((0..b.num_rows()).map(|i| (ti.value(i), t.value(i).to_string())));
     }
-    // Data files in order.
-    let mut files: Vec<PathBuf> = Vec::new();
-    let data = dir.join("data");
-    let mut chunks: Vec<PathBuf> = std::fs::read_dir(&data)
-        .map_err(io(&data))?
-        .filter_map(|e| e.ok().map(|e| e.path()))
-        .collect();
-    chunks.sort();
-    for c in chunks {
-        let mut fs: Vec<PathBuf> = std::fs::read_dir(&c)
-            .map_err(io(&c))?
-            .filter_map(|e| e.ok().map(|e| e.path()))
-            .filter(|p| p.extension().is_some_and(|x| x == "parquet"))
-            .collect();
-        fs.sort();
-        files.extend(fs);
-    }
+    let files = data_files(dir)?;
     let mut episodes: Vec<EpisodeData> = Vec::new();
     for path in &files {
         for b in read_batches(path)? {
