@@ -2,10 +2,17 @@
 //! physics step the controller tracks a cubic (Hermite) from the previous target to the new one
 //! (reached at the end of the 50 ms) that starts with the previous segment's end velocity and
 //! ends with the velocity of the straight line between the two targets (continuous desired
-//! velocity: a linear ramp would jump in velocity at every target), with its velocity as
-//! feed-forward, and adds
-//! the simulator's bias forces (gravity, Coriolis, centrifugal: MuJoCo's `qfrc_bias`):
-//! `tau = Kp (q_des - q) + Kd (qd_des - qd) + qfrc_bias`, clipped to the actuators' range.
+//! velocity: a linear ramp would jump in velocity at every target), and computes the torque
+//! with the cubic's velocity and acceleration as feed-forward, the simulator's joint-space
+//! inertia (MuJoCo's `qM`, armature included) and bias forces (gravity, Coriolis, centrifugal:
+//! `qfrc_bias`):
+//! `tau = M(q) qdd_des + Kp (q_des - q) + Kd (qd_des - qd) + qfrc_bias`, clipped to the
+//! actuators' range.
+//!
+//! Why the inertia term: without it the PD error is what accelerates the arm, so the lag grows
+//! in proportion to the demanded acceleration (measured: 8.3 mm at the hand at 0.1 of the
+//! Panda's acceleration limits, 48 mm at 0.5), and the arm filter could only certify slow
+//! plans. With it the PD terms only correct model error and contact.
 
 use serde::Serialize;
 
@@ -80,11 +87,33 @@ pub fn hermite(prev: &[f64; 7], v_prev: &[f64; 7], next: &[f64; 7], k: usize) ->
     (q, qd, v1)
 }
 
-/// The torque command for one physics step.
-pub fn torque(g: &Gains, q: &[f64], qd: &[f64], q_des: &[f64; 7], qd_des: &[f64; 7], bias: &[f64]) -> [f64; 7] {
+/// The desired joint acceleration at (fractional) physics sub-step `k` (0..=SUBSTEPS) on the
+/// cubic of [`hermite`]: its second derivative, linear in time.
+pub fn hermite_acc(prev: &[f64; 7], v_prev: &[f64; 7], next: &[f64; 7], k: f64) -> [f64; 7] {
+    let t = CONTROL_DT;
+    let s = k / SUBSTEPS as f64;
+    // Second derivatives of the Hermite basis in s, divided by T^2 below.
+    let (a00, a10, a01, a11) = (12.0 * s - 6.0, 6.0 * s - 4.0, -12.0 * s + 6.0, 6.0 * s - 2.0);
+    std::array::from_fn(|j| {
+        let v1 = (next[j] - prev[j]) / t;
+        (a00 * prev[j] + a10 * t * v_prev[j] + a01 * next[j] + a11 * t * v1) / (t * t)
+    })
+}
+
+/// The torque command for one physics step; `inertia_acc` is `M(q) qdd_des` on the arm's
+/// joints (zeros: no acceleration feed-forward).
+pub fn torque(
+    g: &Gains,
+    q: &[f64],
+    qd: &[f64],
+    q_des: &[f64; 7],
+    qd_des: &[f64; 7],
+    inertia_acc: &[f64; 7],
+    bias: &[f64],
+) -> [f64; 7] {
     let mut tau = [0.0; 7];
     for j in 0..7 {
-        let t = g.kp[j] * (q_des[j] - q[j]) + g.kd[j] * (qd_des[j] - qd[j]) + bias[j];
+        let t = inertia_acc[j] + g.kp[j] * (q_des[j] - q[j]) + g.kd[j] * (qd_des[j] - qd[j]) + bias[j];
         tau[j] = t.clamp(-TAU_MAX[j], TAU_MAX[j]);
     }
     tau
@@ -131,13 +160,32 @@ mod tests {
     }
 
     #[test]
+    fn hermite_acc_is_the_second_difference_of_the_cubic() {
+        let a = [0.0, 0.1, -0.2, 0.3, 0.0, 0.05, 1.0];
+        let b = [0.05, -0.1, 0.0, 0.2, 0.0, 0.0, 1.0];
+        let v0 = [0.3, -0.2, 0.0, 1.0, 0.5, 0.0, -0.4];
+        let h = CONTROL_DT / SUBSTEPS as f64;
+        for k in 1..SUBSTEPS {
+            let (q_m, _, _) = hermite(&a, &v0, &b, k - 1);
+            let (q_0, _, _) = hermite(&a, &v0, &b, k);
+            let (q_p, _, _) = hermite(&a, &v0, &b, k + 1);
+            let acc = hermite_acc(&a, &v0, &b, k as f64);
+            for j in 0..7 {
+                let fd = (q_p[j] - 2.0 * q_0[j] + q_m[j]) / (h * h);
+                // The cubic's second difference equals its second derivative at the middle.
+                assert!((fd - acc[j]).abs() < 1e-6 * (1.0 + acc[j].abs()), "k {k} j {j}: {fd} vs {}", acc[j]);
+            }
+        }
+    }
+
+    #[test]
     fn torque_is_pd_plus_bias_and_clipped() {
         let g = Gains::default();
-        let t = torque(&g, &[0.0; 7], &[0.0; 7], &[0.01; 7], &[0.0; 7], &[1.0; 7]);
+        let t = torque(&g, &[0.0; 7], &[0.0; 7], &[0.01; 7], &[0.0; 7], &[0.5; 7], &[1.0; 7]);
         for j in 0..7 {
-            assert!((t[j] - (g.kp[j] * 0.01 + 1.0)).abs() < 1e-12);
+            assert!((t[j] - (g.kp[j] * 0.01 + 1.5)).abs() < 1e-12);
         }
-        let t = torque(&g, &[0.0; 7], &[0.0; 7], &[10.0; 7], &[0.0; 7], &[0.0; 7]);
+        let t = torque(&g, &[0.0; 7], &[0.0; 7], &[10.0; 7], &[0.0; 7], &[0.0; 7], &[0.0; 7]);
         assert_eq!(t, TAU_MAX);
     }
 }

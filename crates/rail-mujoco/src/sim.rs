@@ -2,7 +2,7 @@
 //! stepped at 500 Hz under the joint impedance controller of [`crate::controller`], judged by
 //! the [`crate::monitor`], its obstacles exported as oriented boxes from MuJoCo's own geometry.
 
-use crate::controller::{hermite, torque, Gains, SUBSTEPS};
+use crate::controller::{hermite, hermite_acc, torque, Gains, SUBSTEPS};
 use crate::layout::{Layout, ROBOT_BASE};
 use crate::mjcf::{default_asset_dir, scene_xml};
 use crate::monitor::{JointLimits, Monitor, Phase};
@@ -106,6 +106,8 @@ pub struct World {
     target_vel: [f64; 7],
     gripper_cmd: f64,
     steps: usize,
+    /// Dense joint-space inertia (nv x nv), scratch for the feed-forward.
+    mass: Vec<f64>,
     /// Wall time of MJCF parsing + compilation.
     pub compile_seconds: f64,
 }
@@ -178,6 +180,7 @@ impl World {
             .collect();
         let data = MjData::try_new(model.clone()).map_err(|e| sim_err(format!("{e:?}")))?;
         let scratch = MjData::try_new(model.clone()).map_err(|e| sim_err(format!("{e:?}")))?;
+        let nv = model.ffi().nv as usize;
         let mut w = World {
             data,
             scratch,
@@ -199,6 +202,7 @@ impl World {
             target_vel: [0.0; 7],
             gripper_cmd: FINGER_OPEN,
             steps: 0,
+            mass: vec![0.0; nv * nv],
             layout,
             compile_seconds,
         };
@@ -400,27 +404,13 @@ impl World {
         let v_prev = self.target_vel;
         let mut v_end = [0.0; 7];
         let mut tr = Tracking::default();
-        let mut bias = [0.0; 7];
         for k in 1..=SUBSTEPS {
             let (q_des, qd_des, v1) = hermite(&prev, &v_prev, q_target, k);
             v_end = v1;
-            // Bias forces at the current state: MuJoCo computes qfrc_bias in mj_forward's
-            // velocity stage; the state did not change since the last step's forward pass.
-            let q = self.q();
-            let qd = self.qd();
-            {
-                let b = self.data.qfrc_bias();
-                for j in 0..7 {
-                    bias[j] = b[self.arm_dof[j]];
-                }
-            }
-            let tau = torque(&self.gains, &q, &qd, &q_des, &qd_des, &bias);
-            {
-                let ctrl = self.data.ctrl_mut();
-                for j in 0..7 {
-                    ctrl[self.arm_ctrl[j]] = tau[j];
-                }
-            }
+            // The physics step runs from sub-step k-1 to k: its mean desired acceleration is
+            // the cubic's at the middle (the second derivative is linear in time).
+            let qdd_des = hermite_acc(&prev, &v_prev, q_target, k as f64 - 0.5);
+            self.apply_control(&q_des, &qd_des, &qdd_des)?;
             self.data.step();
             // mj_step leaves positions-derived quantities (contacts, xpos) of the state before
             // the step; recompute them for the state after it, for the monitor and the next bias.
@@ -463,6 +453,31 @@ impl World {
             )));
         }
         Ok(tr)
+    }
+
+    /// Writes the arm's torques for one physics step towards the desired `(q_des, qd_des,
+    /// qdd_des)` at the current state ([`crate::controller::torque`] with `M(q) qdd_des`):
+    /// bias forces and inertia come from MuJoCo's last forward pass, which is the current
+    /// state's (every step ends with `mj_forward`, as do reset and set_configuration).
+    pub fn apply_control(&mut self, q_des: &[f64; 7], qd_des: &[f64; 7], qdd_des: &[f64; 7]) -> Result<(), MujocoError> {
+        let q = self.q();
+        let qd = self.qd();
+        let bias: [f64; 7] = {
+            let b = self.data.qfrc_bias();
+            std::array::from_fn(|j| b[self.arm_dof[j]])
+        };
+        self.data.full_m(&mut self.mass).map_err(sim_err)?;
+        let nv = (self.mass.len() as f64).sqrt() as usize;
+        let inertia_acc: [f64; 7] = std::array::from_fn(|i| {
+            let row = self.arm_dof[i] * nv;
+            (0..7).map(|j| self.mass[row + self.arm_dof[j]] * qdd_des[j]).sum()
+        });
+        let tau = torque(&self.gains, &q, &qd, q_des, qd_des, &inertia_acc, &bias);
+        let ctrl = self.data.ctrl_mut();
+        for j in 0..7 {
+            ctrl[self.arm_ctrl[j]] = tau[j];
+        }
+        Ok(())
     }
 
     /// Every obstacle the filter must avoid, as an oriented box read from MuJoCo's compiled

@@ -9,7 +9,7 @@
 //! `tracker_steps_like_the_world` checks that both give bit-identical states), so the figures
 //! are those of the motion `World::step` produces.
 
-use crate::controller::{hermite, torque, Gains, CONTROL_DT, SUBSTEPS};
+use crate::controller::{hermite, hermite_acc, CONTROL_DT, SUBSTEPS};
 use crate::sim::{World, FINGER_OPEN};
 use crate::MujocoError;
 use mujoco_rs::mujoco_c::_mjtObjBase as ObjType;
@@ -60,9 +60,7 @@ pub fn cubic_peak_acc(prev: f64, v_prev: f64, next: f64) -> f64 {
 pub struct Tracker {
     arm_qpos: [usize; 7],
     arm_dof: [usize; 7],
-    arm_ctrl: [usize; 7],
     finger_ctrl: [usize; 2],
-    gains: Gains,
     target: [f64; 7],
     target_vel: [f64; 7],
 }
@@ -74,9 +72,7 @@ impl Tracker {
         let mut t = Tracker {
             arm_qpos: [0; 7],
             arm_dof: [0; 7],
-            arm_ctrl: [0; 7],
             finger_ctrl: [0; 2],
-            gains: Gains::default(),
             target: world.q(),
             target_vel: [0.0; 7],
         };
@@ -86,16 +82,12 @@ impl Tracker {
                 .ok_or_else(|| err(format!("joint{}", j + 1)))?;
             t.arm_qpos[j] = m.jnt_qposadr()[id] as usize;
             t.arm_dof[j] = m.jnt_dofadr()[id] as usize;
-            t.arm_ctrl[j] = m
-                .name_to_id(ObjType::mjOBJ_ACTUATOR, &format!("torq_j{}", j + 1))
-                .ok_or_else(|| err(format!("actuator torq_j{}", j + 1)))?;
         }
         for (k, name) in ["gripper_finger_joint1", "gripper_finger_joint2"].iter().enumerate() {
             t.finger_ctrl[k] = m
                 .name_to_id(ObjType::mjOBJ_ACTUATOR, name)
                 .ok_or_else(|| err(format!("actuator {name}")))?;
         }
-        t.gains = world.gains_mut().clone();
         if world.qd().iter().any(|v| *v != 0.0) {
             return Err(MujocoError::Input {
                 field: "world".into(),
@@ -145,9 +137,8 @@ impl Tracker {
                 message: "must be finite".into(),
             });
         };
-        let d = world.data_mut();
         {
-            let ctrl = d.ctrl_mut();
+            let ctrl = world.data_mut().ctrl_mut();
             ctrl[self.finger_ctrl[0]] = g;
             ctrl[self.finger_ctrl[1]] = -g;
         }
@@ -159,16 +150,11 @@ impl Tracker {
         for k in 1..=SUBSTEPS {
             let (q_des, qd_des, v1) = hermite(&prev, &v_prev, q_target, k);
             v_end = v1;
-            let q: [f64; 7] = std::array::from_fn(|j| d.qpos()[self.arm_qpos[j]]);
-            let qd: [f64; 7] = std::array::from_fn(|j| d.qvel()[self.arm_dof[j]]);
-            let bias: [f64; 7] = std::array::from_fn(|j| d.qfrc_bias()[self.arm_dof[j]]);
-            let tau = torque(&self.gains, &q, &qd, &q_des, &qd_des, &bias);
-            {
-                let ctrl = d.ctrl_mut();
-                for j in 0..7 {
-                    ctrl[self.arm_ctrl[j]] = tau[j];
-                }
-            }
+            // The world's own control law, so a tracker and a world stepped alike agree bit
+            // for bit (the test below).
+            let qdd_des = hermite_acc(&prev, &v_prev, q_target, k as f64 - 0.5);
+            world.apply_control(&q_des, &qd_des, &qdd_des)?;
+            let d = world.data_mut();
             d.step();
             d.forward();
             let q_now: [f64; 7] = std::array::from_fn(|j| d.qpos()[self.arm_qpos[j]]);
@@ -182,6 +168,7 @@ impl Tracker {
             }
             out.substeps += 1;
         }
+        let d = world.data_mut();
         if d.qpos().iter().any(|x| !x.is_finite()) {
             return Err(MujocoError::Simulator("the simulation diverged".into()));
         }

@@ -60,30 +60,31 @@ pub const DT: f64 = 0.05;
 pub mod buffer {
     /// Admitted plans: each joint's cubic peaks at most this fraction of the Panda's
     /// acceleration limit. The stress walk at this level (every joint bang-bang at exactly
-    /// this peak, switching at random every step, 30 seeds, 105000 physics steps) gave the
-    /// largest errors below; the 40 demonstrations (smooth, up to 0.49 of the limit on joint 4)
-    /// stayed below them in Cartesian error everywhere (6.0 mm at the hand against 8.3 mm).
-    /// At 0.2 the hand's error was 19.3 mm and at 0.5 47.9 mm: this controller has no
-    /// acceleration feed-forward, so its lag grows with the demanded acceleration.
-    pub const ACCEL_FRACTION: f64 = 0.1;
+    /// this peak, switching at random every step, 28 seeds kept of 30, 98000 physics steps)
+    /// gave the largest errors below; the 40 demonstrations (smooth, up to 0.49 of the limit on
+    /// joint 4, so they are admitted) stayed below them everywhere (0.66 mm at the can against
+    /// 3.15 mm). With the controller's acceleration feed-forward (`M(q) qdd_des`) the hand's
+    /// error at 0.5 is 3.0 mm; without it, it was 47.9 mm at 0.5 and 8.3 mm at 0.1, which is
+    /// why this fraction was 0.1 before.
+    pub const ACCEL_FRACTION: f64 = 0.5;
     /// Measured max |q - q_des| per joint at that level (rad).
-    pub const JOINT_ERR: [f64; 7] = [6.371e-3, 4.584e-3, 4.920e-3, 3.250e-3, 1.774e-3, 3.292e-3, 4.441e-3];
+    pub const JOINT_ERR: [f64; 7] = [2.575e-3, 1.521e-3, 1.897e-3, 2.271e-3, 2.513e-3, 3.022e-3, 3.080e-3];
     /// Measured max |qd - qd_des| per joint at that level (rad/s); the demonstrations stayed
-    /// below 0.031.
-    pub const VEL_ERR: [f64; 7] = [0.0490, 0.0349, 0.0383, 0.0275, 0.0251, 0.0378, 0.0590];
+    /// below 0.0062.
+    pub const VEL_ERR: [f64; 7] = [0.01068, 0.00655, 0.01293, 0.01179, 0.01353, 0.01620, 0.01628];
     /// Measured max displacement (m) of any corner of each link's box between the simulated
     /// and the desired configuration; `can` is a can-sized box held at the grasp.
     pub const CART_ERR: [(&str, f64); 10] = [
-        ("link1", 0.90e-3),
-        ("link2", 1.47e-3),
-        ("link3", 3.18e-3),
-        ("link4", 4.49e-3),
-        ("link5", 7.26e-3),
-        ("link6", 7.90e-3),
-        ("link7", 8.68e-3),
-        ("hand", 8.28e-3),
-        ("fingers", 7.86e-3),
-        ("can", 7.91e-3),
+        ("link1", 0.36e-3),
+        ("link2", 0.52e-3),
+        ("link3", 1.01e-3),
+        ("link4", 1.38e-3),
+        ("link5", 2.25e-3),
+        ("link6", 2.65e-3),
+        ("link7", 2.83e-3),
+        ("hand", 2.99e-3),
+        ("fingers", 3.00e-3),
+        ("can", 3.15e-3),
     ];
     /// The measured figures are the largest over the runs, not a proof: each is multiplied by
     /// this margin.
@@ -93,7 +94,8 @@ pub mod buffer {
     /// figures are sampled at the 500 Hz physics steps, not in between).
     pub const EXTRA: f64 = 1.0e-3;
     /// Speed cap of admitted plans (rad/s): the demonstrations' desired speeds reached 1.0
-    /// rad/s (joint 4) with errors inside the figures above; faster was not measured.
+    /// rad/s (joint 4), the stress walks at 0.5 reached 0.81 to 1.44 by joint, all with errors
+    /// inside the figures above; 1.0 stays inside every joint's measured range.
     pub const SPEED_CAP: f64 = 1.0;
 }
 
@@ -101,7 +103,7 @@ pub mod buffer {
 /// can's box relative to the hand from its pose at the end of the grasp, while lifted, carried
 /// (tilted up to 50 degrees) and lowered, over the 40 demonstrations of the `tracking` example
 /// (m). Added to the can's Cartesian error before the margin.
-pub const CAN_SLIP: f64 = 2.49e-3;
+pub const CAN_SLIP: f64 = 2.94e-3;
 
 /// Peak |acceleration| of the controller's cubic over one step from `(prev, v_prev)` to `next`
 /// (see [`rail_mujoco::controller::hermite`]): the cubic's second derivative is linear in time,
@@ -673,7 +675,7 @@ mod tests {
         for k in 0..3 {
             assert!((bx.center()[k] - g.center[k]).abs() < 1e-15);
         }
-        let grow = buffer::MARGIN * (7.91e-3 + CAN_SLIP) + buffer::EXTRA;
+        let grow = buffer::MARGIN * (3.15e-3 + CAN_SLIP) + buffer::EXTRA;
         assert!((bx.half_extents()[2] - (0.04 + grow)).abs() < 1e-12);
         assert!((bx.half_extents()[0] - (0.025 + grow)).abs() < 1e-12);
     }
