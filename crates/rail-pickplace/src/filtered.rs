@@ -48,6 +48,8 @@ pub struct FilterReport {
     pub unsafe_fallbacks: usize,
     pub grasps: usize,
     pub releases: usize,
+    /// Proposals at which the free can had moved since the model was built.
+    pub can_moves: usize,
     /// ARMTD backups found whose NLP plan (not braking) passed, braking ones, none found.
     pub nlp_backups: usize,
     pub braking_backups: usize,
@@ -65,6 +67,8 @@ pub struct RailExecutor {
     filter: Option<RailFilter<ArmSafety>>,
     /// The can as held now (`None`: not held) and its support.
     held: Option<Support>,
+    /// Where the free can stood when the model was built (its obstacle for links 1-7).
+    can_at: ([f64; 3], [f64; 4]),
     gripper: f64,
     report: FilterReport,
     /// Telemetry of filters replaced during the episode (their counts are added on).
@@ -89,6 +93,7 @@ impl RailExecutor {
             s: RefState::at_rest(world.q()),
             filter: None,
             held: None,
+            can_at: world.can_pose(),
             gripper: rail_mujoco::sim::FINGER_OPEN,
             report: FilterReport::default(),
             done: (0, 0, 0, 0, 0),
@@ -105,6 +110,12 @@ impl RailExecutor {
             let (p, q) = world.can_pose();
             let g = CanGrasp::from_world(ROBOT_BASE, &world.q(), p, q);
             m.hold_can(g, support).map_err(|e| EvalError::Input {
+                field: e.field,
+                message: e.message,
+            })?;
+        } else {
+            let (p, q) = world.can_pose();
+            m.set_free_can(p, q).map_err(|e| EvalError::Input {
                 field: e.field,
                 message: e.message,
             })?;
@@ -145,8 +156,15 @@ impl Executor for RailExecutor {
         } else {
             None
         };
-        let changed = want != self.held;
-        if changed {
+        // The free can moved (pushed by the gripper): the model's obstacle for links 1-7 moves
+        // with it, and the stored backup must be certified again against it.
+        let can_now = world.can_pose();
+        let moved = want.is_none() && can_moved(self.can_at, can_now);
+        let changed = want != self.held || moved;
+        if moved {
+            self.report.can_moves += 1;
+        }
+        if want != self.held {
             match (self.held, want) {
                 (None, Some(_)) => self.report.grasps += 1,
                 (Some(_), None) => self.report.releases += 1,
@@ -160,6 +178,7 @@ impl Executor for RailExecutor {
                     self.retire();
                     self.filter = Some(f);
                     self.held = want;
+                    self.can_at = can_now;
                 }
                 Err(_) => {
                     let at_rest = self.s.qd.iter().all(|v| *v == 0.0);
@@ -193,10 +212,20 @@ impl Executor for RailExecutor {
         let before = filter.telemetry().interventions();
         let run = filter.filter(&self.s, &plan);
         let intervened = filter.telemetry().interventions() > before;
-        if let Some(r) = filter.last_record().and_then(|r| r.refusal.as_ref()) {
-            if intervened && self.report.first_refusals.len() < 8 {
-                self.report.first_refusals.push(format!("step {}: {r}", ctx.step));
-            }
+        if intervened && self.report.first_refusals.len() < 8 {
+            let why = match filter.last_record().and_then(|r| r.refusal.as_ref()) {
+                Some(r) => r.to_string(),
+                None => format!(
+                    "no certified backup after the head ({})",
+                    filter
+                        .model
+                        .telemetry
+                        .last_backup_failure
+                        .as_deref()
+                        .unwrap_or("no plan")
+                ),
+            };
+            self.report.first_refusals.push(format!("step {}: {why}", ctx.step));
         }
         let mut out = Vec::with_capacity(run.len());
         for (k, q) in run.iter().enumerate() {
@@ -240,6 +269,13 @@ impl Executor for RailExecutor {
         r.refusals_invalid = v;
         serde_json::to_value(r).unwrap_or(serde_json::Value::Null)
     }
+}
+
+/// Has the can moved (0.1 mm, or about 1 mrad of turn) since `a`?
+fn can_moved(a: ([f64; 3], [f64; 4]), b: ([f64; 3], [f64; 4])) -> bool {
+    let dp = (0..3).map(|i| (a.0[i] - b.0[i]).abs()).fold(0.0, f64::max);
+    let dq = (0..4).map(|i| (a.1[i] - b.1[i]).abs()).fold(0.0, f64::max);
+    dp > 1e-4 || dq > 5e-4
 }
 
 fn hold(s: &RefState, gripper: f64) -> Action {

@@ -22,8 +22,9 @@
 //! capped at [`buffer::SPEED_CAP`] (the range the errors were measured over).
 //!
 //! **Phases** (paper Sec. VI-B, the monitor's rules): the robot (arm, hand, fingers at any
-//! opening) must clear every obstacle box (bin floors and walls, clutter, the floor). The can
-//! is no obstacle: the gripper-can pair is ignored while reaching and picking. Once grasped
+//! opening) must clear every obstacle box (bin floors and walls, clutter, the floor). While
+//! the can is not held, only the gripper-can pair is ignored (reaching and picking): the can,
+//! at its current pose ([`ArmSafety::set_free_can`]), is an obstacle to links 1-7. Once grasped
 //! ([`ArmSafety::hold_can`]), the can joins the forward occupancy as a box fixed to the hand
 //! (its pose at the grasp, inflated by the margin times its measured Cartesian error plus its
 //! measured slip in the hand) and must clear
@@ -37,7 +38,10 @@
 //! NLP's plan fails that, the braking plan is tried; else there is none.
 //!
 //! Not covered (say "may collide" by never certifying, or not checked at all): self-collision
-//! and can-arm contact are not modelled by rail-robot's verifier (the monitor counts them); the
+//! and contact of the held can with the arm are not modelled by rail-robot's verifier (the
+//! monitor counts them); the gripper (hand and fingers) may touch the free can, as the paper
+//! allows, so it may push it: where the can goes then is not certified (the monitor counts
+//! the can touching clutter or a wall); the
 //! closed fingers pressed down onto the can while picking (an allowed contact) hold the arm back
 //! by the pressed depth, far beyond the buffer (measured 45 mrad on joint 2 for 3.4 cm), so a
 //! policy that presses on the can leaves the measured envelope.
@@ -93,10 +97,11 @@ pub mod buffer {
     /// the boxes already; this is slack for what the corners of a box do not see (the
     /// figures are sampled at the 500 Hz physics steps, not in between).
     pub const EXTRA: f64 = 1.0e-3;
-    /// Speed cap of admitted plans (rad/s): the demonstrations' desired speeds reached 1.0
-    /// rad/s (joint 4), the stress walks at 0.5 reached 0.81 to 1.44 by joint, all with errors
-    /// inside the figures above; 1.0 stays inside every joint's measured range.
-    pub const SPEED_CAP: f64 = 1.0;
+    /// Speed cap of admitted plans per joint (rad/s): the desired speeds the stress walks at
+    /// this level reached (1.250, 0.812, 0.958, 1.198, 1.437, 1.417, 1.417), rounded down, so
+    /// that admitted plans stay in the range the errors above were measured over (the
+    /// demonstrations' desired speeds reached 0.997 on joint 4, 0.567 on joint 2).
+    pub const SPEED_CAP: [f64; 7] = [1.24, 0.81, 0.95, 1.19, 1.43, 1.41, 1.41];
 }
 
 /// The can's slip in the hand while carried: the largest displacement of a corner of the
@@ -260,7 +265,7 @@ pub fn buffered_robot() -> RobotModel {
     for j in 0..7 {
         lim.q_min[j] += buffer::MARGIN * buffer::JOINT_ERR[j];
         lim.q_max[j] -= buffer::MARGIN * buffer::JOINT_ERR[j];
-        lim.qd_max[j] = (lim.qd_max[j] - buffer::MARGIN * buffer::VEL_ERR[j]).min(buffer::SPEED_CAP);
+        lim.qd_max[j] = (lim.qd_max[j] - buffer::MARGIN * buffer::VEL_ERR[j]).min(buffer::SPEED_CAP[j]);
     }
     lim.qdd_max = Some(admitted_accel().to_vec());
     m
@@ -319,6 +324,8 @@ pub struct SafetyTelemetry {
     pub no_backup: usize,
     /// Wall time per backup call (us).
     pub backup_us: Vec<u64>,
+    /// Why the last call found no backup: the refusal of its last candidate plan.
+    pub last_backup_failure: Option<String>,
 }
 
 /// The arm safety model of the pick-and-place task (see the module documentation).
@@ -328,6 +335,8 @@ pub struct ArmSafety {
     robot_scene: Scene,
     /// The can against every obstacle but its support, while held.
     can_scene: Option<Scene>,
+    /// Links 1-7 against the can where it stands, while not held.
+    free_can_scene: Option<Scene>,
     held: Option<(CanGrasp, Support)>,
     planner: ArmPlanner,
     planner_cfg: ArmPlannerConfig,
@@ -374,6 +383,7 @@ impl ArmSafety {
             obstacles,
             robot_scene,
             can_scene: None,
+            free_can_scene: None,
             held: None,
             planner,
             planner_cfg,
@@ -422,7 +432,34 @@ impl ArmSafety {
         self.planner =
             ArmPlanner::new(plan_scene, self.planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
         self.can_scene = Some(can_scene);
+        self.free_can_scene = None;
         self.held = Some((grasp, support));
+        Ok(())
+    }
+
+    /// The can, not held, stands at world pose `(pos, quat [w, x, y, z])`: from now on links 1-7
+    /// must clear its box (the cylinder's bounding box grown by [`buffer::EXTRA`]; the links
+    /// carry their tracking buffer). The gripper-can pair stays ignored (paper Sec. VI-B). The
+    /// caller sets it again whenever the can moves.
+    pub fn set_free_can(&mut self, pos: [f64; 3], quat: [f64; 4]) -> Result<(), SafetyError> {
+        if self.held.is_some() {
+            return Err(err("can", "the can is held; release it first"));
+        }
+        let r = rail_mujoco::layout::CAN_RADIUS + buffer::EXTRA;
+        let h = rail_mujoco::layout::CAN_HALF_HEIGHT + buffer::EXTRA;
+        let can =
+            LinkBox::from_quaternion(pos.into(), [r, r, h].into(), quat).map_err(|e| err("can pose", e.reason))?;
+        let mut robot = buffered_robot();
+        for l in robot.links.iter_mut() {
+            if l.name == "hand" || l.name == "fingers" {
+                l.volumes.clear();
+            }
+        }
+        self.free_can_scene = Some(Scene {
+            robot,
+            base: self.robot_scene.base,
+            obstacles: vec![can],
+        });
         Ok(())
     }
 
@@ -431,6 +468,7 @@ impl ArmSafety {
         self.planner = ArmPlanner::new(self.robot_scene.clone(), self.planner_cfg.clone())
             .map_err(|e| err(e.field.clone(), e.msg))?;
         self.can_scene = None;
+        self.free_can_scene = None;
         self.held = None;
         Ok(())
     }
@@ -494,6 +532,9 @@ impl ArmSafety {
     }
 
     fn scene_obstacle_name(&self, scene: &Scene, i: usize) -> String {
+        if self.free_can_scene.as_ref().is_some_and(|f| std::ptr::eq(scene, f)) {
+            return "can".into();
+        }
         // The can's scene leaves out the support: its obstacle i is the i-th of the others.
         let support = if std::ptr::eq(scene, &self.robot_scene) {
             None
@@ -514,6 +555,9 @@ impl ArmSafety {
         if let Some(cs) = &self.can_scene {
             self.check(cs, &plan, "held can")?;
         }
+        if let Some(fs) = &self.free_can_scene {
+            self.check(fs, &plan, "arm")?;
+        }
         Ok(())
     }
 
@@ -526,10 +570,30 @@ impl ArmSafety {
             if attempt == 1 && *target == ArmTarget::Stop {
                 break;
             }
-            let Ok(out) = self.planner.plan(&s.q, &s.qd, t) else {
-                continue;
+            let out = match self.planner.plan(&s.q, &s.qd, t) {
+                Ok(out) => out,
+                Err(e) => {
+                    self.telemetry.last_backup_failure = Some(format!("planner: {e}"));
+                    continue;
+                }
             };
             let Some(b) = out.backup else {
+                // Why braking at once failed, in this model's scenes (the planner's plan scene
+                // is the union of them).
+                let brake = self.planner.braking_plan(&s.q, &s.qd);
+                let why = self
+                    .check(&self.robot_scene, &brake, "robot")
+                    .and_then(|_| {
+                        self.can_scene
+                            .as_ref()
+                            .map_or(Ok(()), |c| self.check(c, &brake, "held can"))
+                    })
+                    .err()
+                    .map_or_else(
+                        || "certified here, not in the planner's scene".to_string(),
+                        |r| r.to_string(),
+                    );
+                self.telemetry.last_backup_failure = Some(format!("braking at once refused: {why}"));
                 continue;
             };
             let mut targets: Vec<Target> = b.plan.q.iter().skip(1).map(|q| std::array::from_fn(|j| q[j])).collect();
@@ -537,7 +601,12 @@ impl ArmSafety {
                 continue;
             };
             targets.push(last);
-            if self.verify_targets(s, &targets).is_ok() {
+            let checked = self.verify_targets(s, &targets);
+            if let Err(r) = &checked {
+                self.telemetry.last_backup_failure =
+                    Some(format!("{} plan: {r}", if b.braking { "braking" } else { "NLP" }));
+            }
+            if checked.is_ok() {
                 if b.braking {
                     self.telemetry.braking_backups += 1;
                 } else {
@@ -614,7 +683,7 @@ mod tests {
         }
         for j in 0..7 {
             assert!(b.limits.q_min[j] > a.limits.q_min[j] && b.limits.q_max[j] < a.limits.q_max[j]);
-            assert!(b.limits.qd_max[j] <= buffer::SPEED_CAP);
+            assert!(b.limits.qd_max[j] <= buffer::SPEED_CAP[j]);
         }
     }
 
@@ -626,6 +695,37 @@ mod tests {
         let r = m.predict(&s, &p);
         assert!((r[0].qd[0] - 0.2).abs() < 1e-12 && (r[1].qd[0] - 0.4).abs() < 1e-12);
         assert_eq!(r[1].q, [0.03; 7]);
+    }
+
+    #[test]
+    fn the_free_can_is_an_obstacle_to_the_arm_links_not_to_the_gripper() {
+        let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        let s = RefState::at_rest(q0);
+        let m0 = robosuite_panda();
+        let base = Pose::identity();
+        let poses = link_poses(&m0, &base, &q0);
+        let at = |name: &str| {
+            let t = poses[m0.link_index(name).unwrap()].translation();
+            [t.x, t.y, t.z]
+        };
+        let up = [1.0, 0.0, 0.0, 0.0];
+        let hold = [q0, q0];
+        // The can where link 4's frame is: refused, naming the can.
+        let mut m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+        m.verify_head(&s, &hold).unwrap();
+        m.set_free_can(at("link4"), up).unwrap();
+        let r = m.verify_head(&s, &hold).unwrap_err();
+        assert_eq!(r.kind, rail_filter::RefusalKind::Collision, "{r}");
+        assert!(r.to_string().contains("can"), "{r}");
+        // At the grip site (between the fingers, under the hand): the gripper-can pair is ignored.
+        let h = poses[m0.link_index("hand").unwrap()];
+        let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
+        m.set_free_can([g.x, g.y, g.z], up).unwrap();
+        m.verify_head(&s, &hold).unwrap();
+        // Held, the free can is gone (its own scene replaces it) and cannot be set.
+        let grasp = CanGrasp::from_world([0.0; 3], &q0, [g.x, g.y, g.z], up);
+        m.hold_can(grasp, Support::Bin1Floor).unwrap_err(); // no bin1:floor among no obstacles
+        assert!(m.set_free_can(at("link4"), [f64::NAN, 0.0, 0.0, 0.0]).is_err());
     }
 
     #[test]

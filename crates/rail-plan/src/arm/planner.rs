@@ -188,6 +188,12 @@ impl ArmPlanner {
             && verifier(&self.scene, &self.cfg.verifier).is_ok_and(|v| v.verify(plan).safe)
     }
 
+    /// The braking-only member from `(q0, qd0)` (the plan [`ArmPlanner::plan`] tries first), for
+    /// callers that want to know why it was refused.
+    pub fn braking_plan(&self, q0: &[f64], qd0: &[f64]) -> HeadPlan {
+        self.family.fastest_stop(q0, qd0).0
+    }
+
     fn check_state(&self, q0: &[f64], qd0: &[f64], target: &ArmTarget) -> Result<(), PlanError> {
         let n = self.scene.robot.n_joints;
         let target_vec = match target {
