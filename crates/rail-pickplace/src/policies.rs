@@ -9,16 +9,100 @@ use std::path::Path;
 /// Proposal length of the expert (the learned policies' `T_p`).
 pub const EXPERT_CHUNK: usize = 32;
 
+/// Steps over which the expert re-joins its demonstration when off it.
+pub const REJOIN_STEPS: usize = 24;
+
+/// Off the demonstration: the measured joints this far (rad, any joint) from the last
+/// executed target (the tracking error is a few mrad).
+const OFF_TRACK: f64 = 0.01;
+
 /// The scripted demonstrator as a policy: at the episode's start it demonstrates on its own
 /// copy of the world (same seed, so the same initial state) and then proposes the next
-/// [`EXPERT_CHUNK`] of those actions at every step (holding the last one past the end). Open
-/// loop: executed unfiltered it reproduces the demonstration exactly (the simulation is
+/// [`EXPERT_CHUNK`] of those actions at every step (holding the last one past the end).
+/// Executed unfiltered it reproduces the demonstration exactly (the simulation is
 /// deterministic), which the tests check.
+///
+/// Closed loop where it must be: when the measured joints are off the demonstration (a filter
+/// ran something else), it re-joins it from where the arm is: the nearest demonstration
+/// configuration ahead (never behind), the offset fading out and the demonstration's time
+/// speeding up from the arm's own speed along it over [`REJOIN_STEPS`] (smoothstep), so that
+/// the proposal starts where the arm is, as a learned policy's would.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ExpertPolicy;
 
 struct ExpertEpisode {
     actions: Vec<Action>,
+    /// Still replaying the demonstration exactly.
+    on_track: bool,
+    /// Demonstration time of each action of the last proposal, and its step.
+    last_tau: Vec<f64>,
+    last_step: usize,
+    /// Where the last re-join started (re-joins never go back in the demonstration).
+    anchor: f64,
+}
+
+fn smoothstep(x: f64) -> f64 {
+    let x = x.clamp(0.0, 1.0);
+    x * x * (3.0 - 2.0 * x)
+}
+
+impl ExpertEpisode {
+    /// The demonstration's action at time `tau` (linear between steps, held past the end).
+    fn at(&self, tau: f64) -> Action {
+        let n = self.actions.len();
+        let t = tau.clamp(0.0, (n - 1) as f64);
+        let i = (t.floor() as usize).min(n - 1);
+        let f = t - i as f64;
+        let a = self.actions[i];
+        let b = self.actions[(i + 1).min(n - 1)];
+        let mut out: Action = std::array::from_fn(|j| a[j] + f * (b[j] - a[j]));
+        out[7] = if f < 0.5 { a[7] } else { b[7] };
+        out
+    }
+
+    fn rejoin(&mut self, step: usize, q: &[f64], qd: &[f64]) -> Vec<Action> {
+        let n = self.actions.len();
+        let since = step.saturating_sub(self.last_step);
+        let expected = self.last_tau.get(since.wrapping_sub(1)).copied().unwrap_or(self.anchor);
+        let lo = self.anchor.floor() as usize;
+        let hi = (lo + 2 * REJOIN_STEPS).min(n - 1);
+        let gap = |j: usize| (0..7).map(|k| (self.actions[j][k] - q[k]).abs()).fold(0.0, f64::max);
+        let dmin = (lo..=hi).map(gap).fold(f64::INFINITY, f64::min);
+        // Of the configurations as near as the nearest (a still arm matches a whole hold), the
+        // one nearest the time the last proposal had reached.
+        let j0 = (lo..=hi)
+            .filter(|&j| gap(j) <= dmin + 2e-3)
+            .min_by(|&a, &b| (a as f64 - expected).abs().total_cmp(&(b as f64 - expected).abs()))
+            .unwrap_or(lo);
+        let offset: Vec<f64> = (0..7).map(|k| q[k] - self.actions[j0][k]).collect();
+        // The arm's speed along the demonstration, as a fraction of the demonstration's.
+        let v: Vec<f64> = (0..7)
+            .map(|k| (self.actions[(j0 + 1).min(n - 1)][k] - self.actions[j0][k]) / crate::safety::DT)
+            .collect();
+        let vv: f64 = v.iter().map(|x| x * x).sum();
+        let r0 = if vv < 1e-8 {
+            1.0
+        } else {
+            ((0..7).map(|k| qd[k] * v[k]).sum::<f64>() / vv).clamp(0.0, 1.0)
+        };
+        let mut tau = j0 as f64;
+        let mut plan = Vec::with_capacity(EXPERT_CHUNK);
+        let mut taus = Vec::with_capacity(EXPERT_CHUNK);
+        for k in 1..=EXPERT_CHUNK {
+            let s = smoothstep(k as f64 / REJOIN_STEPS as f64);
+            tau += r0 + (1.0 - r0) * s;
+            let mut a = self.at(tau);
+            for (j, o) in offset.iter().enumerate() {
+                a[j] += (1.0 - s) * o;
+            }
+            plan.push(a);
+            taus.push(tau);
+        }
+        self.anchor = j0 as f64;
+        self.last_tau = taus;
+        self.last_step = step;
+        plan
+    }
 }
 
 impl Policy for ExpertPolicy {
@@ -42,13 +126,34 @@ impl Policy for ExpertPolicy {
                 d.failure.unwrap_or_default()
             )));
         }
-        Ok(Box::new(ExpertEpisode { actions }))
+        Ok(Box::new(ExpertEpisode {
+            actions,
+            on_track: true,
+            last_tau: Vec::new(),
+            last_step: 0,
+            anchor: 0.0,
+        }))
     }
 }
 
 impl EpisodePolicy for ExpertEpisode {
-    fn propose(&mut self, step: usize, _: &[Frame]) -> Result<Vec<Action>, EvalError> {
+    fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
+        let joints = history.last().map(|f| &f.joints[..]).unwrap_or(&[]);
+        if self.on_track && step > 0 && joints.len() >= 14 {
+            let e = (step - 1).min(self.actions.len() - 1);
+            let gap = (0..7).map(|k| (self.actions[e][k] - joints[k]).abs()).fold(0.0, f64::max);
+            // A NaN gap is off track too.
+            if !(gap < OFF_TRACK) {
+                self.on_track = false;
+            }
+        }
+        if !self.on_track {
+            return Ok(self.rejoin(step, &joints[..7], &joints[7..14]));
+        }
         let last = *self.actions.last().expect("checked non-empty");
+        self.anchor = step.saturating_sub(1) as f64;
+        self.last_step = step;
+        self.last_tau = (step..step + EXPERT_CHUNK).map(|t| t as f64).collect();
         Ok((step..step + EXPERT_CHUNK)
             .map(|t| self.actions.get(t).copied().unwrap_or(last))
             .collect())
