@@ -1,12 +1,13 @@
 #!/usr/bin/env bash
-# The unfiltered pick-and-place table (issue 12): the demonstrator's dataset, a small Diffusion
+# The pick-and-place tables (issues 12, 13): the demonstrator's dataset, a small Diffusion
 # Policy (T_p 32) and ACT trained on it with `rail train`, and `rail pickplace eval` of the expert,
-# DP with T_a 8 and 16, and ACT over SEEDS seeds of EPISODES episodes each; prints mean +- std
-# over the seeds. Everything is skipped where its output exists; a training cut short continues
+# DP with T_a 8 and 16, and ACT, unfiltered and with `--filter rail`, over SEEDS seeds of
+# EPISODES (expert) or LEARNED_EPISODES (DP, ACT) episodes each; prints mean +- std over the
+# seeds. Everything is skipped where its output exists; a training cut short continues
 # with `--resume` (its train_state/ is kept beside the checkpoint).
 #
 #   scripts/pickplace-policies.sh [WORK_DIR]    (defaults: runs/pickplace, EPISODES=50 for the
-#                                                expert and ACT, DP_EPISODES=20, SEEDS=5)
+#                                                expert, LEARNED_EPISODES=10, SEEDS=5)
 #   CKPT=checkpoints/pickplace scripts/pickplace-policies.sh runs/pp   (evaluate the shipped ones)
 #
 # The shipped checkpoints were trained in interrupted runs (checkpoints/pickplace/README.md);
@@ -21,7 +22,7 @@ W=${1:-runs/pickplace}
 CKPT=${CKPT:-$W}
 EPISODES=${EPISODES:-50}
 SEEDS=${SEEDS:-5}
-DP_EPISODES=${DP_EPISODES:-20}
+LEARNED_EPISODES=${LEARNED_EPISODES:-10}
 DP_STEPS=${DP_STEPS:-1600}
 ACT_STEPS=${ACT_STEPS:-1400}
 mkdir -p "$W" "$CKPT"
@@ -54,16 +55,20 @@ run() { # name episodes args...
       --out "$W/eval-$name-$s.json" | tail -1
   done
 }
-run expert "$EPISODES" --policy expert
-run act "$EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8
-run dp16 "$DP_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16
-run dp8 "$DP_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8
+for f in none rail; do
+  sfx=""; [ "$f" = none ] || sfx="-$f"
+  run "expert$sfx" "$EPISODES" --policy expert --filter "$f"
+  run "act$sfx" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 --filter "$f"
+  run "dp16$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16 --filter "$f"
+  run "dp8$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 --filter "$f"
+done
 python3 - "$W" <<'EOF'
 import json, statistics, sys, os
 w = sys.argv[1]
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
-for name, label in [("expert", "Expert (scripted, replayed)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]:
+rows = [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]
+for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows]:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue
     rs = [json.load(open(f))["summary"] for f in files]

@@ -106,6 +106,22 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             );
             if !sums.is_empty() {
                 println!("    filter counts over the episodes: {sums:?}");
+                // Which monitor rules the recorded events broke (each episode records its first
+                // 64 events), and in how many episodes.
+                let mut kinds = std::collections::BTreeMap::<String, (usize, usize)>::new();
+                for e in &r.episodes {
+                    let mut seen = std::collections::BTreeSet::new();
+                    for ev in &e.events {
+                        let k = format!("{:?}", ev.kind);
+                        kinds.entry(k.clone()).or_default().0 += 1;
+                        if seen.insert(k.clone()) {
+                            kinds.entry(k).or_default().1 += 1;
+                        }
+                    }
+                }
+                if !kinds.is_empty() {
+                    println!("    violation events by rule (events, episodes): {kinds:?}");
+                }
                 if let Some(e) = r.episodes.iter().find(|e| e.violating_steps > 0) {
                     println!(
                         "    first violating episode: seed {} events {:?}",

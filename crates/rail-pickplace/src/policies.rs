@@ -137,17 +137,26 @@ impl Policy for ExpertPolicy {
 }
 
 impl EpisodePolicy for ExpertEpisode {
+    // A NaN gap must count as off track: a negated comparison.
+    #[allow(clippy::neg_cmp_op_on_partial_ord)]
     fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
         let joints = history.last().map(|f| &f.joints[..]).unwrap_or(&[]);
         if self.on_track && step > 0 && joints.len() >= 14 {
             let e = (step - 1).min(self.actions.len() - 1);
-            let gap = (0..7).map(|k| (self.actions[e][k] - joints[k]).abs()).fold(0.0, f64::max);
+            let gap = (0..7)
+                .map(|k| (self.actions[e][k] - joints[k]).abs())
+                .fold(0.0, f64::max);
             // A NaN gap is off track too.
             if !(gap < OFF_TRACK) {
                 self.on_track = false;
             }
         }
         if !self.on_track {
+            if joints.len() < 14 {
+                return Err(EvalError::Policy(
+                    "the expert needs observation.joints (q, qd) to re-join".into(),
+                ));
+            }
             return Ok(self.rejoin(step, &joints[..7], &joints[7..14]));
         }
         let last = *self.actions.last().expect("checked non-empty");
