@@ -173,7 +173,11 @@ mod tests {
             for j in 0..7 {
                 let fd = (q_p[j] - 2.0 * q_0[j] + q_m[j]) / (h * h);
                 // The cubic's second difference equals its second derivative at the middle.
-                assert!((fd - acc[j]).abs() < 1e-6 * (1.0 + acc[j].abs()), "k {k} j {j}: {fd} vs {}", acc[j]);
+                assert!(
+                    (fd - acc[j]).abs() < 1e-6 * (1.0 + acc[j].abs()),
+                    "k {k} j {j}: {fd} vs {}",
+                    acc[j]
+                );
             }
         }
     }

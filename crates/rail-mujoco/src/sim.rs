@@ -459,7 +459,12 @@ impl World {
     /// qdd_des)` at the current state ([`crate::controller::torque`] with `M(q) qdd_des`):
     /// bias forces and inertia come from MuJoCo's last forward pass, which is the current
     /// state's (every step ends with `mj_forward`, as do reset and set_configuration).
-    pub fn apply_control(&mut self, q_des: &[f64; 7], qd_des: &[f64; 7], qdd_des: &[f64; 7]) -> Result<(), MujocoError> {
+    pub fn apply_control(
+        &mut self,
+        q_des: &[f64; 7],
+        qd_des: &[f64; 7],
+        qdd_des: &[f64; 7],
+    ) -> Result<(), MujocoError> {
         let q = self.q();
         let qd = self.qd();
         let bias: [f64; 7] = {
