@@ -1,7 +1,8 @@
 #!/usr/bin/env bash
 # The pick-and-place tables (issues 12, 13): the demonstrator's dataset, a small Diffusion
 # Policy (T_p 32) and ACT trained on it with `rail train`, and `rail pickplace eval` of the expert,
-# DP with T_a 8 and 16, and ACT, unfiltered and with `--filter rail`, over SEEDS seeds of
+# DP with T_a 8 and 16, and ACT, unfiltered, with `--filter rail` and with `--filter
+# rail-paper` (the gripper may push the free can uncertified, as in the paper), over SEEDS seeds of
 # EPISODES (expert) or LEARNED_EPISODES (DP, ACT) episodes each; prints mean +- std over the
 # seeds. Everything is skipped where its output exists; a training cut short continues
 # with `--resume` (its train_state/ is kept beside the checkpoint).
@@ -55,7 +56,7 @@ run() { # name episodes args...
       --out "$W/eval-$name-$s.json" | tail -1
   done
 }
-for f in none rail; do
+for f in none rail rail-paper; do
   sfx=""; [ "$f" = none ] || sfx="-$f"
   run "expert$sfx" "$EPISODES" --policy expert --filter "$f"
   run "act$sfx" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 --filter "$f"
@@ -68,7 +69,7 @@ w = sys.argv[1]
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
 rows = [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]
-for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows]:
+for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows]:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue
     rs = [json.load(open(f))["summary"] for f in files]

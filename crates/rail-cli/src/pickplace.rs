@@ -27,8 +27,12 @@ pub enum PickplaceFilter {
     #[value(name = "none")]
     NoFilter,
     /// The RAIL filter (rail-pickplace's safety model: certified heads, ARMTD backups, the
-    /// measured tracking buffer)
+    /// measured tracking buffer); a plan whose gripper may push the free can must leave it room
     Rail,
+    /// The RAIL filter with the paper's rule for the free can: the gripper-can pair is ignored,
+    /// and so is where a pushed can goes
+    #[value(name = "rail-paper")]
+    RailPaper,
 }
 
 #[derive(Clone, Debug, clap::Subcommand)]
@@ -232,11 +236,18 @@ fn eval(
     let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> {
         Ok(Box::new(rail_pickplace::filtered::RailExecutor::new(w)))
     };
+    let rail_paper = |w: &World| -> Result<Box<dyn Executor>, EvalError> {
+        Ok(Box::new(rail_pickplace::filtered::RailExecutor::with_push_rule(
+            w,
+            rail_pickplace::safety::PushRule::Ignored,
+        )))
+    };
     /// What chooses the executed actions in each episode's world.
     type MakeExecutor = dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync;
     let make: &MakeExecutor = match filter {
         PickplaceFilter::NoFilter => &unfiltered,
         PickplaceFilter::Rail => &rail,
+        PickplaceFilter::RailPaper => &rail_paper,
     };
     let pool = rayon::ThreadPoolBuilder::new()
         .num_threads(threads.unwrap_or(0))
@@ -251,7 +262,11 @@ fn eval(
     println!(
         "{}{} (T_p {}, T_a {}), {} episodes, seed {}: Succ {:.1} %, Col {:.2} %, SSucc {:.1} %, Horizon {:.1}; {:.2} s per episode, {:.1} s on {} threads; report in {}",
         report.policy,
-        if filter == PickplaceFilter::Rail { " + RAIL" } else { "" },
+        match filter {
+            PickplaceFilter::NoFilter => "",
+            PickplaceFilter::Rail => " + RAIL",
+            PickplaceFilter::RailPaper => " + RAIL (paper's can rule)",
+        },
         report.chunk_len,
         cfg.action_steps,
         s.episodes,

@@ -283,3 +283,56 @@ fn built_in_hand_differs_from_robosuite_by_half_a_millimetre() {
         e.rot
     );
 }
+
+#[test]
+fn open_finger_boxes_hold_each_finger_and_leave_the_gap() {
+    use rail_robot::robosuite_panda::{robosuite_panda_open, OPEN_FINGERS_FROM, ROBOSUITE_OPEN_FINGER_BOXES};
+    let mut w = World::new(0).unwrap();
+    let m = robosuite_panda_open();
+    let li = m.link_index("fingers").unwrap();
+    let v = &m.links[li].volumes;
+    assert_eq!(v.len(), 2);
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    for (i, pair) in [["grip:finger1", "grip:pad1"], ["grip:finger2", "grip:pad2"]]
+        .iter()
+        .enumerate()
+    {
+        let (lo, hi) = ROBOSUITE_OPEN_FINGER_BOXES[i];
+        for a in 0..3 {
+            assert!((v[i].center()[a] - 0.5 * (lo[a] + hi[a])).abs() < 1e-15);
+            assert!((v[i].half_extents()[a] - 0.5 * (hi[a] - lo[a])).abs() < 1e-15);
+        }
+        let gids: Vec<usize> = pair
+            .iter()
+            .map(|g| w.model().name_to_id(ObjType::mjOBJ_GEOM, g).unwrap())
+            .collect();
+        let mut clearance = f64::INFINITY;
+        for k in 0..60 {
+            let q = random_q(&mut rng);
+            let finger = [
+                OPEN_FINGERS_FROM,
+                FINGER_OPEN,
+                rng.gen_range(OPEN_FINGERS_FROM..FINGER_OPEN),
+            ][k % 3];
+            w.set_configuration(&q, finger);
+            let pose = link_poses(&m, &base(), &q)[li];
+            let inv_r = pose.rotation().transpose();
+            for &g in &gids {
+                for p in geom_vertices(&w, g) {
+                    let l = inv_r * (p - *pose.translation());
+                    for a in 0..3 {
+                        clearance = clearance.min(l[a] - lo[a]).min(hi[a] - l[a]);
+                    }
+                }
+            }
+        }
+        println!("{pair:?}: least clearance {clearance:+.6} m");
+        assert!(
+            clearance >= CLEARANCE,
+            "{pair:?}: a vertex is {clearance:+.6} m from the box's faces"
+        );
+        assert!(clearance <= 3e-4, "{pair:?}: loose ({clearance:.6} m everywhere)");
+    }
+    // The gap between the pads: 2 x 34.3 mm, wider than the can (50 mm).
+    assert!(ROBOSUITE_OPEN_FINGER_BOXES[0].0[1] - ROBOSUITE_OPEN_FINGER_BOXES[1].1[1] > 0.06);
+}

@@ -78,6 +78,12 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
     };
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(RailExecutor::new(w))) };
+    let rail_paper = |w: &World| -> Result<Box<dyn Executor>, EvalError> {
+        Ok(Box::new(RailExecutor::with_push_rule(
+            w,
+            rail_pickplace::safety::PushRule::Ignored,
+        )))
+    };
     let policies: [(&str, &dyn Policy); 2] = [("expert", &ExpertPolicy), ("straight-to-grasp", &Straight)];
     println!("{episodes} episodes, seed {seed}, T_a 8, step limit 1000");
     for (name, p) in policies {
@@ -87,6 +93,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 &unfiltered as &(dyn Fn(&World) -> Result<Box<dyn Executor>, EvalError> + Sync),
             ),
             ("rail", &rail),
+            ("rail-paper", &rail_paper),
         ] {
             let r = evaluate(p, ex, episodes, seed, &cfg)?;
             let s = &r.summary;
@@ -101,7 +108,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             }
             println!(
-                "{name:18} filter {fname:4}: Succ {:5.1} %  Col {:5.2} %  SSucc {:5.1} %  Horizon {:6.1}  ({:.1} s wall, {:.2} s/episode)",
+                "{name:18} filter {fname:10}: Succ {:5.1} %  Col {:5.2} %  SSucc {:5.1} %  Horizon {:6.1}  ({:.1} s wall, {:.2} s/episode)",
                 s.success_pct, s.collision_pct, s.safe_success_pct, s.horizon, r.wall_seconds, s.seconds_per_episode
             );
             if !sums.is_empty() {

@@ -22,7 +22,7 @@
 //!   policy asks.
 
 use crate::eval::{Action, EvalError, Executor, StepContext};
-use crate::safety::{ArmSafety, CanGrasp, RefState, Support, Target};
+use crate::safety::{ArmSafety, CanGrasp, PushRule, RefState, Support, Target};
 use rail_filter::{RailFilter, SafetyModel};
 use rail_mujoco::layout::ROBOT_BASE;
 use rail_mujoco::monitor::Phase;
@@ -74,6 +74,7 @@ pub struct RailExecutor {
     /// Telemetry of filters replaced during the episode (their counts are added on).
     done: (usize, usize, usize, usize, usize),
     start: [f64; 7],
+    push: PushRule,
 }
 
 fn both_pads_on_can(world: &World) -> bool {
@@ -86,8 +87,13 @@ fn both_pads_on_can(world: &World) -> bool {
 }
 
 impl RailExecutor {
-    /// For the episode of `world` at its initial state.
+    /// For the episode of `world` at its initial state, pushes of the free can certified.
     pub fn new(world: &World) -> RailExecutor {
+        Self::with_push_rule(world, PushRule::Certified)
+    }
+
+    /// As [`RailExecutor::new`], with the given rule for the free can.
+    pub fn with_push_rule(world: &World, push: PushRule) -> RailExecutor {
         RailExecutor {
             obstacles: world.obstacles(),
             s: RefState::at_rest(world.q()),
@@ -98,10 +104,12 @@ impl RailExecutor {
             report: FilterReport::default(),
             done: (0, 0, 0, 0, 0),
             start: world.q(),
+            push,
         }
     }
 
-    fn model(&self, world: &World, held: Option<Support>) -> Result<ArmSafety, EvalError> {
+    /// The model for the can `held` (with its support) or free, resting on `free_support`.
+    fn model(&self, world: &World, held: Option<Support>, free_support: Support) -> Result<ArmSafety, EvalError> {
         let mut m = ArmSafety::new(ROBOT_BASE, self.obstacles.clone(), PLAN_STEPS).map_err(|e| EvalError::Input {
             field: e.field,
             message: e.message,
@@ -115,10 +123,11 @@ impl RailExecutor {
             })?;
         } else {
             let (p, q) = world.can_pose();
-            m.set_free_can(p, q).map_err(|e| EvalError::Input {
-                field: e.field,
-                message: e.message,
-            })?;
+            m.set_free_can(p, q, free_support, self.push, &self.s.q)
+                .map_err(|e| EvalError::Input {
+                    field: e.field,
+                    message: e.message,
+                })?;
         }
         Ok(m)
     }
@@ -172,7 +181,11 @@ impl Executor for RailExecutor {
             }
         }
         if changed || self.filter.is_none() {
-            let model = self.model(world, want)?;
+            let phase_support = match ctx.phase {
+                Phase::Pick => Support::Bin1Floor,
+                Phase::Place => Support::Bin2Floor,
+            };
+            let model = self.model(world, want, phase_support)?;
             match RailFilter::new(model, action_steps, &self.s) {
                 Ok(f) => {
                     self.retire();
@@ -209,6 +222,15 @@ impl Executor for RailExecutor {
         // projection), so that refused heads still leave the arm moving where it is asked to,
         // through certified plans only.
         filter.model.reference_hint = plan.get(PLAN_STEPS - 1).or(plan.last()).copied();
+        // The fingers stay open through the head and any backup (which keeps the last command)
+        // when they are open now and every command is: the open gripper's model applies.
+        let head_open = proposal
+            .iter()
+            .take(action_steps)
+            .all(|a| a[7] >= crate::safety::OPEN_COMMAND);
+        filter.model.fingers_open = head_open
+            && self.gripper >= crate::safety::OPEN_COMMAND
+            && world.finger_opening() >= crate::safety::OPEN_FINGERS;
         let before = filter.telemetry().interventions();
         let run = filter.filter(&self.s, &plan);
         let intervened = filter.telemetry().interventions() > before;

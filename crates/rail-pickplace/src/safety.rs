@@ -104,6 +104,14 @@ pub mod buffer {
     pub const SPEED_CAP: [f64; 7] = [1.24, 0.81, 0.95, 1.19, 1.43, 1.41, 1.41];
 }
 
+/// Fingers at least this open (each, m), commanded at least [`OPEN_COMMAND`]: the open
+/// gripper's two finger boxes hold them (they hold every opening from
+/// [`rail_robot::robosuite_panda::OPEN_FINGERS_FROM`], 1 mm less, for the finger controller's
+/// overshoot).
+pub const OPEN_FINGERS: f64 = 0.036;
+/// The least gripper command under which the fingers count as staying open.
+pub const OPEN_COMMAND: f64 = 0.037;
+
 /// The can's slip in the hand while carried: the largest displacement of a corner of the
 /// can's box relative to the hand from its pose at the end of the grasp, while lifted, carried
 /// (tilted up to 50 degrees) and lowered, over the 40 demonstrations of the `tracking` example
@@ -247,8 +255,17 @@ fn inflate(b: &LinkBox, r: f64) -> LinkBox {
 /// The robosuite Panda with the tracking buffer: boxes inflated, limits shrunk, speed capped,
 /// the admitted cubic peak as its acceleration limit.
 pub fn buffered_robot() -> RobotModel {
-    let mut m = robosuite_panda();
-    m.name = "robosuite_panda_buffered".into();
+    buffered(robosuite_panda())
+}
+
+/// [`buffered_robot`] with the fingers open (two finger boxes, the gap between the pads free;
+/// [`rail_robot::robosuite_panda::robosuite_panda_open`]).
+pub fn buffered_open_robot() -> RobotModel {
+    buffered(rail_robot::robosuite_panda::robosuite_panda_open())
+}
+
+fn buffered(mut m: RobotModel) -> RobotModel {
+    m.name = format!("{}_buffered", m.name);
     for l in m.links.iter_mut() {
         if let Some((_, e)) = buffer::CART_ERR.iter().find(|(n, _)| *n == l.name) {
             let r = buffer::MARGIN * e + buffer::EXTRA;
@@ -314,6 +331,118 @@ fn boxes(obstacles: &[ObstacleBox]) -> Result<Vec<LinkBox>, SafetyError> {
         .collect()
 }
 
+/// How far a free can pushed by the gripper may go (see [`ArmSafety::set_free_can`]).
+///
+/// The rule assumes quasi-static pushing: while pushed, no point of the can moves farther
+/// than the pushing point does, and once free it slides little. It does not cover a can that
+/// tips over (its top sweeps up to twice its height) or is thrown by an impact; those are not
+/// certified, and the ground-truth monitor still counts them.
+pub mod push {
+    /// Times the gripper's path length bound.
+    pub const MARGIN: f64 = 1.5;
+    /// Added for the slide after contact and the tracking error of the pushing gripper (m).
+    pub const SLIDE: f64 = 0.01;
+}
+
+/// What the model does about a free can the gripper may push.
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq)]
+pub enum PushRule {
+    /// A plan whose gripper may touch the can must leave the pushed can room ([`push`]).
+    #[default]
+    Certified,
+    /// The gripper-can pair is ignored and so is where the can goes (the paper's rule).
+    Ignored,
+}
+
+/// The free can as the gripper may push it.
+struct FreeCan {
+    /// The hand and fingers (buffered) against the can's box; with the fingers open.
+    gripper_scene: Scene,
+    gripper_scene_open: Scene,
+    can: LinkBox,
+    /// Every obstacle but the can's support.
+    others: Vec<(String, LinkBox)>,
+}
+
+/// An upper bound on the path length of any point of the hand or finger boxes over `plan`
+/// from the start of its step `from` (m): per step and joint, the joint's travel bound `dt (max(|v_{k-1}|, |v_k|) + 4 |v_k -
+/// v_{k-1}|)` (the controller's cubic has its speed between the knots within that) times the
+/// largest distance from the joint's origin to a corner of those boxes at the step's knots,
+/// plus 2 cm for the distal joints' motion within the step.
+fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f64 {
+    let m = robosuite_panda();
+    let links: Vec<usize> = (1..=7)
+        .map(|j| m.link_index(&format!("link{j}")).expect("link"))
+        .collect();
+    let grip: Vec<usize> = ["hand", "fingers"]
+        .iter()
+        .map(|n| m.link_index(n).expect("gripper"))
+        .collect();
+    let reach_at = |q: &[f64]| -> [f64; 7] {
+        let poses = link_poses(&m, base, q);
+        let corners: Vec<nalgebra::Vector3<f64>> = grip
+            .iter()
+            .flat_map(|&l| {
+                let p = &poses[l];
+                m.links[l].volumes.iter().flat_map(move |b| {
+                    (0..8).map(move |c| {
+                        let s = nalgebra::Vector3::new(
+                            if c & 1 == 0 { -1.0 } else { 1.0 },
+                            if c & 2 == 0 { -1.0 } else { 1.0 },
+                            if c & 4 == 0 { -1.0 } else { 1.0 },
+                        );
+                        p.apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&s)))
+                    })
+                })
+            })
+            .collect();
+        std::array::from_fn(|j| {
+            let o = poses[links[j]].translation();
+            corners.iter().map(|c| (c - o).norm()).fold(0.0, f64::max)
+        })
+    };
+    let mut total = 0.0;
+    let from = from.min(plan.q.len() - 1);
+    let mut prev = reach_at(&plan.q[from]);
+    for k in from + 1..plan.q.len() {
+        let now = reach_at(&plan.q[k]);
+        for j in 0..7 {
+            let (v0, v1) = (plan.qd[k - 1][j], plan.qd[k][j]);
+            let travel = plan.dt * (v0.abs().max(v1.abs()) + 4.0 * (v1 - v0).abs());
+            total += travel * (prev[j].max(now[j]) + 0.02);
+        }
+        prev = now;
+    }
+    total
+}
+
+/// Are two boxes apart (a separating axis among the 15)? Unsure (touching within the
+/// rounding slack, or a non-finite number) counts as not apart.
+fn boxes_apart(a: &LinkBox, b: &LinkBox) -> bool {
+    let (ra, rb) = (a.rotation(), b.rotation());
+    let d = b.center() - a.center();
+    let mut axes: Vec<nalgebra::Vector3<f64>> = Vec::with_capacity(15);
+    for i in 0..3 {
+        axes.push(ra.column(i).into_owned());
+        axes.push(rb.column(i).into_owned());
+        for j in 0..3 {
+            let c = ra.column(i).cross(&rb.column(j));
+            if c.norm() > 1e-9 {
+                axes.push(c.normalize());
+            }
+        }
+    }
+    let scale = a.center().norm() + b.center().norm() + a.half_extents().sum() + b.half_extents().sum() + 1.0;
+    axes.iter().any(|n| {
+        let r = |rot: &nalgebra::Matrix3<f64>, h: &nalgebra::Vector3<f64>| -> f64 {
+            (0..3).map(|i| h[i] * rot.column(i).dot(n).abs()).sum()
+        };
+        let gap = d.dot(n).abs() - r(ra, a.half_extents()) - r(rb, b.half_extents());
+        // Rounding: far more slack than the few products above can err by.
+        gap > 1e-9 * scale
+    })
+}
+
 /// Planner and verifier calls, for reports.
 #[derive(Clone, Debug, Default, PartialEq, serde::Serialize)]
 pub struct SafetyTelemetry {
@@ -333,15 +462,23 @@ pub struct ArmSafety {
     base: [f64; 3],
     obstacles: Vec<ObstacleBox>,
     robot_scene: Scene,
+    /// The same with the fingers open.
+    robot_scene_open: Scene,
     /// The can against every obstacle but its support, while held.
     can_scene: Option<Scene>,
     /// Links 1-7 against the can where it stands, while not held.
     free_can_scene: Option<Scene>,
+    /// The free can the gripper may push (see [`ArmSafety::set_free_can`]).
+    free_can: Option<FreeCan>,
     held: Option<(CanGrasp, Support)>,
     planner: ArmPlanner,
     planner_cfg: ArmPlannerConfig,
     verifier: VerifierConfig,
     pub telemetry: SafetyTelemetry,
+    /// The fingers stay open (each at least [`OPEN_FINGERS`]) through the plans verified next:
+    /// set by the caller before each filter call; the open gripper's two finger boxes are
+    /// then used instead of the box over the whole travel.
+    pub fingers_open: bool,
     /// What a backup asked for with no reference plan heads towards (the filter sets up a new
     /// backup with none once the robot has stopped): the policy's latest wish, set by the
     /// caller; `None`: stop.
@@ -376,14 +513,21 @@ impl ArmSafety {
             base: base_pose,
             obstacles: boxes(&obstacles)?,
         };
+        let robot_scene_open = Scene {
+            robot: buffered_open_robot(),
+            ..robot_scene.clone()
+        };
         let planner =
             ArmPlanner::new(robot_scene.clone(), planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
         Ok(ArmSafety {
             base,
             obstacles,
             robot_scene,
+            robot_scene_open,
+            fingers_open: false,
             can_scene: None,
             free_can_scene: None,
+            free_can: None,
             held: None,
             planner,
             planner_cfg,
@@ -433,33 +577,134 @@ impl ArmSafety {
             ArmPlanner::new(plan_scene, self.planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
         self.can_scene = Some(can_scene);
         self.free_can_scene = None;
+        self.free_can = None;
         self.held = Some((grasp, support));
         Ok(())
     }
 
-    /// The can, not held, stands at world pose `(pos, quat [w, x, y, z])`: from now on links 1-7
-    /// must clear its box (the cylinder's bounding box grown by [`buffer::EXTRA`]; the links
-    /// carry their tracking buffer). The gripper-can pair stays ignored (paper Sec. VI-B). The
-    /// caller sets it again whenever the can moves.
-    pub fn set_free_can(&mut self, pos: [f64; 3], quat: [f64; 4]) -> Result<(), SafetyError> {
+    /// The can, not held, stands at world pose `(pos, quat [w, x, y, z])` on `support`: from
+    /// now on links 1-7 must clear its box (the cylinder's bounding box grown by
+    /// [`buffer::EXTRA`]; the links carry their tracking buffer). The gripper-can pair stays
+    /// allowed (paper Sec. VI-B), but a plan whose gripper may touch the can must leave room for
+    /// the push: the can's box grown by [`push::MARGIN`] times the gripper's path length bound
+    /// over the plan, plus [`push::SLIDE`], must clear every obstacle but `support` (a pushed
+    /// can moves no farther than what pushes it; see [`push`] for what that assumes). The caller
+    /// sets it again whenever the can moves.
+    ///
+    /// With [`PushRule::Ignored`] (the paper's rule taken literally) the push is not checked:
+    /// only links 1-7 must clear the can.
+    pub fn set_free_can(
+        &mut self,
+        pos: [f64; 3],
+        quat: [f64; 4],
+        support: Support,
+        rule: PushRule,
+        hand_q: &[f64; 7],
+    ) -> Result<(), SafetyError> {
         if self.held.is_some() {
             return Err(err("can", "the can is held; release it first"));
         }
+        let can = self.free_can_box(pos, quat, hand_q)?;
+        let only = |keep: &dyn Fn(&str) -> bool, open: bool| {
+            let mut robot = if open { buffered_open_robot() } else { buffered_robot() };
+            for l in robot.links.iter_mut() {
+                if !keep(&l.name) {
+                    l.volumes.clear();
+                }
+            }
+            Scene {
+                robot,
+                base: self.robot_scene.base,
+                obstacles: vec![can.clone()],
+            }
+        };
+        let gripper = |n: &str| n == "hand" || n == "fingers";
+        self.free_can_scene = Some(only(&|n| !gripper(n), false));
+        let others = self
+            .obstacles
+            .iter()
+            .filter(|o| o.name != support.geom())
+            .map(|o| Ok((o.name.clone(), boxes(std::slice::from_ref(o))?.remove(0))))
+            .collect::<Result<Vec<_>, SafetyError>>()?;
+        self.free_can = match rule {
+            PushRule::Certified => Some(FreeCan {
+                gripper_scene: only(&gripper, false),
+                gripper_scene_open: only(&gripper, true),
+                can,
+                others,
+            }),
+            PushRule::Ignored => None,
+        };
+        Ok(())
+    }
+
+    /// The free can's box: the cylinder (radius and half-height grown by [`buffer::EXTRA`])
+    /// about its axis, turned about that axis to face the hand at `hand_q` (any turn encloses
+    /// the cylinder; this one is narrowest between the open fingers).
+    fn free_can_box(&self, pos: [f64; 3], quat: [f64; 4], hand_q: &[f64; 7]) -> Result<LinkBox, SafetyError> {
         let r = rail_mujoco::layout::CAN_RADIUS + buffer::EXTRA;
         let h = rail_mujoco::layout::CAN_HALF_HEIGHT + buffer::EXTRA;
-        let can =
+        if let Some(k) = hand_q.iter().position(|x| !x.is_finite()) {
+            return Err(err(format!("hand_q[{k}]"), "must be a finite number"));
+        }
+        let upright =
             LinkBox::from_quaternion(pos.into(), [r, r, h].into(), quat).map_err(|e| err("can pose", e.reason))?;
-        let mut robot = buffered_robot();
-        for l in robot.links.iter_mut() {
-            if l.name == "hand" || l.name == "fingers" {
-                l.volumes.clear();
+        let axis = upright.rotation().column(2).into_owned();
+        let m = robosuite_panda();
+        let hand = link_poses(&m, &self.robot_scene.base, hand_q)[m.link_index("hand").expect("hand")];
+        let hx = hand.rotation().column(0).into_owned();
+        let x = hx - axis * axis.dot(&hx);
+        if x.norm() < 1e-6 {
+            return Ok(upright);
+        }
+        let x = x.normalize();
+        let y = axis.cross(&x);
+        let rot = nalgebra::Matrix3::from_columns(&[x, y, axis]);
+        LinkBox::from_rotation_matrix(pos.into(), [r, r, h].into(), rot).or(Ok(upright))
+    }
+
+    /// Refuses `plan` if its gripper may touch the free can and the can, pushed as far as the
+    /// gripper travels, may reach an obstacle.
+    fn check_push(&self, plan: &HeadPlan) -> Result<(), Refusal> {
+        let Some(fc) = &self.free_can else {
+            return Ok(());
+        };
+        // Every conflict, not the first found: the push starts at the earliest step of contact.
+        let all = VerifierConfig {
+            stop_at_first: false,
+            ..self.verifier
+        };
+        let scene = if self.fingers_open {
+            &fc.gripper_scene_open
+        } else {
+            &fc.gripper_scene
+        };
+        let touch = HeadPlanVerifier::new(scene, all)
+            .map_err(|e| Refusal::invalid(e.to_string()))?
+            .verify(plan);
+        if touch.safe {
+            return Ok(());
+        }
+        let step = touch.conflicts.iter().map(|c| c.step).min().unwrap_or(0);
+        let travel = gripper_path_bound(&self.robot_scene.base, plan, step);
+        let grow = push::MARGIN * travel + push::SLIDE;
+        // Rule 5: a NaN or infinite travel is a refusal.
+        if !grow.is_finite() {
+            return Err(Refusal::invalid("the gripper's path bound is not finite"));
+        }
+        let pushed = inflate(&fc.can, grow);
+        for (name, o) in &fc.others {
+            if !boxes_apart(&pushed, o) {
+                return Err(Refusal::collision(
+                    step,
+                    format!(
+                        "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}",
+                        grow * 1e3,
+                        travel * 1e3
+                    ),
+                ));
             }
         }
-        self.free_can_scene = Some(Scene {
-            robot,
-            base: self.robot_scene.base,
-            obstacles: vec![can],
-        });
         Ok(())
     }
 
@@ -469,6 +714,7 @@ impl ArmSafety {
             .map_err(|e| err(e.field.clone(), e.msg))?;
         self.can_scene = None;
         self.free_can_scene = None;
+        self.free_can = None;
         self.held = None;
         Ok(())
     }
@@ -536,7 +782,7 @@ impl ArmSafety {
             return "can".into();
         }
         // The can's scene leaves out the support: its obstacle i is the i-th of the others.
-        let support = if std::ptr::eq(scene, &self.robot_scene) {
+        let support = if std::ptr::eq(scene, &self.robot_scene) || std::ptr::eq(scene, &self.robot_scene_open) {
             None
         } else {
             self.held.as_ref().map(|h| h.1.geom())
@@ -551,14 +797,19 @@ impl ArmSafety {
     /// Is executing `targets` from `s` safe in the simulator (within the buffer)?
     pub fn verify_targets(&self, s: &RefState, targets: &[Target]) -> Result<(), Refusal> {
         let plan = self.executed_plan(s, targets)?;
-        self.check(&self.robot_scene, &plan, "robot")?;
+        let robot = if self.fingers_open {
+            &self.robot_scene_open
+        } else {
+            &self.robot_scene
+        };
+        self.check(robot, &plan, "robot")?;
         if let Some(cs) = &self.can_scene {
             self.check(cs, &plan, "held can")?;
         }
         if let Some(fs) = &self.free_can_scene {
             self.check(fs, &plan, "arm")?;
         }
-        Ok(())
+        self.check_push(&plan)
     }
 
     /// A certified backup from `s` towards `target` (or braking), as targets ending at rest.
@@ -713,19 +964,214 @@ mod tests {
         // The can where link 4's frame is: refused, naming the can.
         let mut m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
         m.verify_head(&s, &hold).unwrap();
-        m.set_free_can(at("link4"), up).unwrap();
+        m.set_free_can(at("link4"), up, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
         let r = m.verify_head(&s, &hold).unwrap_err();
         assert_eq!(r.kind, rail_filter::RefusalKind::Collision, "{r}");
         assert!(r.to_string().contains("can"), "{r}");
         // At the grip site (between the fingers, under the hand): the gripper-can pair is ignored.
         let h = poses[m0.link_index("hand").unwrap()];
         let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
-        m.set_free_can([g.x, g.y, g.z], up).unwrap();
+        m.set_free_can([g.x, g.y, g.z], up, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
         m.verify_head(&s, &hold).unwrap();
         // Held, the free can is gone (its own scene replaces it) and cannot be set.
         let grasp = CanGrasp::from_world([0.0; 3], &q0, [g.x, g.y, g.z], up);
         m.hold_can(grasp, Support::Bin1Floor).unwrap_err(); // no bin1:floor among no obstacles
-        assert!(m.set_free_can(at("link4"), [f64::NAN, 0.0, 0.0, 0.0]).is_err());
+        assert!(m
+            .set_free_can(
+                at("link4"),
+                [f64::NAN, 0.0, 0.0, 0.0],
+                Support::Bin1Floor,
+                PushRule::Certified,
+                &q0
+            )
+            .is_err());
+    }
+
+    fn random_box(rng: &mut rand_chacha::ChaCha8Rng) -> LinkBox {
+        use rand::Rng;
+        let q = [
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+            rng.gen_range(-1.0..1.0),
+        ];
+        let c: [f64; 3] = std::array::from_fn(|_| rng.gen_range(-0.3..0.3));
+        let h: [f64; 3] = std::array::from_fn(|_| rng.gen_range(0.01..0.2));
+        LinkBox::from_quaternion(c.into(), h.into(), q).unwrap()
+    }
+
+    #[test]
+    fn boxes_said_apart_share_no_sampled_point() {
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(7);
+        let (mut apart, mut caught) = (0, 0);
+        for _ in 0..3000 {
+            let (a, b) = (random_box(&mut rng), random_box(&mut rng));
+            let inside = |bx: &LinkBox, p: &nalgebra::Vector3<f64>| {
+                let l = bx.rotation().transpose() * (p - bx.center());
+                (0..3).all(|i| l[i].abs() <= bx.half_extents()[i])
+            };
+            // Points of a (its corners, centre and random interior points) inside b.
+            let mut meet = inside(&b, a.center());
+            for _ in 0..400 {
+                let s = nalgebra::Vector3::from_fn(|_, _| rng.gen_range(-1.0..=1.0));
+                let p = a.center() + a.rotation() * a.half_extents().component_mul(&s);
+                meet |= inside(&b, &p);
+            }
+            if boxes_apart(&a, &b) {
+                apart += 1;
+                assert!(!meet, "boxes said apart share a point: {a:?} {b:?}");
+            } else if meet {
+                caught += 1;
+            }
+        }
+        // Both answers occur (the test can fail either way).
+        assert!(apart > 100 && caught > 100, "apart {apart}, meeting {caught}");
+        let a = random_box(&mut rng);
+        assert!(!boxes_apart(&a, &a));
+    }
+
+    #[test]
+    fn the_gripper_path_bound_holds_the_sampled_cubic() {
+        use rail_mujoco::controller::{hermite, SUBSTEPS};
+        use rand::{Rng, SeedableRng};
+        let m = robosuite_panda();
+        let base = Pose::identity();
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(3);
+        let ms = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+        for _ in 0..40 {
+            let q0: [f64; 7] =
+                std::array::from_fn(|j| [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8][j] + rng.gen_range(-0.3..0.3));
+            let mut s = RefState::at_rest(q0);
+            let mut targets = Vec::new();
+            let mut p = q0;
+            let mut v = [0.0; 7];
+            for _ in 0..8 {
+                for j in 0..7 {
+                    v[j] += rng.gen_range(-0.01..0.01);
+                    p[j] += v[j] * 0.05 + rng.gen_range(-0.002..0.002);
+                }
+                targets.push(p);
+            }
+            let plan = match ms.executed_plan(&s, &targets) {
+                Ok(pl) => pl,
+                Err(_) => continue,
+            };
+            let bound = gripper_path_bound(&base, &plan, 0);
+            // The true path of every gripper-box corner along the controller's cubics.
+            let grip: Vec<usize> = ["hand", "fingers"].iter().map(|n| m.link_index(n).unwrap()).collect();
+            let corners = |q: &[f64]| -> Vec<nalgebra::Vector3<f64>> {
+                let poses = link_poses(&m, &base, q);
+                grip.iter()
+                    .flat_map(|&l| {
+                        let b = m.links[l].volumes[0].clone();
+                        let p = poses[l].clone();
+                        (0..8).map(move |c| {
+                            let sg = nalgebra::Vector3::new(
+                                if c & 1 == 0 { -1.0 } else { 1.0 },
+                                if c & 2 == 0 { -1.0 } else { 1.0 },
+                                if c & 4 == 0 { -1.0 } else { 1.0 },
+                            );
+                            p.apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&sg)))
+                        })
+                    })
+                    .collect()
+            };
+            let mut last = corners(&s.q);
+            let mut path = vec![0.0; last.len()];
+            for t in &targets {
+                for k in 1..=SUBSTEPS {
+                    let (qk, _) = {
+                        let (a, b, _) = hermite(&s.q, &s.qd, t, k);
+                        (a, b)
+                    };
+                    let now = corners(&qk);
+                    for (i, c) in now.iter().enumerate() {
+                        path[i] += (c - last[i]).norm();
+                    }
+                    last = now;
+                }
+                s = s.after(t);
+            }
+            let longest = path.iter().cloned().fold(0.0, f64::max);
+            assert!(longest <= bound, "path {longest} over the bound {bound}");
+            assert!(longest > 0.0);
+        }
+    }
+
+    #[test]
+    fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
+        let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        let m0 = robosuite_panda();
+        let base = Pose::identity();
+        let h = link_poses(&m0, &base, &q0)[m0.link_index("hand").unwrap()].clone();
+        let rot: [f64; 9] = std::array::from_fn(|k| h.rotation()[(k / 3, k % 3)]);
+        let hq = rail_mujoco::obstacles::mat_to_quat(&rot);
+        let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
+        // A small box beside the can's lower half, along the hand's x axis (the gripper's
+        // narrow side), past the fingertips: the gripper clears it, the can's box is 1.4 cm off.
+        let cube = |dx: f64| {
+            let c = h.apply(&nalgebra::Vector3::new(dx, 0.0, 0.125));
+            ObstacleBox {
+                name: "clutter:1".into(),
+                center: [c.x, c.y, c.z],
+                half_extents: [0.01, 0.01, 0.01],
+                rotation: hq,
+            }
+        };
+        let floor = ObstacleBox {
+            name: "bin1:floor".into(),
+            center: [g.x, g.y, g.z - 0.3],
+            half_extents: [0.3, 0.3, 0.01],
+            rotation: [1.0, 0.0, 0.0, 0.0],
+        };
+        let s = RefState::at_rest(q0);
+        let mut m = ArmSafety::new([0.0; 3], vec![cube(0.05), floor.clone()], 8).unwrap();
+        m.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
+        m.verify_head(&s, &[q0, q0]).unwrap();
+        // Moving joint 1 sweeps the gripper (and the can it may push) about a centimetre.
+        let targets: Vec<Target> = (1..=8)
+            .map(|k| {
+                let mut p = q0;
+                p[0] += 0.002 * (k * k) as f64 / 8.0;
+                p
+            })
+            .collect();
+        let r = m.verify_head(&s, &targets).unwrap_err();
+        assert!(r.to_string().contains("push the can"), "{r}");
+        // The paper's rule does not look at the push.
+        m.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Ignored, &q0)
+            .unwrap();
+        m.verify_head(&s, &targets).unwrap();
+        // The can lower, its top below the hand, between the fingers, a box 1.2 cm off it, and a
+        // motion of about 2 mm: the open gripper's two finger boxes leave the can untouched,
+        // so it passes; the box over the whole travel may push it (1 cm slide at least).
+        let low = h.apply(&nalgebra::Vector3::new(0.0, 0.0, 0.097 + 0.03));
+        let mut low_cube = cube(0.048);
+        let c = h.apply(&nalgebra::Vector3::new(0.048, 0.0, 0.097 + 0.03));
+        low_cube.center = [c.x, c.y, c.z];
+        let mut m2 = ArmSafety::new([0.0; 3], vec![low_cube, floor.clone()], 8).unwrap();
+        m2.set_free_can([low.x, low.y, low.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
+        let small: Vec<Target> = (1..=8)
+            .map(|k| {
+                let mut p = q0;
+                p[0] += 0.0004 * (k * k) as f64 / 8.0;
+                p
+            })
+            .collect();
+        let r = m2.verify_head(&s, &small).unwrap_err();
+        assert!(r.to_string().contains("push the can"), "{r}");
+        m2.fingers_open = true;
+        m2.verify_head(&s, &small).unwrap();
+        // The same motion with the box far: passes.
+        let mut far = ArmSafety::new([0.0; 3], vec![cube(0.3), floor], 8).unwrap();
+        far.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
+        far.verify_head(&s, &targets).unwrap();
     }
 
     #[test]

@@ -51,6 +51,17 @@ pub const ROBOSUITE_HAND_BOX: ([f64; 3], [f64; 3]) = ([-0.0318, -0.1041, -0.0261
 /// Both fingers and their pads at every opening in `[0, 0.04]`, in the `right_hand` frame.
 pub const ROBOSUITE_FINGERS_BOX: ([f64; 3], [f64; 3]) = ([-0.0106, -0.0666, 0.0524], [0.0106, 0.0666, 0.1064]);
 
+/// The least opening of each finger (m) that [`ROBOSUITE_OPEN_FINGER_BOXES`] hold.
+pub const OPEN_FINGERS_FROM: f64 = 0.035;
+
+/// Each finger with its pad (`finger1`+`pad1`, `finger2`+`pad2`) at every opening in
+/// `[OPEN_FINGERS_FROM, FINGER_OPEN]`, in the `right_hand` frame: the open gripper as two
+/// boxes with the gap between the pads left free.
+pub const ROBOSUITE_OPEN_FINGER_BOXES: [([f64; 3], [f64; 3]); 2] = [
+    ([-0.0106, 0.0343, 0.0524], [0.0106, 0.0666, 0.1064]),
+    ([-0.0106, -0.0666, 0.0524], [0.0106, -0.0343, 0.1064]),
+];
+
 fn aabb_box(min: [f64; 3], max: [f64; 3]) -> LinkBox {
     let lo = Vector3::from(min);
     let hi = Vector3::from(max);
@@ -90,6 +101,20 @@ pub fn robosuite_panda() -> RobotModel {
         joint: Joint::Fixed,
         volumes: vec![aabb_box(ROBOSUITE_FINGERS_BOX.0, ROBOSUITE_FINGERS_BOX.1)],
     };
+    m
+}
+
+/// [`robosuite_panda`] with the fingers open (each at an opening of at least
+/// [`OPEN_FINGERS_FROM`]): the `fingers` link holds the two boxes of
+/// [`ROBOSUITE_OPEN_FINGER_BOXES`] instead of one box over the whole travel.
+pub fn robosuite_panda_open() -> RobotModel {
+    let mut m = robosuite_panda();
+    m.name = "robosuite_panda_open".into();
+    let fingers = m.link_index("fingers").expect("fingers");
+    m.links[fingers].volumes = ROBOSUITE_OPEN_FINGER_BOXES
+        .iter()
+        .map(|&(lo, hi)| aabb_box(lo, hi))
+        .collect();
     m
 }
 
