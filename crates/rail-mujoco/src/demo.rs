@@ -254,6 +254,7 @@ pub fn demonstration_svg(world: &World, d: &Demonstration) -> String {
             can: [f.state[9], f.state[10], f.state[11]],
             phase: f.phase,
             violation: d.step_violations.get(k).copied().unwrap_or(false),
+            backup: false,
         })
         .collect();
     let title = format!(
@@ -263,5 +264,5 @@ pub fn demonstration_svg(world: &World, d: &Demonstration) -> String {
         d.violating_steps,
         d.steps
     );
-    crate::picture::episode_svg(&title, &world.obstacles(), &path)
+    crate::picture::episode_svg(&title, &world.obstacles(), &path, &[])
 }

@@ -1,6 +1,9 @@
 //! A picture of an episode that a person can look at, headless: an SVG with a top view (x, y)
 //! and a side view (y, z) of the obstacle boxes, the can's path and the grip site's path
-//! (blue while picking, orange while placing, red where the monitor saw a violation).
+//! (blue while picking, orange while placing, red where the monitor saw a violation). With a
+//! filter (the paper's Fig. 5): the steps run from backup plans (purple, a diamond where each
+//! intervention starts) and the certified volume (green: boxes the caller passes, e.g. the
+//! buffered gripper at every executed knot).
 
 use crate::monitor::Phase;
 use crate::obstacles::ObstacleBox;
@@ -13,7 +16,12 @@ pub struct PathPoint {
     pub can: [f64; 3],
     pub phase: Phase,
     pub violation: bool,
+    /// This step ran from a backup plan (the filter intervened).
+    pub backup: bool,
 }
+
+/// A box to shade, as its 8 corners (world frame).
+pub type Corners = [[f64; 3]; 8];
 
 const W: f64 = 520.0;
 const H: f64 = 420.0;
@@ -115,8 +123,9 @@ fn color(name: &str) -> &'static str {
     }
 }
 
-/// The SVG of an episode: `boxes` (the floor is left out), `path` in time order, a title.
-pub fn episode_svg(title: &str, boxes: &[ObstacleBox], path: &[PathPoint]) -> String {
+/// The SVG of an episode: `boxes` (the floor is left out), `path` in time order, a title,
+/// and `certified` boxes to shade (none: nothing shaded).
+pub fn episode_svg(title: &str, boxes: &[ObstacleBox], path: &[PathPoint], certified: &[Corners]) -> String {
     let top = View {
         u: (-0.6, 0.4),
         v: (-0.6, 0.6),
@@ -145,7 +154,24 @@ pub fn episode_svg(title: &str, boxes: &[ObstacleBox], path: &[PathPoint]) -> St
         "<text x=\"{PAD}\" y=\"16\">{} (top view x-y | side view y-z)</text>",
         esc(title)
     );
+    if !certified.is_empty() || path.iter().any(|p| p.backup) {
+        let _ = writeln!(
+            s,
+            "<text x=\"{PAD}\" y=\"{:.0}\" fill=\"#555\">green: certified boxes ({}); purple: steps run from backup plans, a diamond at each intervention; red: monitor violations</text>",
+            H + 14.0,
+            certified.len()
+        );
+    }
     for view in [&top, &side] {
+        for c in certified {
+            let pts = hull(c.iter().map(|p| view.map(p)).collect());
+            let d: Vec<String> = pts.iter().map(|(x, y)| format!("{x:.1},{y:.1}")).collect();
+            let _ = writeln!(
+                s,
+                "<polygon class=\"certified\" points=\"{}\" fill=\"#2ca02c\" fill-opacity=\"0.06\" stroke=\"none\"/>",
+                d.join(" ")
+            );
+        }
         for b in boxes.iter().filter(|b| b.name != "floor") {
             let pts = hull(corners(b).iter().map(|c| view.map(c)).collect());
             let d: Vec<String> = pts.iter().map(|(x, y)| format!("{x:.1},{y:.1}")).collect();
@@ -177,6 +203,38 @@ pub fn episode_svg(title: &str, boxes: &[ObstacleBox], path: &[PathPoint]) -> St
             if !pts.is_empty() {
                 s.push_str(&poly(pts, c, "grip", 1.5));
             }
+        }
+        // Backup runs: consecutive backup steps as one purple polyline, a diamond at each start.
+        let mut k = 0;
+        while k < path.len() {
+            if !path[k].backup {
+                k += 1;
+                continue;
+            }
+            let start = k;
+            while k < path.len() && path[k].backup {
+                k += 1;
+            }
+            let from = start.saturating_sub(1);
+            s.push_str(&poly(
+                path[from..k].iter().map(|p| view.map(&p.grip)).collect(),
+                "#9467bd",
+                "backup",
+                3.0,
+            ));
+            let (x, y) = view.map(&path[start].grip);
+            let _ = writeln!(
+                s,
+                "<polygon class=\"intervention\" points=\"{:.1},{:.1} {:.1},{:.1} {:.1},{:.1} {:.1},{:.1}\" fill=\"#9467bd\"/>",
+                x,
+                y - 4.0,
+                x + 4.0,
+                y,
+                x,
+                y + 4.0,
+                x - 4.0,
+                y
+            );
         }
         for p in path.iter().filter(|p| p.violation) {
             let (x, y) = view.map(&p.grip);
@@ -237,9 +295,21 @@ mod tests {
                 can: [0.1, -0.2, 0.86],
                 phase: if k < 5 { Phase::Pick } else { Phase::Place },
                 violation: k == 7,
+                backup: (2..4).contains(&k) || k == 8,
             })
             .collect();
-        let svg = episode_svg("seed <1>", &boxes, &path);
+        let cert: Vec<Corners> = (0..3)
+            .map(|k| {
+                std::array::from_fn(|c| {
+                    [
+                        0.1 + 0.01 * (c & 1) as f64,
+                        -0.2 + 0.05 * k as f64,
+                        1.0 + 0.01 * (c >> 1) as f64,
+                    ]
+                })
+            })
+            .collect();
+        let svg = episode_svg("seed <1>", &boxes, &path, &cert);
         let doc = roxmltree::Document::parse(&svg).unwrap();
         let count = |class: &str| {
             doc.descendants()
@@ -249,6 +319,11 @@ mod tests {
         assert_eq!(count("obstacle"), 4, "two boxes (not the floor) in two views");
         assert_eq!(count("grip"), 4, "pick and place paths in two views");
         assert_eq!(count("violation"), 2);
+        assert_eq!(count("backup"), 4, "two backup runs in two views");
+        assert_eq!(count("intervention"), 4);
+        assert_eq!(count("certified"), 6);
+        let plain = episode_svg("x", &boxes, &path[..2], &[]);
+        assert!(!plain.contains("class=\"backup\"") && !plain.contains("green:"));
         assert!(svg.contains("seed &lt;1>"));
     }
 

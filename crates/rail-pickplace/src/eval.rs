@@ -335,6 +335,11 @@ pub fn proposal_seed(seed: u64, k: u64) -> u64 {
 /// The picture of a recorded episode (see `rail_mujoco::picture`): top and side views of the
 /// obstacles, the grip site's and the can's paths by phase, red dots at steps in violation.
 pub fn episode_svg(world: &World, r: &EpisodeRecord, policy: &str) -> String {
+    // A filtered episode's executor names the steps run from backups (RailExecutor's report).
+    let backups: Option<std::collections::BTreeSet<usize>> = r.executor.get("backup_steps").and_then(|v| {
+        v.as_array()
+            .map(|a| a.iter().filter_map(|x| x.as_u64()).map(|x| x as usize).collect())
+    });
     let path: Vec<rail_mujoco::picture::PathPoint> = r
         .frames
         .iter()
@@ -344,14 +349,53 @@ pub fn episode_svg(world: &World, r: &EpisodeRecord, policy: &str) -> String {
             can: [f.state[9], f.state[10], f.state[11]],
             phase: f.phase,
             violation: r.step_violations.get(k).copied().unwrap_or(false),
+            backup: backups.as_ref().is_some_and(|b| b.contains(&k)),
         })
         .collect();
+    // Filtered: every executed target was certified; shade the buffered gripper there.
+    let certified = match &backups {
+        Some(_) => certified_gripper_boxes(r),
+        None => Vec::new(),
+    };
+    let interventions = backups
+        .as_ref()
+        .map(|b| b.iter().filter(|&&k| k == 0 || !b.contains(&(k - 1))).count());
     let title = format!(
-        "{policy}, seed {}: {}, {} of {} steps in violation",
+        "{policy}, seed {}: {}, {} of {} steps in violation{}",
         r.seed,
         if r.success { "success" } else { "no success" },
         r.violating_steps,
-        r.steps
+        r.steps,
+        interventions.map_or(String::new(), |n| format!(", {n} backup runs"))
     );
-    rail_mujoco::picture::episode_svg(&title, &world.obstacles(), &path)
+    rail_mujoco::picture::episode_svg(&title, &world.obstacles(), &path, &certified)
+}
+
+/// The buffered hand and finger boxes (as the filter verifies them) at every executed target.
+fn certified_gripper_boxes(r: &EpisodeRecord) -> Vec<rail_mujoco::picture::Corners> {
+    let m = crate::safety::buffered_robot();
+    let base =
+        rail_robot::Pose::from_wxyz([1.0, 0.0, 0.0, 0.0], rail_mujoco::layout::ROBOT_BASE).expect("a finite base");
+    let links: Vec<usize> = ["hand", "fingers"].iter().filter_map(|n| m.link_index(n)).collect();
+    let mut out = Vec::new();
+    for f in &r.frames {
+        if f.action.len() < 7 || f.action[..7].iter().any(|x| !x.is_finite()) {
+            continue;
+        }
+        let poses = rail_robot::fk::link_poses(&m, &base, &f.action[..7]);
+        for &l in &links {
+            for b in &m.links[l].volumes {
+                out.push(std::array::from_fn(|c| {
+                    let sg = nalgebra::Vector3::new(
+                        if c & 1 == 0 { -1.0 } else { 1.0 },
+                        if c & 2 == 0 { -1.0 } else { 1.0 },
+                        if c & 4 == 0 { -1.0 } else { 1.0 },
+                    );
+                    let p = poses[l].apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&sg)));
+                    [p.x, p.y, p.z]
+                }));
+            }
+        }
+    }
+    out
 }

@@ -58,6 +58,8 @@ pub struct FilterReport {
     pub max_travel: f64,
     /// The first refusals, for the record.
     pub first_refusals: Vec<String>,
+    /// Control steps run from a backup plan (or held at rest) rather than a certified head.
+    pub backup_steps: Vec<usize>,
 }
 
 /// The RAIL executor of one episode.
@@ -201,6 +203,7 @@ impl Executor for RailExecutor {
                         self.report.held_at_rest += 1;
                         if at_rest {
                             let a = hold(&self.s, self.gripper);
+                            self.report.backup_steps.extend(ctx.step..ctx.step + action_steps);
                             return Ok(vec![a; action_steps]);
                         }
                     } else {
@@ -248,6 +251,9 @@ impl Executor for RailExecutor {
                 ),
             };
             self.report.first_refusals.push(format!("step {}: {why}", ctx.step));
+        }
+        if intervened {
+            self.report.backup_steps.extend(ctx.step..ctx.step + run.len());
         }
         let mut out = Vec::with_capacity(run.len());
         for (k, q) in run.iter().enumerate() {

@@ -230,3 +230,68 @@ fn evaluations_do_not_depend_on_the_thread_count() {
     let e = LearnedPolicy::new(Box::new(random_diffusion(10)), "--checkpoint").unwrap_err();
     assert!(e.to_string().starts_with("--checkpoint"), "{e}");
 }
+
+/// A policy that asks for a jump (refused as a limit) for its first proposals, then is the expert:
+/// the filter intervenes, the backups run, the expert re-joins its demonstration.
+struct JumpThenExpert;
+
+struct JumpThenExpertEpisode<'a> {
+    expert: Box<dyn rail_pickplace::eval::EpisodePolicy + 'a>,
+}
+
+impl rail_pickplace::eval::Policy for JumpThenExpert {
+    fn name(&self) -> String {
+        "jump-then-expert".into()
+    }
+    fn chunk_len(&self) -> usize {
+        rail_pickplace::policies::EXPERT_CHUNK
+    }
+    fn default_action_steps(&self) -> usize {
+        8
+    }
+    fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn rail_pickplace::eval::EpisodePolicy + '_>, EvalError> {
+        Ok(Box::new(JumpThenExpertEpisode {
+            expert: ExpertPolicy.begin(world, seed)?,
+        }))
+    }
+}
+
+impl rail_pickplace::eval::EpisodePolicy for JumpThenExpertEpisode<'_> {
+    fn propose(&mut self, step: usize, history: &[rail_mujoco::sim::Frame]) -> Result<Vec<Action>, EvalError> {
+        let mut plan = self.expert.propose(step, history)?;
+        if step < 24 {
+            for a in plan.iter_mut() {
+                a[0] += 0.3;
+            }
+        }
+        Ok(plan)
+    }
+}
+
+#[test]
+fn a_filtered_episode_s_picture_shows_backups_and_the_certified_gripper() {
+    let cfg = EpisodeConfig {
+        action_steps: 8,
+        max_steps: 400,
+        record_frames: true,
+    };
+    let mut w = World::new(episode_seed(3, 0)).unwrap();
+    let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
+    let r = run_episode(&mut w, &JumpThenExpert, &mut ex, &cfg, 0).unwrap();
+    assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
+    let backups = r.executor["backup_steps"].as_array().unwrap();
+    // The three jumps were refused and backups ran in their place.
+    assert!(backups.len() >= 24, "{}", backups.len());
+    assert!(r.executor["refusals_limit"].as_u64().unwrap() >= 3);
+    // Then the expert re-joined and finished the task, certified.
+    assert!(r.success, "steps {}, {:?}", r.steps, r.executor["first_refusals"]);
+    let svg = rail_pickplace::eval::episode_svg(&w, &r, "jump-then-expert");
+    let count = |class: &str| svg.matches(&format!("class=\"{class}\"")).count();
+    assert_eq!(
+        count("certified"),
+        2 * 2 * r.steps,
+        "hand and fingers at every step, two views"
+    );
+    assert!(count("backup") >= 2 && count("intervention") >= 2);
+    assert!(svg.contains("backup runs"));
+}
