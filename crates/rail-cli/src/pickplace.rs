@@ -280,6 +280,26 @@ fn eval(
         report.threads,
         out.display()
     );
+    // The filter's time per plan, beside what a head gives it (T_a x 50 ms).
+    let mut us: Vec<u64> = report
+        .episodes
+        .iter()
+        .filter_map(|e| e.executor.get("filter_us").and_then(|v| v.as_array()))
+        .flatten()
+        .filter_map(|v| v.as_u64())
+        .collect();
+    if !us.is_empty() {
+        us.sort_unstable();
+        let q = |f: f64| us[((us.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
+        println!(
+            "filter latency per plan: median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} plans (a head runs {} ms)",
+            q(0.5),
+            q(0.99),
+            q(1.0),
+            us.len(),
+            cfg.action_steps * 50
+        );
+    }
     if let Some(svg) = svg {
         // Episode 0 again, recorded (the same run: each episode depends on its seed alone).
         let mut world =

@@ -136,6 +136,46 @@ pub struct TrainArgs {
     /// Save the checkpoint and training state every N steps (0: only at the end), 0..=10000000
     #[arg(long, default_value_t = 500, value_parser = usize_in(0, 10_000_000))]
     pub save_every: usize,
+    /// A dataset feature appended to observation.state in the policy's input (repeatable, in
+    /// order; e.g. observation.joints for the pick-and-place arm's q and qd). Default: none
+    #[arg(long = "observation-extra", value_name = "FEATURE")]
+    pub observation_extra: Vec<String>,
+}
+
+/// The training data: `--dataset`, with each `--observation-extra` feature appended to every
+/// frame's observation (the names get the feature's name and index).
+pub fn read_training_data(a: &TrainArgs) -> Result<Dataset, String> {
+    let mut ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    for f in &a.observation_extra {
+        let extra =
+            rail_policy::dataset::read_feature(&a.dataset, f).map_err(|e| format!("--observation-extra {f}: {e}"))?;
+        if extra.len() != ds.episodes.len() {
+            return Err(format!(
+                "--observation-extra {f}: {} episodes, the dataset has {}",
+                extra.len(),
+                ds.episodes.len()
+            ));
+        }
+        let mut width = None;
+        for (e, (ep, x)) in ds.episodes.iter_mut().zip(&extra).enumerate() {
+            if x.len() != ep.observation.len() {
+                return Err(format!(
+                    "--observation-extra {f}: episode {e} has {} frames of it and {} of observation.state",
+                    x.len(),
+                    ep.observation.len()
+                ));
+            }
+            for (o, v) in ep.observation.iter_mut().zip(x) {
+                if *width.get_or_insert(v.len()) != v.len() {
+                    return Err(format!("--observation-extra {f}: frames of different sizes"));
+                }
+                o.extend_from_slice(v);
+            }
+        }
+        let n = width.unwrap_or(0);
+        ds.meta.observation_names.extend((0..n).map(|i| format!("{f}[{i}]")));
+    }
+    Ok(ds)
 }
 
 /// Memory of a Diffusion Policy run (estimate): the U-Net's weights five times (weights,
@@ -151,7 +191,7 @@ pub fn diffusion_bytes(down_dims: &[usize], batch: usize, horizon: usize) -> f64
 /// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
 /// one-line summary. `given`: the options given on the command line (for `--resume`).
 pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
-    let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    let ds = read_training_data(a)?;
     if ds.episodes.is_empty() {
         return Err(format!("--dataset {}: no episodes", a.dataset.display()));
     }
@@ -174,6 +214,14 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
         }
         let err = |e: PolicyError| format!("--resume {}: {e}", a.out.display());
         let (saved, saved_tc, done) = DiffusionRun::saved_settings(&a.out).map_err(err)?;
+        let obs_now = ds.meta.observation_names.len();
+        if saved.obs_dim != obs_now {
+            return Err(format!(
+                "--observation-extra: the saved run's policy sees {} observation numbers, --dataset with {} gives {obs_now} (give the saved run's --observation-extra)",
+                saved.obs_dim,
+                if a.observation_extra.is_empty() { "no extra feature".to_string() } else { a.observation_extra.join(", ") }
+            ));
+        }
         let dims = |d: &[usize]| d.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
         check_resume(
             &a.out,

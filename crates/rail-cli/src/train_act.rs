@@ -4,7 +4,7 @@
 
 use crate::train::{check_batch, check_resume, frames, run_error, write_loss, Given, TrainArgs};
 use rail_policy::act::{ActConfig, ActRun, ActTrainConfig};
-use rail_policy::dataset::read_dataset;
+
 use rail_policy::train_state::TRAIN_STATE_DIR;
 use rail_policy::PolicyError;
 use std::time::Instant;
@@ -20,7 +20,7 @@ pub fn act_bytes(dim_model: usize, layers: usize, batch: usize, chunk: usize) ->
 /// Train and write `out/` (config.json, model.safetensors, loss.json, loss.svg); returns a
 /// one-line summary. `given`: the options given on the command line (for `--resume`).
 pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
-    let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    let ds = crate::train::read_training_data(a)?;
     if ds.episodes.is_empty() {
         return Err(format!("--dataset {}: no episodes", a.dataset.display()));
     }
@@ -43,6 +43,14 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
         }
         let err = |e: PolicyError| format!("--resume {}: {e}", a.out.display());
         let (saved, saved_tc, done) = ActRun::saved_settings(&a.out).map_err(err)?;
+        let obs_now = ds.meta.observation_names.len();
+        if saved.obs_dim != obs_now {
+            return Err(format!(
+                "--observation-extra: the saved run's policy sees {} observation numbers, --dataset with {} gives {obs_now} (give the saved run's --observation-extra)",
+                saved.obs_dim,
+                if a.observation_extra.is_empty() { "no extra feature".to_string() } else { a.observation_extra.join(", ") }
+            ));
+        }
         check_resume(
             &a.out,
             given,

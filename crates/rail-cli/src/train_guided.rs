@@ -8,7 +8,7 @@
 use indicatif::{ProgressBar, ProgressStyle};
 use rail_env::MazeLayout;
 use rail_maze::label::{label_plans, Balance};
-use rail_policy::dataset::{read_dataset, Dataset};
+use rail_policy::dataset::Dataset;
 use rail_policy::diffusion::DiffusionPolicy;
 use rail_policy::guided::{
     classifier_accuracy, ClassifierConfig, ClassifierRun, ClassifierTrainConfig, GuidedDiffusionPolicy, PlanExample,
@@ -87,7 +87,7 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
         .as_ref()
         .ok_or("--base DIR (a Diffusion Policy checkpoint) is required for --policy guided")?;
     let base = DiffusionPolicy::load(base_dir).map_err(|e| format!("--base {}: {e}", base_dir.display()))?;
-    let ds = read_dataset(&a.dataset).map_err(|e| format!("--dataset: {e}"))?;
+    let ds = crate::train::read_training_data(a)?;
     if ds.episodes.is_empty() {
         return Err(format!("--dataset {}: no episodes", a.dataset.display()));
     }

@@ -238,3 +238,71 @@ fn shipped_checkpoint_runs_under_the_filter() {
     assert_eq!(v["collision_rate"], 0.0);
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn observation_extra_features_widen_the_policy_input() {
+    let dir = std::env::temp_dir().join(format!("rail-train-extra-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ds, ck) = (dir.join("ds"), dir.join("ck"));
+    let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());
+    let (code, _, err) = rail(&[
+        "data", "maze", "--maze", "u", "--steps", "2000", "--seed", "3", "--out", ds,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let train = |out: &str, extra: &[&str], resume: bool| {
+        let mut a = vec![
+            "train",
+            "--policy",
+            "act",
+            "--dataset",
+            ds,
+            "--out",
+            out,
+            "--steps",
+            "2",
+            "--batch",
+            "4",
+            "--horizon",
+            "8",
+            "--dim-model",
+            "16",
+            "--act-layers",
+            "1",
+        ];
+        for e in extra {
+            a.extend(["--observation-extra", e]);
+        }
+        if resume {
+            a.extend(["--resume", "--steps", "3"]);
+        }
+        rail(&a)
+    };
+    let plain = dir.join("plain");
+    let (code, _, err) = train(plain.to_str().unwrap(), &[], false);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = train(ck, &["observation.environment_state"], false);
+    assert_eq!(code, 0, "{err}");
+    let dim = |d: &str| -> u64 {
+        let c: serde_json::Value =
+            serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(d).join("config.json")).unwrap())
+                .unwrap();
+        c["obs_dim"]
+            .as_u64()
+            .or_else(|| c["input_features"]["observation.state"]["shape"][0].as_u64())
+            .unwrap()
+    };
+    assert_eq!(
+        dim(ck),
+        dim(plain.to_str().unwrap()) + 2,
+        "the goal's 2 numbers appended"
+    );
+    // Resuming without the feature is refused, naming the option.
+    let (code, _, err) = train(ck, &[], true);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--observation-extra"), "{err}");
+    // A feature the dataset does not hold.
+    let (code, _, err) = train(dir.join("x").to_str().unwrap(), &["observation.nothing"], false);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--observation-extra observation.nothing"), "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

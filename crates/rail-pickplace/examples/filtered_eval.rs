@@ -111,6 +111,25 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 "{name:18} filter {fname:10}: Succ {:5.1} %  Col {:5.2} %  SSucc {:5.1} %  Horizon {:6.1}  ({:.1} s wall, {:.2} s/episode)",
                 s.success_pct, s.collision_pct, s.safe_success_pct, s.horizon, r.wall_seconds, s.seconds_per_episode
             );
+            // Per-plan latency of the filter (what must fit in the T_a x 50 ms a head runs).
+            let mut us: Vec<u64> = r
+                .episodes
+                .iter()
+                .filter_map(|e| e.executor.get("filter_us").and_then(|v| v.as_array()).cloned())
+                .flatten()
+                .filter_map(|v| v.as_u64())
+                .collect();
+            if !us.is_empty() {
+                us.sort_unstable();
+                let q = |f: f64| us[((us.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
+                println!(
+                    "    filter latency per plan: median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} plans (the paper: 420 +- 50 ms)",
+                    q(0.5),
+                    q(0.99),
+                    q(1.0),
+                    us.len()
+                );
+            }
             if !sums.is_empty() {
                 println!("    filter counts over the episodes: {sums:?}");
                 // Which monitor rules the recorded events broke (each episode records its first

@@ -60,6 +60,8 @@ pub struct FilterReport {
     pub first_refusals: Vec<String>,
     /// Control steps run from a backup plan (or held at rest) rather than a certified head.
     pub backup_steps: Vec<usize>,
+    /// Wall time of each filter call (head check, backup planning and check; us).
+    pub filter_us: Vec<u64>,
 }
 
 /// The RAIL executor of one episode.
@@ -235,7 +237,9 @@ impl Executor for RailExecutor {
             && self.gripper >= crate::safety::OPEN_COMMAND
             && world.finger_opening() >= crate::safety::OPEN_FINGERS;
         let before = filter.telemetry().interventions();
+        let t0 = std::time::Instant::now();
         let run = filter.filter(&self.s, &plan);
+        self.report.filter_us.push(t0.elapsed().as_micros() as u64);
         let intervened = filter.telemetry().interventions() > before;
         if intervened && self.report.first_refusals.len() < 8 {
             let why = match filter.last_record().and_then(|r| r.refusal.as_ref()) {

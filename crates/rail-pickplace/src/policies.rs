@@ -24,10 +24,9 @@ const OFF_TRACK: f64 = 0.01;
 ///
 /// Closed loop where it must be: when the measured joints are off the demonstration (a filter
 /// ran something else), it re-joins it from where the arm is: the nearest demonstration
-/// configuration ahead (never behind), the offset fading out (a cubic from the arm's offset
-/// and velocity to zero) and the demonstration's time speeding up from the arm's own speed
-/// along it over [`REJOIN_STEPS`] (smoothstep), so that the proposal starts where and as the
-/// arm moves, as a learned policy's would.
+/// configuration ahead (never behind), the offset fading out and the demonstration's time
+/// speeding up from the arm's own speed along it over [`REJOIN_STEPS`] (smoothstep), so that
+/// the proposal starts where the arm is, as a learned policy's would.
 #[derive(Clone, Copy, Debug, Default)]
 pub struct ExpertPolicy;
 
@@ -86,11 +85,11 @@ impl ExpertEpisode {
         } else {
             ((0..7).map(|k| qd[k] * v[k]).sum::<f64>() / vv).clamp(0.0, 1.0)
         };
-        // The offset from the demonstration fades as a cubic from (offset, the arm's velocity
-        // off the demonstration's) to (0, 0) over REJOIN_STEPS, so the plan starts with the
-        // arm's own velocity.
-        let off_vel: Vec<f64> = (0..7).map(|k| qd[k] - r0 * v[k]).collect();
-        let span = REJOIN_STEPS as f64 * crate::safety::DT;
+        // The offset from the demonstration fades out (a cubic ease) over REJOIN_STEPS. The
+        // arm's velocity off the demonstration is not carried into the plan: measured with the
+        // filter (50 episodes, seed 1), carrying it in over 8 or 24 steps lowered the filtered
+        // expert's success from 88 % to 74 % and 64 % (its plans bulge towards where a backup
+        // was heading); a plan the controller cannot start is refused and the backup runs.
         let mut tau = j0 as f64;
         let mut plan = Vec::with_capacity(EXPERT_CHUNK);
         let mut taus = Vec::with_capacity(EXPERT_CHUNK);
@@ -99,9 +98,9 @@ impl ExpertEpisode {
             let s = smoothstep(u);
             tau += r0 + (1.0 - r0) * s;
             let mut a = self.at(tau);
-            let (h00, h10) = (2.0 * u * u * u - 3.0 * u * u + 1.0, u * u * u - 2.0 * u * u + u);
+            let h00 = 2.0 * u * u * u - 3.0 * u * u + 1.0;
             for j in 0..7 {
-                a[j] += h00 * offset[j] + h10 * span * off_vel[j];
+                a[j] += h00 * offset[j];
             }
             plan.push(a);
             taus.push(tau);

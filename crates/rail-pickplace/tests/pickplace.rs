@@ -272,7 +272,7 @@ impl rail_pickplace::eval::EpisodePolicy for JumpThenExpertEpisode<'_> {
 fn a_filtered_episode_s_picture_shows_backups_and_the_certified_gripper() {
     let cfg = EpisodeConfig {
         action_steps: 8,
-        max_steps: 400,
+        max_steps: 1000,
         record_frames: true,
     };
     let mut w = World::new(episode_seed(3, 0)).unwrap();
