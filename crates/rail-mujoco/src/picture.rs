@@ -2,7 +2,7 @@
 //! and a side view (y, z) of the obstacle boxes, the can's path and the grip site's path
 //! (blue while picking, orange while placing, red where the monitor saw a violation). With a
 //! filter (the paper's Fig. 5): the steps run from backup plans (purple, a diamond where each
-//! intervention starts) and the certified volume (green: boxes the caller passes, e.g. the
+//! run of them starts) and the certified volume (green: boxes the caller passes, e.g. the
 //! buffered gripper at every executed knot).
 
 use crate::monitor::Phase;
@@ -157,7 +157,7 @@ pub fn episode_svg(title: &str, boxes: &[ObstacleBox], path: &[PathPoint], certi
     if !certified.is_empty() || path.iter().any(|p| p.backup) {
         let _ = writeln!(
             s,
-            "<text x=\"{PAD}\" y=\"{:.0}\" fill=\"#555\">green: certified boxes ({}); purple: steps run from backup plans, a diamond at each intervention; red: monitor violations</text>",
+            "<text x=\"{PAD}\" y=\"{:.0}\" fill=\"#555\">green: certified boxes ({}); purple: steps run from backup plans, a diamond where each run starts; red: monitor violations</text>",
             H + 14.0,
             certified.len()
         );
