@@ -259,7 +259,7 @@ fn observation_extra_features_widen_the_policy_input() {
             "--out",
             out,
             "--steps",
-            "2",
+            if resume { "3" } else { "2" },
             "--batch",
             "4",
             "--horizon",
@@ -273,7 +273,7 @@ fn observation_extra_features_widen_the_policy_input() {
             a.extend(["--observation-extra", e]);
         }
         if resume {
-            a.extend(["--resume", "--steps", "3"]);
+            a.push("--resume");
         }
         rail(&a)
     };
@@ -286,10 +286,7 @@ fn observation_extra_features_widen_the_policy_input() {
         let c: serde_json::Value =
             serde_json::from_str(&std::fs::read_to_string(std::path::Path::new(d).join("config.json")).unwrap())
                 .unwrap();
-        c["obs_dim"]
-            .as_u64()
-            .or_else(|| c["input_features"]["observation.state"]["shape"][0].as_u64())
-            .unwrap()
+        c["config"]["obs_dim"].as_u64().unwrap()
     };
     assert_eq!(
         dim(ck),
