@@ -281,22 +281,9 @@ fn eval(
         out.display()
     );
     // The filter's time per plan, beside what a head gives it (T_a x 50 ms).
-    let mut us: Vec<u64> = report
-        .episodes
-        .iter()
-        .filter_map(|e| e.executor.get("filter_us").and_then(|v| v.as_array()))
-        .flatten()
-        .filter_map(|v| v.as_u64())
-        .collect();
-    if !us.is_empty() {
-        us.sort_unstable();
-        let q = |f: f64| us[((us.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
+    if let Some((median, p99, max, n)) = rail_pickplace::filtered::latency_ms(&report) {
         println!(
-            "filter latency per plan: median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} plans (a head runs {} ms)",
-            q(0.5),
-            q(0.99),
-            q(1.0),
-            us.len(),
+            "filter latency per plan: median {median:.2} ms, p99 {p99:.2} ms, max {max:.2} ms over {n} plans (a head runs {} ms)",
             cfg.action_steps * 50
         );
     }

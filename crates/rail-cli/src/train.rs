@@ -142,6 +142,22 @@ pub struct TrainArgs {
     pub observation_extra: Vec<String>,
 }
 
+/// On `--resume`: the saved policy's input size must be what `--dataset` with
+/// `--observation-extra` gives now.
+pub fn check_observation_extra(a: &TrainArgs, saved: usize, now: usize) -> Result<(), String> {
+    if saved == now {
+        return Ok(());
+    }
+    Err(format!(
+        "--observation-extra: the saved run's policy sees {saved} observation numbers, --dataset with {} gives {now} (give the saved run's --observation-extra)",
+        if a.observation_extra.is_empty() {
+            "no extra feature".to_string()
+        } else {
+            a.observation_extra.join(", ")
+        }
+    ))
+}
+
 /// The training data: `--dataset`, with each `--observation-extra` feature appended to every
 /// frame's observation (the names get the feature's name and index).
 pub fn read_training_data(a: &TrainArgs) -> Result<Dataset, String> {
@@ -214,14 +230,7 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
         }
         let err = |e: PolicyError| format!("--resume {}: {e}", a.out.display());
         let (saved, saved_tc, done) = DiffusionRun::saved_settings(&a.out).map_err(err)?;
-        let obs_now = ds.meta.observation_names.len();
-        if saved.obs_dim != obs_now {
-            return Err(format!(
-                "--observation-extra: the saved run's policy sees {} observation numbers, --dataset with {} gives {obs_now} (give the saved run's --observation-extra)",
-                saved.obs_dim,
-                if a.observation_extra.is_empty() { "no extra feature".to_string() } else { a.observation_extra.join(", ") }
-            ));
-        }
+        check_observation_extra(a, saved.obs_dim, ds.meta.observation_names.len())?;
         let dims = |d: &[usize]| d.iter().map(usize::to_string).collect::<Vec<_>>().join(",");
         check_resume(
             &a.out,

@@ -43,14 +43,7 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
         }
         let err = |e: PolicyError| format!("--resume {}: {e}", a.out.display());
         let (saved, saved_tc, done) = ActRun::saved_settings(&a.out).map_err(err)?;
-        let obs_now = ds.meta.observation_names.len();
-        if saved.obs_dim != obs_now {
-            return Err(format!(
-                "--observation-extra: the saved run's policy sees {} observation numbers, --dataset with {} gives {obs_now} (give the saved run's --observation-extra)",
-                saved.obs_dim,
-                if a.observation_extra.is_empty() { "no extra feature".to_string() } else { a.observation_extra.join(", ") }
-            ));
-        }
+        crate::train::check_observation_extra(a, saved.obs_dim, ds.meta.observation_names.len())?;
         check_resume(
             &a.out,
             given,

@@ -112,22 +112,9 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 s.success_pct, s.collision_pct, s.safe_success_pct, s.horizon, r.wall_seconds, s.seconds_per_episode
             );
             // Per-plan latency of the filter (what must fit in the T_a x 50 ms a head runs).
-            let mut us: Vec<u64> = r
-                .episodes
-                .iter()
-                .filter_map(|e| e.executor.get("filter_us").and_then(|v| v.as_array()).cloned())
-                .flatten()
-                .filter_map(|v| v.as_u64())
-                .collect();
-            if !us.is_empty() {
-                us.sort_unstable();
-                let q = |f: f64| us[((us.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
+            if let Some((median, p99, max, n)) = rail_pickplace::filtered::latency_ms(&r) {
                 println!(
-                    "    filter latency per plan: median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} plans (the paper: 420 +- 50 ms)",
-                    q(0.5),
-                    q(0.99),
-                    q(1.0),
-                    us.len()
+                    "    filter latency per plan: median {median:.2} ms, p99 {p99:.2} ms, max {max:.2} ms over {n} plans (the paper: 420 +- 50 ms)"
                 );
             }
             if !sums.is_empty() {

@@ -385,15 +385,8 @@ fn certified_gripper_boxes(r: &EpisodeRecord) -> Vec<rail_mujoco::picture::Corne
         let poses = rail_robot::fk::link_poses(&m, &base, &f.action[..7]);
         for &l in &links {
             for b in &m.links[l].volumes {
-                out.push(std::array::from_fn(|c| {
-                    let sg = nalgebra::Vector3::new(
-                        if c & 1 == 0 { -1.0 } else { 1.0 },
-                        if c & 2 == 0 { -1.0 } else { 1.0 },
-                        if c & 4 == 0 { -1.0 } else { 1.0 },
-                    );
-                    let p = poses[l].apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&sg)));
-                    [p.x, p.y, p.z]
-                }));
+                let c = crate::safety::box_corners(&poses[l], b);
+                out.push(std::array::from_fn(|k| [c[k].x, c[k].y, c[k].z]));
             }
         }
     }

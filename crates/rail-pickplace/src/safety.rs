@@ -364,6 +364,18 @@ struct FreeCan {
     others: Vec<(String, LinkBox)>,
 }
 
+/// The 8 corners of `b` (a box in a link's frame) placed by the link's pose `p`.
+pub fn box_corners(p: &Pose, b: &LinkBox) -> [nalgebra::Vector3<f64>; 8] {
+    std::array::from_fn(|c| {
+        let s = nalgebra::Vector3::new(
+            if c & 1 == 0 { -1.0 } else { 1.0 },
+            if c & 2 == 0 { -1.0 } else { 1.0 },
+            if c & 4 == 0 { -1.0 } else { 1.0 },
+        );
+        p.apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&s)))
+    })
+}
+
 /// An upper bound on the path length of any point of the hand or finger boxes over `plan`
 /// from the start of its step `from` (m): per step and joint, the joint's travel bound `dt (max(|v_{k-1}|, |v_k|) + 4 |v_k -
 /// v_{k-1}|)` (the controller's cubic has its speed between the knots within that) times the
@@ -384,16 +396,7 @@ fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f64 {
             .iter()
             .flat_map(|&l| {
                 let p = &poses[l];
-                m.links[l].volumes.iter().flat_map(move |b| {
-                    (0..8).map(move |c| {
-                        let s = nalgebra::Vector3::new(
-                            if c & 1 == 0 { -1.0 } else { 1.0 },
-                            if c & 2 == 0 { -1.0 } else { 1.0 },
-                            if c & 4 == 0 { -1.0 } else { 1.0 },
-                        );
-                        p.apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&s)))
-                    })
-                })
+                m.links[l].volumes.iter().flat_map(move |b| box_corners(p, b))
             })
             .collect();
         std::array::from_fn(|j| {
@@ -1065,18 +1068,7 @@ mod tests {
             let corners = |q: &[f64]| -> Vec<nalgebra::Vector3<f64>> {
                 let poses = link_poses(&m, &base, q);
                 grip.iter()
-                    .flat_map(|&l| {
-                        let b = m.links[l].volumes[0].clone();
-                        let p = poses[l].clone();
-                        (0..8).map(move |c| {
-                            let sg = nalgebra::Vector3::new(
-                                if c & 1 == 0 { -1.0 } else { 1.0 },
-                                if c & 2 == 0 { -1.0 } else { 1.0 },
-                                if c & 4 == 0 { -1.0 } else { 1.0 },
-                            );
-                            p.apply(&(b.center() + b.rotation() * b.half_extents().component_mul(&sg)))
-                        })
-                    })
+                    .flat_map(|&l| box_corners(&poses[l], &m.links[l].volumes[0]))
                     .collect()
             };
             let mut last = corners(&s.q);
