@@ -458,6 +458,18 @@ impl<M: SafetyModel> RailFilter<M> {
         out
     }
 
+    /// Takes `model` as the filter's model from now on (the task changed while the robot
+    /// moves: an object was grasped or pushed) if it certifies the stored backup plan's
+    /// remaining actions from `s` (the state they start from): the way to stop stays the
+    /// same, now certified in the new model. Gives back the old model, or, when the new one
+    /// does not certify the backup (or none is left), the new one unused.
+    pub fn replace_model(&mut self, model: M, s: &M::State) -> Result<M, M> {
+        if self.backup.is_empty() || model.verify_head(s, &self.backup).is_err() {
+            return Err(model);
+        }
+        Ok(std::mem::replace(&mut self.model, model))
+    }
+
     /// The stored backup plan's next `action_horizon` actions from `s`, padded with the
     /// action that holds at rest at its end.
     fn drain_backup(&mut self, s: &M::State) -> Vec<M::Action> {
@@ -598,6 +610,55 @@ mod tests {
             .unwrap()
             .to_string()
             .contains("fewer than the action horizon 3"));
+    }
+
+    /// The cart with its wall at `.0`.
+    #[derive(Debug)]
+    struct WallAt(f64);
+    impl SafetyModel for WallAt {
+        type State = (f64, f64);
+        type Action = f64;
+        fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
+            Cart.predict(s, a)
+        }
+        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
+            match self.predict(s, head).iter().position(|p| p.0 > self.0) {
+                Some(k) => Err(Refusal::collision(k, "past the wall")),
+                None => Ok(()),
+            }
+        }
+        fn backup(&mut self, s: &(f64, f64), _: &[f64]) -> Option<Vec<f64>> {
+            let brake = vec![s.1 * 0.5, 0.0];
+            self.verify_head(s, &brake).is_ok().then_some(brake)
+        }
+        fn rest_action(&self, _: &(f64, f64)) -> f64 {
+            0.0
+        }
+        fn is_stopped(&self, s: &(f64, f64)) -> bool {
+            s.1 == 0.0
+        }
+    }
+
+    #[test]
+    fn a_new_model_is_taken_only_if_it_certifies_the_stored_backup() {
+        let s = (0.0, 0.0);
+        let mut f = RailFilter::new(WallAt(10.0), 2, &s).unwrap();
+        let a = f.filter(&s, &[2.0; 4]);
+        let s = *f.model.predict(&s, &a).last().unwrap();
+        // The stored backup from (4, 2): 1 then 0, ending at 5.
+        assert_eq!(f.backup_left(), &[1.0, 0.0]);
+        // A wall at 4.5 would not let it stop: refused, the old model stays.
+        let back = f.replace_model(WallAt(4.5), &s).unwrap_err();
+        assert_eq!(back.0, 4.5);
+        assert_eq!(f.model.0, 10.0);
+        // A wall at 6 certifies it: taken, the old model given back.
+        let old = f.replace_model(WallAt(6.0), &s).ok().unwrap();
+        assert_eq!((old.0, f.model.0), (10.0, 6.0));
+        // The backup drained: nothing left to certify, refused.
+        let a = f.continue_backup(&s);
+        let s = *f.model.predict(&s, &a).last().unwrap();
+        assert_eq!(s, (5.0, 0.0));
+        assert!(f.replace_model(WallAt(7.0), &s).is_err());
     }
 
     #[test]

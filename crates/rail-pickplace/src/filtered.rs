@@ -14,8 +14,10 @@
 //!   reference, so the stored backup is always certified with the can as it is now. If no
 //!   backup is certified there (the filter cannot start) and the arm is at rest, it stays at
 //!   rest (the targets repeat, the reference stays at rest) and the filter is tried again at
-//!   the next proposal; if it is not at rest the old filter's backup continues (counted in
-//!   `unsafe_fallbacks`; the held can is then not covered by a certificate).
+//!   the next proposal; if it is moving, the new model is taken over if it certifies what is
+//!   left of the stored backup from here (`models_carried_over`); only otherwise does the old
+//!   filter's backup continue uncovered (`unsafe_fallbacks`: the can is then not covered by a
+//!   certificate).
 //! - When a head is refused the stored backup runs; once it has brought the arm to rest the
 //!   filter sets up a new backup, which ARMTD plans towards the policy's latest plan at t_p
 //!   ([`ArmSafety::reference_hint`]): certified plans only, but the arm keeps moving where the
@@ -44,8 +46,12 @@ pub struct FilterReport {
     pub refusals_invalid: usize,
     /// Proposals at which no filter could start (held at rest instead).
     pub held_at_rest: usize,
-    /// Proposals at which the model changed and no new filter could start while moving.
+    /// Proposals at which the model changed and no new filter could start while moving, and
+    /// the new model did not certify the rest of the stored backup either.
     pub unsafe_fallbacks: usize,
+    /// Proposals at which the model changed while moving and the new model certified the
+    /// rest of the stored backup (taken over with it).
+    pub models_carried_over: usize,
     pub grasps: usize,
     pub releases: usize,
     /// Proposals at which the free can had moved since the model was built.
@@ -209,7 +215,34 @@ impl Executor for RailExecutor {
                             return Ok(vec![a; action_steps]);
                         }
                     } else {
-                        self.report.unsafe_fallbacks += 1;
+                        // Moving: keep the stored backup if the new model certifies what is
+                        // left of it from here (the way to stop is then certified with the
+                        // can as it is now); only otherwise is the old backup run uncovered.
+                        let model = self.model(world, want, phase_support)?;
+                        let filter = self.filter.as_mut().expect("checked above");
+                        match filter.replace_model(model, &self.s) {
+                            Ok(old) => {
+                                self.report.nlp_backups += old.telemetry.nlp_backups;
+                                self.report.braking_backups += old.telemetry.braking_backups;
+                                self.report.no_backup += old.telemetry.no_backup;
+                                self.report.models_carried_over += 1;
+                                self.held = want;
+                                self.can_at = can_now;
+                            }
+                            Err(m) => {
+                                self.report.unsafe_fallbacks += 1;
+                                if self.report.first_refusals.len() < 8 {
+                                    let why = match m.verify_head(&self.s, filter.backup_left()) {
+                                        Err(r) => r.to_string(),
+                                        Ok(()) => "no backup left".into(),
+                                    };
+                                    self.report.first_refusals.push(format!(
+                                        "step {}: the model changed ({:?} -> {:?}); the stored backup is not certified in the new one: {why}",
+                                        ctx.step, self.held, want
+                                    ));
+                                }
+                            }
+                        }
                     }
                 }
             }
