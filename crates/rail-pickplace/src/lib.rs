@@ -15,4 +15,5 @@ pub mod eval;
 pub mod filtered;
 #[cfg(feature = "mujoco")]
 pub mod policies;
+pub mod push;
 pub mod safety;
