@@ -143,7 +143,7 @@ where
 mod tests {
     use super::*;
 
-    use crate::test_cart::{Cart, Track};
+    use crate::test_cart::{Cart, CartWall, Track};
 
     /// Always full speed ahead; counts the states it observes.
     struct Reckless {
@@ -167,7 +167,7 @@ mod tests {
     fn the_filter_keeps_the_plant_safe_and_the_unfiltered_policy_is_not() {
         let (mut raw, mut pol) = (track(), Reckless { observed: 0 });
         let mut heads = 0;
-        let end = run_episode::<_, _, Cart, _>(&mut raw, &mut pol, None, 2, |_, r| {
+        let end = run_episode::<_, _, CartWall, _>(&mut raw, &mut pol, None, 2, |_, r| {
             heads += usize::from(r.head_executed());
             assert!(r.record.is_none() && r.filter_time.is_none() && r.backup_left.is_empty());
         });
@@ -242,7 +242,7 @@ mod tests {
             }
         }
         let mut t = track();
-        let end = run_episode::<_, _, Cart, _>(&mut t, &mut Silent, None, 2, |_, _| {});
+        let end = run_episode::<_, _, CartWall, _>(&mut t, &mut Silent, None, 2, |_, _| {});
         assert_eq!((end, t.steps()), (EpisodeEnd::NoActions, 0));
         // Filtered, an empty plan is refused and the robot holds at rest.
         let mut t = track();

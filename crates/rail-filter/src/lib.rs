@@ -554,7 +554,7 @@ impl<M: SafetyModel> RailFilter<M> {
 mod tests {
     use super::*;
 
-    use crate::test_cart::Cart;
+    use crate::test_cart::{Cart, CartWall as WallAt};
 
     #[test]
     fn passes_safe_heads_and_falls_back_on_the_backup() {
@@ -610,33 +610,6 @@ mod tests {
             .unwrap()
             .to_string()
             .contains("fewer than the action horizon 3"));
-    }
-
-    /// The cart with its wall at `.0`.
-    #[derive(Debug)]
-    struct WallAt(f64);
-    impl SafetyModel for WallAt {
-        type State = (f64, f64);
-        type Action = f64;
-        fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
-            Cart.predict(s, a)
-        }
-        fn verify_head(&self, s: &(f64, f64), head: &[f64]) -> Result<(), Refusal> {
-            match self.predict(s, head).iter().position(|p| p.0 > self.0) {
-                Some(k) => Err(Refusal::collision(k, "past the wall")),
-                None => Ok(()),
-            }
-        }
-        fn backup(&mut self, s: &(f64, f64), _: &[f64]) -> Option<Vec<f64>> {
-            let brake = vec![s.1 * 0.5, 0.0];
-            self.verify_head(s, &brake).is_ok().then_some(brake)
-        }
-        fn rest_action(&self, _: &(f64, f64)) -> f64 {
-            0.0
-        }
-        fn is_stopped(&self, s: &(f64, f64)) -> bool {
-            s.1 == 0.0
-        }
     }
 
     #[test]

@@ -255,7 +255,8 @@ mod tests {
             Cart.verify_head(s, head)
         }
         fn backup(&mut self, s: &(f64, f64), r: &[f64]) -> Option<Vec<f64>> {
-            Cart.backup(s, r)
+            let mut cart = Cart;
+            cart.backup(s, r)
         }
         fn rest_action(&self, s: &(f64, f64)) -> f64 {
             Cart.rest_action(s)

@@ -6,9 +6,15 @@ use crate::{Plant, Refusal, SafetyModel};
 use std::sync::atomic::{AtomicUsize, Ordering};
 use std::sync::Arc;
 
-pub(crate) struct Cart;
+/// The cart with its wall at `.0`.
+#[derive(Debug)]
+pub(crate) struct CartWall(pub f64);
 
-impl SafetyModel for Cart {
+/// The cart with the wall at 10.
+#[allow(non_upper_case_globals)]
+pub(crate) const Cart: CartWall = CartWall(10.0);
+
+impl SafetyModel for CartWall {
     type State = (f64, f64);
     type Action = f64;
     fn predict(&self, s: &(f64, f64), a: &[f64]) -> Vec<(f64, f64)> {
@@ -24,7 +30,7 @@ impl SafetyModel for Cart {
         if head.is_empty() {
             return Err(Refusal::invalid("empty head"));
         }
-        match self.predict(s, head).iter().position(|p| p.0 > 10.0) {
+        match self.predict(s, head).iter().position(|p| p.0 > self.0) {
             Some(k) => Err(Refusal::collision(k, "past the wall")),
             None => Ok(()),
         }
