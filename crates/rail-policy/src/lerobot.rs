@@ -16,8 +16,9 @@ use burn::prelude::*;
 use burn::store::{ModuleSnapshot, PyTorchToBurnAdapter, SafetensorsStore};
 use serde_json::Value;
 
-use crate::diffusion::{DiffusionConfig, DiffusionPolicy, MinMaxNormalizer, CONFIG_FILE, WEIGHTS_FILE};
+use crate::diffusion::{DiffusionConfig, DiffusionPolicy, CONFIG_FILE, WEIGHTS_FILE};
 use crate::error::PolicyError;
+use crate::normalize::MinMaxNormalizer;
 
 const STATE: &str = "observation.state";
 const ENV_STATE: &str = "observation.environment_state";

@@ -3,10 +3,11 @@
 //! The imitation-learning side of rail: datasets in the LeRobotDataset v3.0 layout
 //! ([`dataset`]), written by `rail data` and readable by LeRobot, and the policies RAIL
 //! filters, on burn's pure-Rust Flex CPU backend: Diffusion Policy ([`diffusion`], with its
-//! noise [`schedule`] and conditional [`unet`]), including checkpoints trained with LeRobot
+//! noise [`schedule`] and conditional U-Net [`nn::unet`]), including checkpoints trained with LeRobot
 //! ([`lerobot`]), its classifier-guided variant ([`guided`]) and ACT ([`act`], state-only).
 //! Every policy implements [`ChunkPolicy`]; [`load_policy`] opens any checkpoint by its
-//! `config.json` type.
+//! `config.json` type. The policies share their layers ([`nn`]), their normalisers
+//! ([`normalize`]) and one training loop.
 
 pub mod act;
 pub(crate) mod checkpoint;
@@ -15,12 +16,17 @@ pub mod diffusion;
 pub mod error;
 pub mod guided;
 pub mod lerobot;
+pub mod nn;
+pub mod normalize;
 pub mod policy;
 pub mod schedule;
 #[cfg(test)]
 pub(crate) mod test_util;
+pub(crate) mod train_loop;
 pub mod train_state;
-pub mod unet;
+
+// The U-Net's path before it moved under nn/.
+pub use nn::unet;
 
 pub use error::PolicyError;
 pub use policy::{load_policy, load_policy_with_notes, ActionQueue, ChunkPolicy};

@@ -1,5 +1,5 @@
 //! Test helpers shared by the model tests: seeded random inputs and a finite-difference
-//! gradient check against burn's autodiff (the approach of the U-Net tests in `unet.rs`).
+//! gradient check against burn's autodiff.
 
 use burn::prelude::*;
 use rand::{Rng, SeedableRng};

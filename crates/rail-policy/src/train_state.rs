@@ -131,6 +131,17 @@ pub(crate) fn restore<M: Module>(
     Ok(())
 }
 
+/// Refuses to resume a run of type `want` from a state saved by a run of type `found`.
+pub(crate) fn check_kind(dir: &Path, found: &str, want: &str) -> Result<(), PolicyError> {
+    if found != want {
+        return Err(PolicyError::Checkpoint(format!(
+            "{}: a {found:?} run, not {want}",
+            dir.display()
+        )));
+    }
+    Ok(())
+}
+
 /// Frames of a dataset: what a saved run records to recognise its dataset on resume.
 pub(crate) fn dataset_frames(dataset: &crate::dataset::Dataset) -> usize {
     dataset.episodes.iter().map(|e| e.action.len()).sum()

@@ -20,8 +20,6 @@ use std::path::Path;
 use burn::module::Param;
 use burn::optim::{AdamWConfig, GradientsParams, ModuleOptimizer};
 use burn::prelude::*;
-use burn::tensor::activation::{relu, softmax};
-use burn::tensor::module::{layer_norm, linear};
 use rand::{Rng, SeedableRng};
 use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
@@ -29,6 +27,8 @@ use serde::{Deserialize, Serialize};
 use crate::dataset::Dataset;
 use crate::diffusion::{CONFIG_FILE, WEIGHTS_FILE};
 use crate::error::PolicyError;
+use crate::nn::{gaussian, to_vec};
+use crate::normalize::{action_rows, observation_rows};
 use crate::train_state::RngState;
 
 /// Architecture of an [`ActPolicy`].
@@ -183,89 +183,6 @@ impl Default for ActTrainConfig {
     }
 }
 
-/// Per-dimension mean/std normalisation `y = (x - mean) / std` (LeRobot's `MEAN_STD`), with the
-/// std clipped to at least [`Self::MIN_STD`] so that constant dimensions stay finite.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MeanStdNormalizer {
-    /// Per-dimension mean.
-    pub mean: Vec<f32>,
-    /// Per-dimension standard deviation (population), `>= MIN_STD`.
-    pub std: Vec<f32>,
-}
-
-impl MeanStdNormalizer {
-    /// Lower bound of the std (spec: clipped >= 1e-2).
-    pub const MIN_STD: f32 = 1e-2;
-
-    /// Statistics over the given rows (each `dim` long).
-    pub fn fit<'a>(dim: usize, rows: impl IntoIterator<Item = &'a [f32]>) -> Result<Self, PolicyError> {
-        let (mut sum, mut sq, mut n) = (vec![0.0f64; dim], vec![0.0f64; dim], 0usize);
-        for row in rows {
-            if row.len() != dim {
-                return Err(PolicyError::Input(format!(
-                    "row of length {} where {dim} expected",
-                    row.len()
-                )));
-            }
-            for (i, &v) in row.iter().enumerate() {
-                sum[i] += v as f64;
-                sq[i] += v as f64 * v as f64;
-            }
-            n += 1;
-        }
-        if n == 0 {
-            return Err(PolicyError::Input("no rows to fit a normaliser".into()));
-        }
-        let mean: Vec<f64> = sum.iter().map(|s| s / n as f64).collect();
-        let std = sq
-            .iter()
-            .zip(&mean)
-            .map(|(q, m)| ((q / n as f64 - m * m).max(0.0).sqrt() as f32).max(Self::MIN_STD))
-            .collect();
-        Ok(Self {
-            mean: mean.iter().map(|&m| m as f32).collect(),
-            std,
-        })
-    }
-
-    /// Dimension count.
-    pub fn dim(&self) -> usize {
-        self.mean.len()
-    }
-
-    /// Normalises a flat buffer of consecutive rows in place.
-    pub fn normalize(&self, data: &mut [f32]) {
-        for (j, v) in data.iter_mut().enumerate() {
-            let i = j % self.dim();
-            *v = (*v - self.mean[i]) / self.std[i];
-        }
-    }
-
-    /// Inverse of [`normalize`](Self::normalize), in place.
-    pub fn unnormalize(&self, data: &mut [f32]) {
-        for (j, v) in data.iter_mut().enumerate() {
-            let i = j % self.dim();
-            *v = *v * self.std[i] + self.mean[i];
-        }
-    }
-
-    fn check(&self, name: &str, dim: usize) -> Result<(), PolicyError> {
-        if self.mean.len() != dim || self.std.len() != dim {
-            return Err(PolicyError::Config(format!(
-                "{name} normaliser has {} means and {} stds where {dim} expected",
-                self.mean.len(),
-                self.std.len()
-            )));
-        }
-        if self.mean.iter().any(|m| !m.is_finite()) || self.std.iter().any(|s| !(s.is_finite() && *s > 0.0)) {
-            return Err(PolicyError::Config(format!(
-                "{name} normaliser needs finite means and positive stds"
-            )));
-        }
-        Ok(())
-    }
-}
-
 /// The state and action normalisers of an ACT policy, fitted on its training set.
 #[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
 pub struct ActNormalizers {
@@ -278,10 +195,9 @@ pub struct ActNormalizers {
 impl ActNormalizers {
     /// Fits both on every frame of `dataset`.
     pub fn fit(dataset: &Dataset, obs_dim: usize, action_dim: usize) -> Result<Self, PolicyError> {
-        let eps = || dataset.episodes.iter();
         Ok(Self {
-            state: MeanStdNormalizer::fit(obs_dim, eps().flat_map(|e| e.observation.iter().map(Vec::as_slice)))?,
-            action: MeanStdNormalizer::fit(action_dim, eps().flat_map(|e| e.action.iter().map(Vec::as_slice)))?,
+            state: MeanStdNormalizer::fit(obs_dim, observation_rows(dataset))?,
+            action: MeanStdNormalizer::fit(action_dim, action_rows(dataset))?,
         })
     }
 
@@ -292,13 +208,15 @@ impl ActNormalizers {
 }
 
 mod model;
-mod nn;
 mod policy;
 #[cfg(test)]
 mod tests;
 mod train;
 
+// ACT's layers and normaliser live in the shared modules; these keep their `act::` paths.
+pub use crate::nn::layers::*;
+pub use crate::nn::transformer::*;
+pub use crate::normalize::MeanStdNormalizer;
 pub use model::*;
-pub use nn::*;
 pub use policy::*;
 pub use train::*;

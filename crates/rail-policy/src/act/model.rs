@@ -1,7 +1,6 @@
 //! The ACT network, its seeded PyTorch-style initialisation and the CVAE loss.
 
 use super::*;
-pub(super) use crate::diffusion::gaussian;
 
 /// LeRobot's `ACT` module (state-only). The five `vae_*` parts exist iff `use_vae`.
 #[derive(Module, Debug)]
@@ -249,10 +248,6 @@ pub fn init_module(config: &ActConfig, seed: u64, device: &Device) -> ActModule 
         device,
     }
     .model(config)
-}
-
-pub(super) fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("float tensor")
 }
 
 /// Additive key mask `[b, 1, 1, 2 + chunk]` of the CVAE encoder from `is_pad` (`b * chunk`):

@@ -1,6 +1,7 @@
 //! ACT training: the trainer, the dataset windows and the resumable run.
 
 use super::*;
+use crate::train_loop::{window_ends, TrainingRun, WindowBatch};
 
 // ---------------------------------------------------------------------------------------------
 // Training.
@@ -128,21 +129,9 @@ pub struct ActWindows<'a> {
 impl<'a> ActWindows<'a> {
     /// Every frame of every episode starts a window.
     pub fn new(dataset: &'a Dataset, chunk_size: usize) -> Result<Self, PolicyError> {
-        let mut frames = Vec::new();
-        for (e, ep) in dataset.episodes.iter().enumerate() {
-            if ep.observation.len() != ep.action.len() {
-                return Err(PolicyError::Input(format!(
-                    "episode {e}: observation and action counts differ"
-                )));
-            }
-            frames.extend((0..ep.action.len()).map(|i| (e, i)));
-        }
-        if frames.is_empty() {
-            return Err(PolicyError::Input("dataset has no frames".into()));
-        }
         Ok(Self {
             dataset,
-            frames,
+            frames: window_ends(dataset, 0)?,
             chunk_size,
         })
     }
@@ -195,7 +184,11 @@ pub struct ActRun<'a> {
     /// Loss of every step so far.
     pub losses: Vec<f32>,
     frames: usize,
+    batch: WindowBatch,
 }
+
+/// The `type` of a saved ACT run's state.
+const KIND: &str = "act";
 
 /// `train_state/state.json` of a saved ACT run.
 #[derive(Serialize, Deserialize)]
@@ -225,6 +218,7 @@ impl<'a> ActRun<'a> {
             rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
             losses: Vec::new(),
             frames: crate::train_state::dataset_frames(dataset),
+            batch: WindowBatch::default(),
         })
     }
 
@@ -233,33 +227,13 @@ impl<'a> ActRun<'a> {
     pub fn run_until<F>(
         &mut self,
         steps: usize,
-        mut progress: impl FnMut(usize, f32),
-        mut checkpoint: Option<(usize, F)>,
+        progress: impl FnMut(usize, f32),
+        checkpoint: Option<(usize, F)>,
     ) -> Result<(), PolicyError>
     where
         F: FnMut(&Self) -> Result<(), PolicyError>,
     {
-        let batch = self.trainer.train.batch_size.max(1);
-        let (mut obs, mut actions, mut pad) = (Vec::new(), Vec::new(), Vec::new());
-        while self.trainer.steps_done() < steps {
-            obs.clear();
-            actions.clear();
-            pad.clear();
-            for _ in 0..batch {
-                let k = self.rng.gen_range(0..self.windows.len());
-                self.windows.window_into(k, &mut obs, &mut actions, &mut pad);
-            }
-            let loss = self.trainer.step_masked(&obs, &actions, &pad)?;
-            crate::checkpoint::check_loss(self.trainer.steps_done(), loss)?;
-            self.losses.push(loss);
-            progress(self.trainer.steps_done() - 1, loss);
-            if let Some((every, save)) = checkpoint.as_mut() {
-                if *every > 0 && self.trainer.steps_done().is_multiple_of(*every) {
-                    save(self)?;
-                }
-            }
-        }
-        Ok(())
+        TrainingRun::run_until(self, steps, progress, checkpoint)
     }
 
     /// Writes the policy (`config.json`, `model.safetensors`) and the training state
@@ -270,7 +244,7 @@ impl<'a> ActRun<'a> {
         crate::checkpoint::check_weights(t.step, model)?;
         t.policy().save(dir)?;
         let state = ActRunState {
-            kind: "act".into(),
+            kind: KIND.into(),
             step: t.step,
             config: t.config.clone(),
             train: t.train.clone(),
@@ -294,13 +268,7 @@ impl<'a> ActRun<'a> {
     /// its frame count); `train` replaces the saved optimisation settings.
     pub fn resume(dataset: &'a Dataset, dir: &Path, train: Option<ActTrainConfig>) -> Result<Self, PolicyError> {
         let st: ActRunState = crate::train_state::read_state(dir)?;
-        if st.kind != "act" {
-            return Err(PolicyError::Checkpoint(format!(
-                "{}: a {:?} run, not act",
-                dir.display(),
-                st.kind
-            )));
-        }
+        crate::train_state::check_kind(dir, &st.kind, KIND)?;
         crate::train_state::check_dataset(dataset, st.dataset_frames)?;
         let mut trainer = ActTrainer::new(st.config.clone(), train.unwrap_or(st.train), st.normalizers, 0)?;
         crate::train_state::restore(dir, &mut trainer.model, &mut trainer.optim)?;
@@ -313,6 +281,27 @@ impl<'a> ActRun<'a> {
             rng: st.window_rng.restore()?,
             losses: st.losses,
             frames: st.dataset_frames,
+            batch: WindowBatch::default(),
         })
+    }
+}
+
+impl TrainingRun for ActRun<'_> {
+    fn steps_done(&self) -> usize {
+        self.trainer.steps_done()
+    }
+
+    fn train_step(&mut self) -> Result<f32, PolicyError> {
+        let b = &mut self.batch;
+        b.clear();
+        for _ in 0..self.trainer.train.batch_size.max(1) {
+            let k = self.rng.gen_range(0..self.windows.len());
+            self.windows.window_into(k, &mut b.obs, &mut b.actions, &mut b.is_pad);
+        }
+        self.trainer.step_masked(&b.obs, &b.actions, &b.is_pad)
+    }
+
+    fn losses_mut(&mut self) -> &mut Vec<f32> {
+        &mut self.losses
     }
 }

@@ -15,8 +15,9 @@ use rand_chacha::ChaCha8Rng;
 use serde::{Deserialize, Serialize};
 
 use crate::dataset::Dataset;
+use crate::nn::unet::{ConditionalUnet1d, UnetConfig};
+use crate::nn::{gaussian, to_vec};
 use crate::schedule::{Ddim, NoiseSchedule};
-use crate::unet::{ConditionalUnet1d, UnetConfig};
 
 /// File names of a saved policy directory.
 pub const CONFIG_FILE: &str = "config.json";
@@ -184,139 +185,8 @@ impl TrainConfig {
     }
 }
 
-/// Per-dimension min-max normalisation to `[-1, 1]`: `y = scale * x + offset` with
-/// `scale = 2 / (max - min)`; a dimension whose range is below [`Self::RANGE_EPS`] is only
-/// shifted (`scale = 1`, centred on its min), as in Diffusion Policy's `LinearNormalizer`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct MinMaxNormalizer {
-    /// Per-dimension minimum.
-    pub min: Vec<f32>,
-    /// Per-dimension maximum.
-    pub max: Vec<f32>,
-    /// Per-dimension `(scale, offset)` that replace the min-max rule: checkpoints imported from
-    /// LeRobot, whose rules differ (an epsilon in the range, features left unnormalised).
-    #[serde(default, skip_serializing_if = "Option::is_none")]
-    pub affine: Option<Affine>,
-}
-
-/// An explicit per-dimension affine map `y = scale * x + offset`.
-#[derive(Debug, Clone, PartialEq, Serialize, Deserialize)]
-pub struct Affine {
-    /// Per-dimension scale (non-zero).
-    pub scale: Vec<f32>,
-    /// Per-dimension offset.
-    pub offset: Vec<f32>,
-}
-
-impl MinMaxNormalizer {
-    /// Range below which a dimension is left unscaled.
-    pub const RANGE_EPS: f32 = 1e-4;
-
-    /// Statistics over the given rows (each `dim` long).
-    pub fn fit<'a>(dim: usize, rows: impl IntoIterator<Item = &'a [f32]>) -> Result<Self, PolicyError> {
-        let mut min = vec![f32::INFINITY; dim];
-        let mut max = vec![f32::NEG_INFINITY; dim];
-        let mut n = 0;
-        for row in rows {
-            if row.len() != dim {
-                return Err(PolicyError::Input(format!(
-                    "row of length {} where {dim} expected",
-                    row.len()
-                )));
-            }
-            for (i, &v) in row.iter().enumerate() {
-                min[i] = min[i].min(v);
-                max[i] = max[i].max(v);
-            }
-            n += 1;
-        }
-        if n == 0 {
-            return Err(PolicyError::Input("no rows to fit a normaliser".into()));
-        }
-        Ok(Self { min, max, affine: None })
-    }
-
-    /// A normaliser given by its affine map (scales must be finite and non-zero).
-    pub fn from_affine(scale: Vec<f32>, offset: Vec<f32>) -> Result<Self, PolicyError> {
-        if scale.len() != offset.len() || scale.iter().chain(&offset).any(|v| !v.is_finite()) || scale.contains(&0.0) {
-            return Err(PolicyError::Input(
-                "affine normaliser: scale and offset must have one finite value per dimension, scales non-zero".into(),
-            ));
-        }
-        // min/max describe the range mapped to [-1, 1], for callers that read them.
-        let min = scale
-            .iter()
-            .zip(&offset)
-            .map(|(s, o)| ((-1.0 - o) / s).min((1.0 - o) / s))
-            .collect();
-        let max = scale
-            .iter()
-            .zip(&offset)
-            .map(|(s, o)| ((-1.0 - o) / s).max((1.0 - o) / s))
-            .collect();
-        Ok(Self {
-            min,
-            max,
-            affine: Some(Affine { scale, offset }),
-        })
-    }
-
-    /// Dimension count.
-    pub fn dim(&self) -> usize {
-        self.min.len()
-    }
-
-    fn scale_offset(&self, i: usize) -> (f32, f32) {
-        if let Some(a) = &self.affine {
-            return (a.scale[i], a.offset[i]);
-        }
-        let range = self.max[i] - self.min[i];
-        if range < Self::RANGE_EPS {
-            (1.0, -self.min[i])
-        } else {
-            let scale = 2.0 / range;
-            (scale, -1.0 - scale * self.min[i])
-        }
-    }
-
-    /// Normalises a flat buffer of consecutive rows in place.
-    pub fn normalize(&self, data: &mut [f32]) {
-        for (j, v) in data.iter_mut().enumerate() {
-            let (s, o) = self.scale_offset(j % self.dim());
-            *v = *v * s + o;
-        }
-    }
-
-    /// Inverse of [`normalize`](Self::normalize), in place.
-    pub fn unnormalize(&self, data: &mut [f32]) {
-        for (j, v) in data.iter_mut().enumerate() {
-            let (s, o) = self.scale_offset(j % self.dim());
-            *v = (*v - o) / s;
-        }
-    }
-}
-
-/// Standard normal samples from a seeded ChaCha8 stream (Box-Muller).
-pub(crate) fn gaussian(rng: &mut ChaCha8Rng, n: usize) -> Vec<f32> {
-    let mut out = Vec::with_capacity(n + 1);
-    while out.len() < n {
-        let u1: f64 = 1.0 - rng.gen::<f64>(); // (0, 1]
-        let u2: f64 = rng.gen();
-        let r = (-2.0 * u1.ln()).sqrt();
-        let a = std::f64::consts::TAU * u2;
-        out.push((r * a.cos()) as f32);
-        out.push((r * a.sin()) as f32);
-    }
-    out.truncate(n);
-    out
-}
-
 fn tensor3(data: Vec<f32>, shape: [usize; 3], device: &Device) -> Tensor<3> {
     Tensor::from_data(TensorData::new(data, shape), device)
-}
-
-fn to_vec<const D: usize>(t: Tensor<D>) -> Vec<f32> {
-    t.into_data().try_to_vec::<f32>().expect("float tensor")
 }
 
 mod policy;
@@ -324,5 +194,7 @@ mod policy;
 mod tests;
 mod train;
 
+// The normaliser lives in the shared module; this keeps its `diffusion::` path.
+pub use crate::normalize::{Affine, MinMaxNormalizer};
 pub use policy::*;
 pub use train::*;

@@ -1,6 +1,10 @@
 //! Diffusion Policy training: DDPM loss with AdamW and EMA, the window sampler, the resumable run.
 
 use super::*;
+use crate::normalize::{action_rows, observation_rows};
+use crate::train_loop::{window_ends, TrainingRun, WindowBatch};
+use crate::train_state::RngState;
+pub use crate::train_state::TRAIN_STATE_DIR;
 
 /// Collects a module's float parameters, flattened, in visiting order.
 struct CollectParams(Vec<Tensor<1>>);
@@ -217,29 +221,9 @@ impl<'a> WindowSampler<'a> {
         horizon: usize,
         drop_last: usize,
     ) -> Result<Self, PolicyError> {
-        let mut frames = Vec::new();
-        for (e, ep) in dataset.episodes.iter().enumerate() {
-            if ep.observation.len() != ep.action.len() {
-                return Err(PolicyError::Input(format!(
-                    "episode {e}: observation and action counts differ"
-                )));
-            }
-            frames.extend((0..ep.action.len().saturating_sub(drop_last)).map(|i| (e, i)));
-        }
-        if frames.is_empty() {
-            return Err(PolicyError::Input(if drop_last == 0 {
-                "dataset has no frames".into()
-            } else {
-                format!(
-                    "dataset has no training window: every episode has at most {drop_last} frames, the \
-                     executed actions ({}) would all be padding",
-                    drop_last + 1
-                )
-            }));
-        }
         Ok(Self {
             dataset,
-            frames,
+            frames: window_ends(dataset, drop_last)?,
             n_obs_steps,
             horizon,
         })
@@ -289,9 +273,6 @@ pub fn train(
     Ok(run.trainer.policy())
 }
 
-use crate::train_state::RngState;
-pub use crate::train_state::TRAIN_STATE_DIR;
-
 /// A training run that can be saved and resumed exactly: the trainer (weights, AdamW moments,
 /// EMA, noise stream) and the stream that draws training windows. Resuming a saved run and
 /// training on gives bit-identical weights to never having stopped.
@@ -303,7 +284,11 @@ pub struct DiffusionRun<'a> {
     /// Loss of every step so far.
     pub losses: Vec<f32>,
     frames: usize,
+    batch: WindowBatch,
 }
+
+/// The `type` of a saved Diffusion Policy run's state.
+const KIND: &str = "diffusion";
 
 /// `state.json` of a saved run.
 #[derive(Serialize, Deserialize)]
@@ -330,15 +315,8 @@ impl<'a> DiffusionRun<'a> {
         seed: u64,
     ) -> Result<Self, PolicyError> {
         config.validate()?;
-        let frames = || dataset.episodes.iter();
-        let obs_norm = MinMaxNormalizer::fit(
-            config.obs_dim,
-            frames().flat_map(|e| e.observation.iter().map(Vec::as_slice)),
-        )?;
-        let action_norm = MinMaxNormalizer::fit(
-            config.action_dim,
-            frames().flat_map(|e| e.action.iter().map(Vec::as_slice)),
-        )?;
+        let obs_norm = MinMaxNormalizer::fit(config.obs_dim, observation_rows(dataset))?;
+        let action_norm = MinMaxNormalizer::fit(config.action_dim, action_rows(dataset))?;
         let sampler = WindowSampler::for_training(dataset, &config)?;
         let trainer = DiffusionTrainer::new(config, train, obs_norm, action_norm, seed)?;
         Ok(Self {
@@ -347,6 +325,7 @@ impl<'a> DiffusionRun<'a> {
             rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
             losses: Vec::new(),
             frames: crate::train_state::dataset_frames(dataset),
+            batch: WindowBatch::default(),
         })
     }
 
@@ -360,32 +339,13 @@ impl<'a> DiffusionRun<'a> {
     pub fn run_until<F>(
         &mut self,
         steps: usize,
-        mut progress: impl FnMut(usize, f32),
-        mut checkpoint: Option<(usize, F)>,
+        progress: impl FnMut(usize, f32),
+        checkpoint: Option<(usize, F)>,
     ) -> Result<(), PolicyError>
     where
         F: FnMut(&Self) -> Result<(), PolicyError>,
     {
-        let batch = self.trainer.train.batch_size.max(1);
-        let (mut obs, mut actions) = (Vec::new(), Vec::new());
-        while self.trainer.steps_done() < steps {
-            obs.clear();
-            actions.clear();
-            for _ in 0..batch {
-                let k = self.rng.gen_range(0..self.sampler.len());
-                self.sampler.window_into(k, &mut obs, &mut actions);
-            }
-            let loss = self.trainer.step(&obs, &actions)?;
-            crate::checkpoint::check_loss(self.trainer.steps_done(), loss)?;
-            self.losses.push(loss);
-            progress(self.trainer.steps_done() - 1, loss);
-            if let Some((every, save)) = checkpoint.as_mut() {
-                if *every > 0 && self.trainer.steps_done().is_multiple_of(*every) {
-                    save(self)?;
-                }
-            }
-        }
-        Ok(())
+        TrainingRun::run_until(self, steps, progress, checkpoint)
     }
 
     /// Writes the EMA policy (`config.json`, `model.safetensors`) and the training state
@@ -398,7 +358,7 @@ impl<'a> DiffusionRun<'a> {
         crate::checkpoint::check_weights(t.step, &t.ema)?;
         t.policy().save(dir)?;
         let state = RunState {
-            kind: "diffusion".into(),
+            kind: KIND.into(),
             step: t.step,
             config: t.config.clone(),
             train: t.train.clone(),
@@ -425,13 +385,7 @@ impl<'a> DiffusionRun<'a> {
     /// `total_steps`); `None` keeps them.
     pub fn resume(dataset: &'a Dataset, dir: &Path, train: Option<TrainConfig>) -> Result<Self, PolicyError> {
         let st: RunState = crate::train_state::read_state(dir)?;
-        if st.kind != "diffusion" {
-            return Err(PolicyError::Checkpoint(format!(
-                "{}: a {:?} run, not diffusion",
-                dir.display(),
-                st.kind
-            )));
-        }
+        crate::train_state::check_kind(dir, &st.kind, KIND)?;
         crate::train_state::check_dataset(dataset, st.dataset_frames)?;
         let mut trainer = DiffusionTrainer::new(
             st.config.clone(),
@@ -450,6 +404,27 @@ impl<'a> DiffusionRun<'a> {
             rng: st.sampler_rng.restore()?,
             losses: st.losses,
             frames: st.dataset_frames,
+            batch: WindowBatch::default(),
         })
+    }
+}
+
+impl TrainingRun for DiffusionRun<'_> {
+    fn steps_done(&self) -> usize {
+        self.trainer.steps_done()
+    }
+
+    fn train_step(&mut self) -> Result<f32, PolicyError> {
+        let b = &mut self.batch;
+        b.clear();
+        for _ in 0..self.trainer.train.batch_size.max(1) {
+            let k = self.rng.gen_range(0..self.sampler.len());
+            self.sampler.window_into(k, &mut b.obs, &mut b.actions);
+        }
+        self.trainer.step(&b.obs, &b.actions)
+    }
+
+    fn losses_mut(&mut self) -> &mut Vec<f32> {
+        &mut self.losses
     }
 }

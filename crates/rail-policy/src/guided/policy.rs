@@ -1,5 +1,7 @@
 //! The guided policy: the base Diffusion Policy steered by the classifier's gradient at every DDIM step.
 
+use burn::tensor::activation::log_sigmoid;
+
 use super::*;
 
 /// What `config.json` of a saved guided policy holds.

@@ -1,6 +1,9 @@
 use super::*;
 use crate::diffusion::MinMaxNormalizer;
 use crate::policy::{load_policy, ChunkPolicy};
+use crate::test_util::{gradcheck, tensor};
+use burn::module::Param;
+use burn::tensor::activation::log_sigmoid;
 use std::sync::OnceLock;
 
 fn tiny_config() -> DiffusionConfig {
@@ -116,44 +119,8 @@ fn toy() -> &'static Toy {
     })
 }
 
-fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D], d: &Device) -> Tensor<D> {
-    Tensor::from_data(TensorData::new(data, shape), d)
-}
-
 fn scalar(t: Tensor<1>) -> f64 {
-    t.into_data().try_to_vec::<f32>().unwrap()[0] as f64
-}
-
-/// Central finite differences of `loss` at `p` against autodiff (as `unet.rs`'s gradcheck:
-/// h = 1e-2, error <= 2e-2 * max(1, |grad|) per element, 1e-2 relative overall).
-fn gradcheck<const D: usize>(p: Vec<f32>, shape: [usize; D], d: &Device, loss: impl Fn(Tensor<D>) -> Tensor<1>) {
-    let t = tensor(p.clone(), shape, d).require_grad();
-    let grads = loss(t.clone()).backward();
-    let analytic = t
-        .grad(&grads)
-        .expect("gradient")
-        .into_data()
-        .try_to_vec::<f32>()
-        .unwrap();
-    let h = 1e-2f32;
-    let (mut err2, mut norm2) = (0.0f64, 0.0f64);
-    for i in 0..p.len() {
-        let eval = |delta: f32| {
-            let mut q = p.clone();
-            q[i] += delta;
-            scalar(loss(tensor(q, shape, d)))
-        };
-        let numeric = (eval(h) - eval(-h)) / (2.0 * h as f64);
-        let a = analytic[i] as f64;
-        assert!(
-            (numeric - a).abs() <= 2e-2 * a.abs().max(1.0),
-            "element {i}: numeric {numeric}, autodiff {a}"
-        );
-        err2 += (numeric - a).powi(2);
-        norm2 += a * a;
-    }
-    assert!(norm2 > 0.0, "gradient is identically zero");
-    assert!((err2 / norm2).sqrt() < 1e-2, "relative error {}", (err2 / norm2).sqrt());
+    crate::test_util::values(t)[0] as f64
 }
 
 #[test]
@@ -176,16 +143,16 @@ fn guided_classifier_gradcheck_input_and_parameters() {
     let w = tensor(vec![1.0, -0.7], [2], &d);
     let logit_sum =
         |f: &SafetyClassifier, x: Tensor<3>| (f.forward(x, &ts, tensor(obs.clone(), [2, 3], &d)) * w.clone()).sum();
-    gradcheck(x.clone(), [2, 4, 2], &d, |x| logit_sum(&f, x));
+    gradcheck(x.clone(), [2, 4, 2], |x| logit_sum(&f, x));
     // The guidance objective itself: sum log sigmoid(f).
-    gradcheck(x.clone(), [2, 4, 2], &d, |x| {
+    gradcheck(x.clone(), [2, 4, 2], |x| {
         log_sigmoid(f.forward(x, &ts, tensor(obs.clone(), [2, 3], &d))).sum()
     });
     // Parameters: the first hidden layer's weight and the head's weight, through the BCE loss.
     let labels = tensor(vec![1.0, 0.0], [2], &d);
     let shape = f.hidden[0].weight.val().dims();
     let w0 = f.hidden[0].weight.val().into_data().try_to_vec::<f32>().unwrap();
-    gradcheck(w0, shape, &d, |w| {
+    gradcheck(w0, shape, |w| {
         let mut g = f.clone();
         g.hidden[0].weight = Param::from_tensor(w);
         bce_with_logits(
@@ -195,7 +162,7 @@ fn guided_classifier_gradcheck_input_and_parameters() {
     });
     let shape = f.head.weight.val().dims();
     let wh = f.head.weight.val().into_data().try_to_vec::<f32>().unwrap();
-    gradcheck(wh, shape, &d, |w| {
+    gradcheck(wh, shape, |w| {
         let mut g = f.clone();
         g.head.weight = Param::from_tensor(w);
         logit_sum(&g, tensor(x.clone(), [2, 4, 2], &d))

@@ -1,6 +1,7 @@
 //! Training the safety classifier: labelled plans, class-balanced BCE, the resumable run, accuracy.
 
 use super::*;
+use crate::train_loop::TrainingRun;
 
 /// One labelled plan: an observation window and an action chunk in raw units, and whether
 /// executing the chunk from the window's last state stayed safe.
@@ -106,7 +107,7 @@ impl ClassifierTrainer {
         let labels = Tensor::from_data(TensorData::new(labels, [b]), &self.device);
         let model = self.model.take().expect("model is always put back");
         let loss = bce_with_logits(model.forward(xt, &ts, obs), labels);
-        let value = loss.clone().into_data().try_to_vec::<f32>().expect("float")[0];
+        let value = to_vec(loss.clone())[0];
         let grads = GradientsParams::from_grads(loss.backward(), &model);
         self.model = Some(self.optim.step(self.train.lr, model, grads));
         Ok(value)
@@ -160,7 +161,11 @@ pub struct ClassifierRun<'a> {
     step: usize,
     /// Loss of every step so far.
     pub losses: Vec<f32>,
+    batch: Vec<&'a PlanExample>,
 }
+
+/// The `type` of a saved classifier run's state.
+const KIND: &str = "guided";
 
 /// `train_state/state.json` of a saved classifier run.
 #[derive(Serialize, Deserialize)]
@@ -200,6 +205,7 @@ impl<'a> ClassifierRun<'a> {
             rng: ChaCha8Rng::seed_from_u64(seed.wrapping_add(1)),
             step: 0,
             losses: Vec::new(),
+            batch: Vec::new(),
         })
     }
 
@@ -208,27 +214,14 @@ impl<'a> ClassifierRun<'a> {
         self.step
     }
 
-    /// Trains until `steps` steps are done in total.
-    pub fn run_until(&mut self, steps: usize, mut progress: impl FnMut(usize, f32)) -> Result<(), PolicyError> {
-        let batch_size = self.trainer.train.batch_size;
-        let mut batch = Vec::with_capacity(batch_size);
-        while self.step < steps {
-            batch.clear();
-            for _ in 0..batch_size {
-                let class = if self.rng.gen_bool(0.5) {
-                    &self.safe
-                } else {
-                    &self.unsafe_
-                };
-                batch.push(class[self.rng.gen_range(0..class.len())]);
-            }
-            let loss = self.trainer.step(&batch)?;
-            crate::checkpoint::check_loss(self.step + 1, loss)?;
-            self.losses.push(loss);
-            progress(self.step, loss);
-            self.step += 1;
-        }
-        Ok(())
+    /// Trains until `steps` steps are done in total, calling `progress(step, loss)` after each.
+    pub fn run_until(&mut self, steps: usize, progress: impl FnMut(usize, f32)) -> Result<(), PolicyError> {
+        TrainingRun::run_until(
+            self,
+            steps,
+            progress,
+            None::<(usize, fn(&Self) -> Result<(), PolicyError>)>,
+        )
     }
 
     /// Writes the training state into `dir/train_state/`.
@@ -236,7 +229,7 @@ impl<'a> ClassifierRun<'a> {
         let t = &self.trainer;
         crate::checkpoint::check_weights(self.step, t.model.as_ref().expect("model present"))?;
         let state = ClassifierRunState {
-            kind: "guided".into(),
+            kind: KIND.into(),
             step: self.step,
             config: t.config.clone(),
             train: t.train.clone(),
@@ -257,13 +250,7 @@ impl<'a> ClassifierRun<'a> {
     /// Continues a run saved by [`save_state`](Self::save_state) on the same examples.
     pub fn resume(base: &DiffusionPolicy, examples: &'a [PlanExample], dir: &Path) -> Result<Self, PolicyError> {
         let st: ClassifierRunState = crate::train_state::read_state(dir)?;
-        if st.kind != "guided" {
-            return Err(PolicyError::Checkpoint(format!(
-                "{}: a {:?} run, not guided",
-                dir.display(),
-                st.kind
-            )));
-        }
+        crate::train_state::check_kind(dir, &st.kind, KIND)?;
         if st.examples != examples.len() {
             return Err(PolicyError::Input(format!(
                 "{} labelled plans, the saved run was trained on {}",
@@ -278,6 +265,33 @@ impl<'a> ClassifierRun<'a> {
         run.step = st.step;
         run.losses = st.losses;
         Ok(run)
+    }
+}
+
+impl TrainingRun for ClassifierRun<'_> {
+    fn steps_done(&self) -> usize {
+        self.step
+    }
+
+    /// Class-balanced: each row is a safe or an unsafe plan with probability 1/2, then a
+    /// uniformly drawn plan of that class.
+    fn train_step(&mut self) -> Result<f32, PolicyError> {
+        self.batch.clear();
+        for _ in 0..self.trainer.train.batch_size {
+            let class = if self.rng.gen_bool(0.5) {
+                &self.safe
+            } else {
+                &self.unsafe_
+            };
+            self.batch.push(class[self.rng.gen_range(0..class.len())]);
+        }
+        let loss = self.trainer.step(&self.batch)?;
+        self.step += 1;
+        Ok(loss)
+    }
+
+    fn losses_mut(&mut self) -> &mut Vec<f32> {
+        &mut self.losses
     }
 }
 

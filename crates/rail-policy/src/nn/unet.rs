@@ -316,68 +316,14 @@ impl ConditionalUnet1d {
 #[cfg(test)]
 mod tests {
     use super::*;
+    use crate::test_util::{gradcheck, rand_vec, tensor, weighted_sum};
     use burn::module::Param;
-    use rand::{Rng, SeedableRng};
-    use rand_chacha::ChaCha8Rng;
 
+    /// A seeded autodiff device: the layers here initialise from burn's device stream.
     fn dev() -> Device {
-        let d = Device::flex().autodiff();
+        let d = crate::test_util::dev();
         d.seed(7);
         d
-    }
-
-    fn rand_vec(n: usize, seed: u64) -> Vec<f32> {
-        let mut rng = ChaCha8Rng::seed_from_u64(seed);
-        (0..n).map(|_| rng.gen_range(-1.0f32..1.0)).collect()
-    }
-
-    fn tensor<const D: usize>(data: Vec<f32>, shape: [usize; D], d: &Device) -> Tensor<D> {
-        Tensor::from_data(TensorData::new(data, shape), d)
-    }
-
-    /// `sum(out * w)` for a fixed random `w`, a scalar whose gradient is `w` back-propagated.
-    fn weighted_sum<const D: usize>(out: Tensor<D>, seed: u64) -> Tensor<1> {
-        let dims = out.dims();
-        let n = dims.iter().product();
-        let w = tensor(rand_vec(n, seed), dims, &out.device());
-        (out * w).sum()
-    }
-
-    fn scalar(t: Tensor<1>) -> f64 {
-        t.into_data().try_to_vec::<f32>().unwrap()[0] as f64
-    }
-
-    /// Central finite differences of `loss` at `p` against autodiff, in f32 with a tolerance
-    /// suited to it (h = 1e-2, error <= 2e-2 * max(1, |grad|) per element, 1e-2 relative overall).
-    fn gradcheck<const D: usize>(p: Vec<f32>, shape: [usize; D], loss: impl Fn(Tensor<D>) -> Tensor<1>) {
-        let d = dev();
-        let t = tensor(p.clone(), shape, &d).require_grad();
-        let grads = loss(t.clone()).backward();
-        let analytic = t
-            .grad(&grads)
-            .expect("gradient")
-            .into_data()
-            .try_to_vec::<f32>()
-            .unwrap();
-        let h = 1e-2f32;
-        let (mut err2, mut norm2) = (0.0f64, 0.0f64);
-        for i in 0..p.len() {
-            let eval = |delta: f32| {
-                let mut q = p.clone();
-                q[i] += delta;
-                scalar(loss(tensor(q, shape, &d)))
-            };
-            let numeric = (eval(h) - eval(-h)) / (2.0 * h as f64);
-            let a = analytic[i] as f64;
-            assert!(
-                (numeric - a).abs() <= 2e-2 * a.abs().max(1.0),
-                "element {i}: numeric {numeric}, autodiff {a}"
-            );
-            err2 += (numeric - a).powi(2);
-            norm2 += a * a;
-        }
-        assert!(norm2 > 0.0, "gradient is identically zero");
-        assert!((err2 / norm2).sqrt() < 1e-2, "relative error {}", (err2 / norm2).sqrt());
     }
 
     #[test]
