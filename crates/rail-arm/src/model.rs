@@ -1,9 +1,8 @@
 //! The arm's safety model for the RAIL filter.
 
 use rail_filter::{Refusal, SafetyModel};
-use rail_plan::arm::planner::verifier;
 use rail_plan::arm::{ArmPlanner, ArmTarget};
-use rail_robot::{HeadPlan, Verdict, ViolationKind};
+use rail_robot::{HeadPlan, RobotError, Verdict, ViolationKind};
 use std::time::Instant;
 
 /// Joint positions and velocities.
@@ -50,8 +49,9 @@ impl ArmModel {
         self.planner.family().dt
     }
 
-    /// The head plan from `s` through `head`, in the verifier's knot format.
-    pub fn head_plan(&self, s: &ArmState, head: &[ArmAction]) -> HeadPlan {
+    /// The head plan from `s` through `head`, in the verifier's knot format; an error names
+    /// the first invalid value (a NaN from the policy, a row of the wrong length).
+    pub fn head_plan(&self, s: &ArmState, head: &[ArmAction]) -> Result<HeadPlan, RobotError> {
         let mut q = Vec::with_capacity(head.len() + 1);
         let mut qd = Vec::with_capacity(head.len() + 1);
         q.push(s.q.clone());
@@ -60,12 +60,8 @@ impl ArmModel {
             q.push(a.q.clone());
             qd.push(a.qd.clone());
         }
-        HeadPlan {
-            dt: self.dt(),
-            q,
-            qd,
-            accel_bound: self.planner.family().accel_bound.clone(),
-        }
+        let n = self.planner.scene().robot.n_joints;
+        HeadPlan::for_robot(self.dt(), q, qd, self.planner.family().accel_bound.clone(), n)
     }
 
     /// A backup plan towards `target`, as actions (knots after the first).
@@ -77,11 +73,10 @@ impl ArmModel {
         let b = out.backup?;
         self.telemetry.found += 1;
         self.telemetry.nlp_plans += usize::from(!b.braking);
+        let (_, q, qd, _) = b.plan.into_parts();
         Some(
-            b.plan
-                .q
-                .into_iter()
-                .zip(b.plan.qd)
+            q.into_iter()
+                .zip(qd)
                 .skip(1)
                 .map(|(q, qd)| ArmState { q, qd })
                 .collect(),
@@ -127,15 +122,9 @@ impl SafetyModel for ArmModel {
         if head.is_empty() {
             return Err(Refusal::invalid("empty head plan"));
         }
-        let plan = self.head_plan(s, head);
-        let n = self.planner.scene().robot.n_joints;
-        if let Err(e) = plan.validate(n) {
-            return Err(Refusal::invalid(e.to_string()));
-        }
+        let plan = self.head_plan(s, head).map_err(|e| Refusal::invalid(e.to_string()))?;
         // The same checker as the planner's (`certified`), asked for its reasons.
-        let verdict = verifier(self.planner.scene(), &self.planner.config().verifier)
-            .map_err(|e| Refusal::invalid(e.to_string()))?
-            .verify(&plan);
+        let verdict = self.planner.verifier().verify(&plan);
         if verdict.safe {
             return Ok(());
         }

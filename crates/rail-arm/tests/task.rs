@@ -152,7 +152,7 @@ fn the_arm_model_refuses_unsafe_heads_and_backs_up_to_rest() {
     let b = m.backup(&s, &[]).expect("a backup from rest at a clear start");
     assert!(m.is_stopped(b.last().unwrap()));
     assert_eq!(m.predict(&s, &b), b);
-    let plan = m.head_plan(&s, &b);
+    let plan = m.head_plan(&s, &b).unwrap();
     assert!(m.planner.certified(&plan));
 }
 

@@ -31,12 +31,13 @@ pub fn case_to_problem(case: &Case, cfg: &CampaignConfig) -> (Scene, HeadPlan) {
         base,
         obstacles,
     };
-    let plan = HeadPlan {
-        dt: cfg.dt,
-        q: case.q.iter().map(|r| r.to_vec()).collect(),
-        qd: case.qd.iter().map(|r| r.to_vec()).collect(),
-        accel_bound: case.accel_bound.to_vec(),
-    };
+    let plan = HeadPlan::new(
+        cfg.dt,
+        case.q.iter().map(|r| r.to_vec()).collect(),
+        case.qd.iter().map(|r| r.to_vec()).collect(),
+        case.accel_bound.to_vec(),
+    )
+    .expect("the audit draws finite plans with positive bounds");
     (scene, plan)
 }
 
@@ -81,6 +82,7 @@ pub fn run_campaign(
         .map(|i| {
             let case = make_case(seed, i, cfg);
             let (scene, plan) = case_to_problem(&case, cfg);
+            let scene = std::sync::Arc::new(scene);
             let certs = configs
                 .iter()
                 .map(|&(p, refine)| {
@@ -93,7 +95,7 @@ pub fn run_campaign(
                         },
                         stop_at_first: true,
                     };
-                    HeadPlanVerifier::new(&scene, vc)
+                    HeadPlanVerifier::new(scene.clone(), vc)
                         .expect("partitions and refine are range-checked by the CLI")
                         .verify(&plan)
                         .safe

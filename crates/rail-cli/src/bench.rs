@@ -67,6 +67,7 @@ pub struct BenchRow {
 
 pub fn bench_verify(seed: u64, iters: usize, configs: &[(usize, usize)], arcs: &[ArcEnclosure]) -> Vec<BenchRow> {
     let (scene, plan) = bench_problem(seed);
+    let scene = std::sync::Arc::new(scene);
     let mut rows = Vec::new();
     for &arc in arcs {
         for &(p, refine) in configs {
@@ -79,7 +80,8 @@ pub fn bench_verify(seed: u64, iters: usize, configs: &[(usize, usize)], arcs: &
                 },
                 stop_at_first: false,
             };
-            let v = HeadPlanVerifier::new(&scene, cfg).expect("partitions and refine are range-checked by the CLI");
+            let v =
+                HeadPlanVerifier::new(scene.clone(), cfg).expect("partitions and refine are range-checked by the CLI");
             let certified = v.verify(&plan).safe;
             let mut t: Vec<f64> = (0..iters)
                 .map(|_| {

@@ -130,15 +130,18 @@ pub fn run(
             .map_err(|e| InputError::new(state_path, format!("{prefix}{e}")))?;
         let (found, braking) = (out.backup.is_some(), out.backup.as_ref().is_some_and(|b| b.braking));
         let (plan, k) = match out.backup {
-            Some(b) => (
-                Some(PlanSpec {
-                    dt: b.plan.dt,
-                    q: b.plan.q,
-                    qd: b.plan.qd,
-                    accel_bound: Some(b.plan.accel_bound),
-                }),
-                Some(b.k),
-            ),
+            Some(b) => {
+                let (dt, q, qd, accel_bound) = b.plan.into_parts();
+                (
+                    Some(PlanSpec {
+                        dt,
+                        q,
+                        qd,
+                        accel_bound: Some(accel_bound),
+                    }),
+                    Some(b.k),
+                )
+            }
             None => (None, None),
         };
         results.push(PlanOut {

@@ -84,7 +84,7 @@ pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), I
 pub fn run(scene_path: &Path, plan_path: &Path, cfg: VerifierConfig) -> Result<String, InputError> {
     let scene = load_scene(scene_path)?;
     let (plans, batch) = load_plans(plan_path, &scene)?;
-    let verifier = HeadPlanVerifier::new(&scene, cfg)
+    let verifier = HeadPlanVerifier::new(scene, cfg)
         .map_err(|e| InputError::new(Path::new("--partitions/--refine"), e.to_string()))?;
     // Plans of a batch in parallel; results keep the input order.
     let results: Vec<VerifyOut> = plans

@@ -19,7 +19,8 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         let names: Vec<String> = w.obstacles().into_iter().map(|o| o.name).collect();
         let spec: SceneSpec = serde_json::from_str(&w.scene_json())?;
         let scene = spec.build(std::path::Path::new("."))?;
-        let verifier = HeadPlanVerifier::new(&scene, VerifierConfig::default())?;
+        let accel = scene.robot.limits.qdd_max.clone().unwrap_or(vec![20.0; 7]);
+        let verifier = HeadPlanVerifier::new(scene, VerifierConfig::default())?;
         let q0 = w.q();
         let d = demonstrate(&mut w)?;
         let mut q: Vec<Vec<f64>> = vec![q0.to_vec()];
@@ -34,14 +35,13 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
                 }
             })
             .collect();
-        let accel = scene.robot.limits.qdd_max.clone().unwrap_or(vec![20.0; 7]);
         for start in (0..q.len().saturating_sub(16)).step_by(8) {
-            let plan = HeadPlan {
+            let plan = HeadPlan::new(
                 dt,
-                q: q[start..=start + 16].to_vec(),
-                qd: qd[start..=start + 16].to_vec(),
-                accel_bound: accel.clone(),
-            };
+                q[start..=start + 16].to_vec(),
+                qd[start..=start + 16].to_vec(),
+                accel.clone(),
+            )?;
             let v = verifier.verify(&plan);
             windows += 1;
             if v.safe {

@@ -65,13 +65,13 @@ pub(crate) fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f
         })
     };
     let mut total = 0.0;
-    let from = from.min(plan.q.len() - 1);
-    let mut prev = reach_at(&plan.q[from]);
-    for k in from + 1..plan.q.len() {
-        let now = reach_at(&plan.q[k]);
+    let from = from.min(plan.q().len() - 1);
+    let mut prev = reach_at(&plan.q()[from]);
+    for k in from + 1..plan.q().len() {
+        let now = reach_at(&plan.q()[k]);
         for j in 0..7 {
-            let (v0, v1) = (plan.qd[k - 1][j], plan.qd[k][j]);
-            let travel = plan.dt * (v0.abs().max(v1.abs()) + 4.0 * (v1 - v0).abs());
+            let (v0, v1) = (plan.qd()[k - 1][j], plan.qd()[k][j]);
+            let travel = plan.dt() * (v0.abs().max(v1.abs()) + 4.0 * (v1 - v0).abs());
             total += travel * (prev[j].max(now[j]) + 0.02);
         }
         prev = now;

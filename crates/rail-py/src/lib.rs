@@ -304,13 +304,13 @@ fn plan_from(
 /// each verdict timed as the CLI times it (the verifier call alone).
 fn verify_all(
     py: Python<'_>,
-    scene: &rail_robot::Scene,
+    scene: &Arc<rail_robot::Scene>,
     cfg: VerifierConfig,
     plans: &[HeadPlan],
 ) -> PyResult<Vec<Verdict>> {
     py.detach(|| {
         catch_unwind(AssertUnwindSafe(|| {
-            let verifier = HeadPlanVerifier::new(scene, cfg).map_err(|e| e.to_string())?;
+            let verifier = HeadPlanVerifier::new(scene.clone(), cfg).map_err(|e| e.to_string())?;
             let one = |p: &HeadPlan| {
                 let t0 = Instant::now();
                 let v = verifier.verify(p);
@@ -564,13 +564,13 @@ impl Scene {
     ) -> PyResult<Vec<u64>> {
         let plan = plan_from(&self.inner.robot, q, qd, dt, None, "")?;
         let cfg = VerifierConfig::default();
-        let scene = &*self.inner;
+        let scene = &self.inner;
         py.detach(|| {
             catch_unwind(AssertUnwindSafe(|| {
                 (0..iters)
                     .map(|_| {
                         let t0 = Instant::now();
-                        let safe = HeadPlanVerifier::new(scene, cfg).map(|v| v.verify(&plan).safe);
+                        let safe = HeadPlanVerifier::new(scene.clone(), cfg).map(|v| v.verify(&plan).safe);
                         std::hint::black_box(safe).ok();
                         t0.elapsed().as_nanos() as u64
                     })

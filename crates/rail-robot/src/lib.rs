@@ -14,9 +14,8 @@
 //! ).unwrap();
 //! let scene = spec.build(std::path::Path::new(".")).unwrap();
 //! let q = vec![0.0, -0.785, 0.0, -2.356, 0.0, 1.571, 0.785];
-//! let plan = HeadPlan { dt: 0.05, q: vec![q; 5], qd: vec![vec![0.0; 7]; 5], accel_bound: vec![10.0; 7] };
-//! plan.validate(7).unwrap();
-//! let verdict = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap().verify(&plan);
+//! let plan = HeadPlan::new(0.05, vec![q; 5], vec![vec![0.0; 7]; 5], vec![10.0; 7]).unwrap();
+//! let verdict = HeadPlanVerifier::new(scene, VerifierConfig::default()).unwrap().verify(&plan);
 //! assert!(verdict.safe);
 //! ```
 
@@ -41,4 +40,6 @@ pub use model::{Joint, JointLimits, Link, LinkBox, Pose, RobotModel};
 pub use occupancy::{forward_occupancy, forward_occupancy_of, OccupancyConfig};
 pub use panda::panda;
 pub use scene::{PlanSpec, SceneSpec};
-pub use verify::{Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, Scene, Verdict, VerifierConfig, ViolationKind};
+pub use verify::{
+    Conflict, HeadPlan, HeadPlanVerifier, LimitViolation, PlanParts, Scene, Verdict, VerifierConfig, ViolationKind,
+};

@@ -137,13 +137,6 @@ impl PlanSpec {
                 ))
             }
         };
-        let plan = HeadPlan {
-            dt: self.dt,
-            q: self.q.clone(),
-            qd: self.qd.clone(),
-            accel_bound,
-        };
-        plan.validate(robot.n_joints)?;
-        Ok(plan)
+        HeadPlan::for_robot(self.dt, self.q.clone(), self.qd.clone(), accel_bound, robot.n_joints)
     }
 }

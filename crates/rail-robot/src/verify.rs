@@ -13,6 +13,7 @@ use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
 use crate::occupancy::{forward_occupancy_of, OccupancyConfig};
 use rail_sets::{zonotope_box_may_intersect, Interval, OrientedBox};
+use std::sync::Arc;
 
 /// A robot in a world of box obstacles.
 #[derive(Clone, Debug)]
@@ -22,22 +23,86 @@ pub struct Scene {
     pub obstacles: Vec<OrientedBox>,
 }
 
+/// `(dt, q, qd, accel_bound)` of a [`HeadPlan`].
+pub type PlanParts = (f64, Vec<Vec<f64>>, Vec<Vec<f64>>, Vec<f64>);
+
 /// Knots `(i dt, q_i, qd_i)` and the acceleration bound of the tracking assumption.
+///
+/// Valid by construction ([`HeadPlan::new`], [`HeadPlan::for_robot`]): `dt` finite and > 0, at
+/// least 2 knots, every row as long as `accel_bound`, every value finite, every bound > 0.
+/// The verifier still checks the joint count against its robot.
+///
+/// ```
+/// use rail_robot::HeadPlan;
+/// let q = vec![vec![0.0; 7]; 3];
+/// let plan = HeadPlan::new(0.05, q.clone(), q.clone(), vec![10.0; 7]).unwrap();
+/// assert_eq!((plan.n_steps(), plan.n_joints()), (2, 7));
+/// let err = HeadPlan::new(f64::NAN, q.clone(), q, vec![10.0; 7]).unwrap_err();
+/// assert!(err.to_string().starts_with("dt:"));
+/// ```
 #[derive(Clone, Debug, PartialEq)]
 pub struct HeadPlan {
-    pub dt: f64,
-    pub q: Vec<Vec<f64>>,
-    pub qd: Vec<Vec<f64>>,
-    pub accel_bound: Vec<f64>,
+    dt: f64,
+    q: Vec<Vec<f64>>,
+    qd: Vec<Vec<f64>>,
+    accel_bound: Vec<f64>,
 }
 
 impl HeadPlan {
+    /// A plan whose joint count is `accel_bound.len()`.
+    pub fn new(dt: f64, q: Vec<Vec<f64>>, qd: Vec<Vec<f64>>, accel_bound: Vec<f64>) -> Result<Self, RobotError> {
+        let n = accel_bound.len();
+        Self::for_robot(dt, q, qd, accel_bound, n)
+    }
+
+    /// A plan for a robot with `n` joints (the errors say "expected n" for every field).
+    pub fn for_robot(
+        dt: f64,
+        q: Vec<Vec<f64>>,
+        qd: Vec<Vec<f64>>,
+        accel_bound: Vec<f64>,
+        n: usize,
+    ) -> Result<Self, RobotError> {
+        let plan = HeadPlan { dt, q, qd, accel_bound };
+        plan.check(n)?;
+        Ok(plan)
+    }
+
+    /// Knot spacing (s).
+    pub fn dt(&self) -> f64 {
+        self.dt
+    }
+
+    /// Joint positions at the knots, one row per knot.
+    pub fn q(&self) -> &[Vec<f64>] {
+        &self.q
+    }
+
+    /// Joint velocities at the knots.
+    pub fn qd(&self) -> &[Vec<f64>] {
+        &self.qd
+    }
+
+    /// Per-joint acceleration bound between knots.
+    pub fn accel_bound(&self) -> &[f64] {
+        &self.accel_bound
+    }
+
+    /// The parts, in [`HeadPlan::new`]'s order.
+    pub fn into_parts(self) -> PlanParts {
+        (self.dt, self.q, self.qd, self.accel_bound)
+    }
+
     pub fn n_steps(&self) -> usize {
         self.q.len().saturating_sub(1)
     }
 
-    /// Check shapes and values against a robot with `n` joints.
-    pub fn validate(&self, n: usize) -> Result<(), RobotError> {
+    pub fn n_joints(&self) -> usize {
+        self.accel_bound.len()
+    }
+
+    /// Shapes and values against `n` joints; errors name the field.
+    fn check(&self, n: usize) -> Result<(), RobotError> {
         if !(self.dt.is_finite() && self.dt > 0.0) {
             return Err(RobotError::invalid(
                 "dt",
@@ -153,8 +218,7 @@ pub enum ViolationKind {
     /// No trajectory with `|qdd| <= accel_bound` connects the two knots: the tracking
     /// assumption cannot hold, so nothing can be certified.
     InfeasibleKnots,
-    /// The plan fails [`HeadPlan::validate`] (a library caller skipped it): nothing is
-    /// certified.
+    /// The plan is for another number of joints than the scene's robot: nothing is certified.
     InvalidPlan,
 }
 
@@ -186,8 +250,8 @@ pub struct Verdict {
 }
 
 /// A verifier bound to one scene (obstacle hulls and the cull's robot bounds computed once).
-pub struct HeadPlanVerifier<'a> {
-    scene: &'a Scene,
+pub struct HeadPlanVerifier {
+    scene: Arc<Scene>,
     cfg: VerifierConfig,
     obstacle_hulls: Vec<[Interval; 3]>,
     cull: Cull,
@@ -208,19 +272,26 @@ struct Scratch {
 /// microsecond, a link's polynomial zonotope tens of them.
 const SUB_CULLS: usize = 4;
 
-impl<'a> HeadPlanVerifier<'a> {
-    /// A verifier for `scene`; the configuration must be in range ([`VerifierConfig::validate`])
-    /// and the robot well formed ([`RobotModel::validate`]).
-    pub fn new(scene: &'a Scene, cfg: VerifierConfig) -> Result<Self, RobotError> {
+impl HeadPlanVerifier {
+    /// A verifier for `scene` (a `Scene` or a shared `Arc<Scene>`); the configuration must be
+    /// in range ([`VerifierConfig::validate`]) and the robot well formed
+    /// ([`RobotModel::validate`]).
+    pub fn new(scene: impl Into<Arc<Scene>>, cfg: VerifierConfig) -> Result<Self, RobotError> {
+        let scene = scene.into();
         cfg.validate()?;
         scene.robot.validate()?;
         let obstacle_hulls = scene.obstacles.iter().map(|o| o.aabb()).collect();
         Ok(HeadPlanVerifier {
-            scene,
             cfg,
             obstacle_hulls,
             cull: Cull::new(&scene.robot, &scene.base),
+            scene,
         })
+    }
+
+    /// The scene this verifier checks against.
+    pub fn scene(&self) -> &Arc<Scene> {
+        &self.scene
     }
 
     pub fn config(&self) -> &VerifierConfig {
@@ -386,12 +457,11 @@ impl<'a> HeadPlanVerifier<'a> {
         }
     }
 
-    /// Verify a plan. One that fails [`HeadPlan::validate`] is not safe (violation
-    /// `InvalidPlan`); validate first to learn which field is wrong.
+    /// Verify a plan. One for another joint count is not safe (violation `InvalidPlan`).
     pub fn verify(&self, plan: &HeadPlan) -> Verdict {
         let robot = &self.scene.robot;
         let mut v = Verdict::default();
-        if plan.validate(robot.n_joints).is_err() {
+        if plan.n_joints() != robot.n_joints {
             v.violations.push(LimitViolation {
                 step: 0,
                 joint: 0,
@@ -478,13 +548,13 @@ mod tests {
 
     const Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
 
+    fn still_knots(q: [f64; 7], steps: usize) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
+        (vec![q.to_vec(); steps + 1], vec![vec![0.0; 7]; steps + 1])
+    }
+
     fn still_plan(q: [f64; 7], steps: usize) -> HeadPlan {
-        HeadPlan {
-            dt: 0.05,
-            q: vec![q.to_vec(); steps + 1],
-            qd: vec![vec![0.0; 7]; steps + 1],
-            accel_bound: QDD_MAX.to_vec(),
-        }
+        let (q, qd) = still_knots(q, steps);
+        HeadPlan::new(0.05, q, qd, QDD_MAX.to_vec()).unwrap()
     }
 
     fn scene_with(obstacles: Vec<OrientedBox>) -> Scene {
@@ -500,12 +570,12 @@ mod tests {
         // Joint 1 turns at constant speed 2 rad/s for 0.4 s; a small box sits where the hand
         // is at t = 0.225 s (inside step 4), clear of the arm at the start.
         let steps = 8;
-        let mut plan = still_plan(Q0, steps);
-        plan.accel_bound = vec![1.0; 7];
+        let (mut q, mut qd) = still_knots(Q0, steps);
         for i in 0..=steps {
-            plan.q[i][0] = Q0[0] + 0.1 * i as f64;
-            plan.qd[i][0] = 2.0;
+            q[i][0] = Q0[0] + 0.1 * i as f64;
+            qd[i][0] = 2.0;
         }
+        let plan = HeadPlan::new(0.05, q, qd, vec![1.0; 7]).unwrap();
         let mut q_mid = Q0;
         q_mid[0] += 0.45;
         let m = panda();
@@ -514,7 +584,7 @@ mod tests {
         let at = poses[hand].apply(m.links[hand].volumes[0].center());
         let far = OrientedBox::axis_aligned(Vector3::new(-0.6, 0.0, 0.3), Vector3::repeat(0.05)).unwrap();
         let scene = scene_with(vec![far, OrientedBox::axis_aligned(at, Vector3::repeat(0.01)).unwrap()]);
-        let v = HeadPlanVerifier::new(&scene, VerifierConfig::default())
+        let v = HeadPlanVerifier::new(scene.clone(), VerifierConfig::default())
             .unwrap()
             .verify(&plan);
         assert!(!v.safe && !v.collision_free && v.limits_ok, "{v:?}");
@@ -522,7 +592,7 @@ mod tests {
         assert!(v.conflicts.iter().any(|c| c.step == 4 && c.link == "hand"), "{v:?}");
         assert!(!v.conflicts.iter().any(|c| c.step == 0), "{v:?}");
         // The same plan without the box is certified.
-        let v = HeadPlanVerifier::new(&scene_with(vec![far]), VerifierConfig::default())
+        let v = HeadPlanVerifier::new(scene_with(vec![far]), VerifierConfig::default())
             .unwrap()
             .verify(&plan);
         assert!(v.safe, "{v:?}");
@@ -531,13 +601,14 @@ mod tests {
     #[test]
     fn flags_speed_position_and_infeasible_knots() {
         let scene = scene_with(vec![]);
-        let verifier = HeadPlanVerifier::new(&scene, VerifierConfig::default()).unwrap();
+        let verifier = HeadPlanVerifier::new(scene.clone(), VerifierConfig::default()).unwrap();
         // Speed over qd_max (2.175 rad/s on joint 0), consistent knots.
-        let mut fast = still_plan(Q0, 2);
+        let (mut q, mut qd) = still_knots(Q0, 2);
         for i in 0..=2 {
-            fast.q[i][0] = 2.3 * 0.05 * i as f64;
-            fast.qd[i][0] = 2.3;
+            q[i][0] = 2.3 * 0.05 * i as f64;
+            qd[i][0] = 2.3;
         }
+        let fast = HeadPlan::new(0.05, q, qd, QDD_MAX.to_vec()).unwrap();
         let v = verifier.verify(&fast);
         assert!(!v.safe && v.collision_free);
         assert!(v
@@ -545,11 +616,12 @@ mod tests {
             .iter()
             .any(|x| x.joint == 0 && x.kind == ViolationKind::Velocity));
         // Joint 3 at its upper limit moving up.
-        let mut out = still_plan(Q0, 1);
-        out.q[0][3] = -0.08;
-        out.q[1][3] = -0.08 + 0.05 * 0.5;
-        out.qd[0][3] = 0.5;
-        out.qd[1][3] = 0.5;
+        let (mut q, mut qd) = still_knots(Q0, 1);
+        q[0][3] = -0.08;
+        q[1][3] = -0.08 + 0.05 * 0.5;
+        qd[0][3] = 0.5;
+        qd[1][3] = 0.5;
+        let out = HeadPlan::new(0.05, q, qd, QDD_MAX.to_vec()).unwrap();
         let v = verifier.verify(&out);
         assert!(
             v.violations
@@ -558,8 +630,9 @@ mod tests {
             "{v:?}"
         );
         // Knots 0.5 rad apart at rest, 0.05 s apart: unreachable with |qdd| <= 15.
-        let mut jump = still_plan(Q0, 1);
-        jump.q[1][0] += 0.5;
+        let (mut q, qd) = still_knots(Q0, 1);
+        q[1][0] += 0.5;
+        let jump = HeadPlan::new(0.05, q, qd, QDD_MAX.to_vec()).unwrap();
         let v = verifier.verify(&jump);
         assert!(
             v.violations
@@ -583,14 +656,14 @@ mod tests {
         )
         .unwrap()]);
         let plan = still_plan(Q0, 4);
-        let full = HeadPlanVerifier::new(&scene, VerifierConfig::default())
+        let full = HeadPlanVerifier::new(scene.clone(), VerifierConfig::default())
             .unwrap()
             .verify(&plan);
         let cfg = VerifierConfig {
             stop_at_first: true,
             ..Default::default()
         };
-        let early = HeadPlanVerifier::new(&scene, cfg).unwrap().verify(&plan);
+        let early = HeadPlanVerifier::new(scene.clone(), cfg).unwrap().verify(&plan);
         assert_eq!(full.safe, early.safe);
         assert!(!early.safe && early.conflicts.len() == 1 && full.conflicts.len() >= 4);
     }

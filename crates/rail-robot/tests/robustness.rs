@@ -1,7 +1,8 @@
 //! Issue 8, class 1: the verifier never certifies a collision, whatever the numbers. One test
 //! per class: rotations whose squared norm overflows or underflows, horizons and joint values
 //! whose arithmetic overflows (fuzzed over binary64 extremes), unmodelled URDF mimic joints,
-//! and plans built through the library without validation.
+//! and plans with invalid values (refused at construction; another robot's plan is never
+//! certified).
 
 use nalgebra::Vector3;
 use proptest::prelude::*;
@@ -17,16 +18,17 @@ fn scene_from(json: &str) -> Result<Scene, String> {
 }
 
 fn still(q: [f64; 7], knots: usize) -> HeadPlan {
-    HeadPlan {
-        dt: 0.05,
-        q: vec![q.to_vec(); knots],
-        qd: vec![vec![0.0; 7]; knots],
-        accel_bound: rail_robot::panda::QDD_MAX.to_vec(),
-    }
+    HeadPlan::new(
+        0.05,
+        vec![q.to_vec(); knots],
+        vec![vec![0.0; 7]; knots],
+        rail_robot::panda::QDD_MAX.to_vec(),
+    )
+    .unwrap()
 }
 
 fn verdict(scene: &Scene, plan: &HeadPlan) -> rail_robot::Verdict {
-    HeadPlanVerifier::new(scene, VerifierConfig::default())
+    HeadPlanVerifier::new(scene.clone(), VerifierConfig::default())
         .unwrap()
         .verify(plan)
 }
@@ -125,17 +127,17 @@ proptest! {
                                              q in proptest::collection::vec(extreme(), 14),
                                              qd in proptest::collection::vec(extreme(), 14),
                                              a in proptest::collection::vec(positive_extreme(), 7)) {
-        let scene = always_hit_scene();
-        let plan = HeadPlan {
+        let scene = std::sync::Arc::new(always_hit_scene());
+        let plan = HeadPlan::new(
             dt,
-            q: vec![q[..7].to_vec(), q[7..].to_vec()],
-            qd: vec![qd[..7].to_vec(), qd[7..].to_vec()],
-            accel_bound: a,
-        };
-        if plan.validate(7).is_ok() {
+            vec![q[..7].to_vec(), q[7..].to_vec()],
+            vec![qd[..7].to_vec(), qd[7..].to_vec()],
+            a,
+        );
+        if let Ok(plan) = plan {
             for partitions in [1, 3] {
                 let cfg = VerifierConfig { partitions, ..Default::default() };
-                let v = HeadPlanVerifier::new(&scene, cfg).unwrap().verify(&plan);
+                let v = HeadPlanVerifier::new(scene.clone(), cfg).unwrap().verify(&plan);
                 prop_assert!(!v.safe && !v.collision_free, "{plan:?} -> {v:?}");
             }
         }
@@ -156,12 +158,7 @@ fn continuous_joint_over_an_overflowing_horizon_may_swing_anywhere() {
         base: Pose::identity(),
         obstacles: vec![OrientedBox::axis_aligned(Vector3::new(0.0, 0.4, 0.0), Vector3::repeat(0.02)).unwrap()],
     };
-    let plan = |dt: f64, a: f64, q: f64| HeadPlan {
-        dt,
-        q: vec![vec![q]; 2],
-        qd: vec![vec![0.0]; 2],
-        accel_bound: vec![a],
-    };
+    let plan = |dt: f64, a: f64, q: f64| HeadPlan::new(dt, vec![vec![q]; 2], vec![vec![0.0]; 2], vec![a]).unwrap();
     // Short horizon, small bound: the arm cannot reach the box (the test can pass).
     assert!(verdict(&scene, &plan(0.01, 1.0, 0.0)).safe);
     // Long horizons (a dt^2 that overflows, or simply long) let it swing into the box.
@@ -178,29 +175,52 @@ fn continuous_joint_over_an_overflowing_horizon_may_swing_anywhere() {
 }
 
 #[test]
-fn plans_built_through_the_library_without_validation_are_not_certified() {
+fn plans_with_invalid_values_cannot_be_built_and_other_robots_plans_are_not_certified() {
     let scene = Scene {
         robot: panda(),
         base: Pose::identity(),
         obstacles: vec![],
     };
+    let (dt, q, qd, a) = still(Q0, 2).into_parts();
     for bad in [f64::NAN, f64::INFINITY, f64::NEG_INFINITY] {
-        let mut p = still(Q0, 2);
-        p.q[1][2] = bad;
-        assert!(!verdict(&scene, &p).safe, "q {bad}");
-        let mut p = still(Q0, 2);
-        p.qd[0][4] = bad;
-        assert!(!verdict(&scene, &p).safe, "qd {bad}");
-        let mut p = still(Q0, 2);
-        p.dt = bad;
-        assert!(!verdict(&scene, &p).safe, "dt {bad}");
-        let mut p = still(Q0, 2);
-        p.accel_bound[0] = bad;
-        assert!(!verdict(&scene, &p).safe, "accel {bad}");
+        let mut bq = q.clone();
+        bq[1][2] = bad;
+        let e = HeadPlan::new(dt, bq, qd.clone(), a.clone()).unwrap_err().to_string();
+        assert!(e.starts_with("q[1][2]:"), "{e}");
+        let mut bqd = qd.clone();
+        bqd[0][4] = bad;
+        let e = HeadPlan::new(dt, q.clone(), bqd, a.clone()).unwrap_err().to_string();
+        assert!(e.starts_with("qd[0][4]:"), "{e}");
+        let e = HeadPlan::new(bad, q.clone(), qd.clone(), a.clone())
+            .unwrap_err()
+            .to_string();
+        assert!(e.starts_with("dt:"), "{e}");
+        let mut ba = a.clone();
+        ba[0] = bad;
+        let e = HeadPlan::new(dt, q.clone(), qd.clone(), ba).unwrap_err().to_string();
+        assert!(e.starts_with("accel_bound[0]:"), "{e}");
     }
+    for (rows, e) in [(1, "q:"), (0, "q:")] {
+        let err = HeadPlan::new(dt, q[..rows].to_vec(), qd[..rows].to_vec(), a.clone()).unwrap_err();
+        assert!(err.to_string().starts_with(e), "{err}");
+    }
+    let err = HeadPlan::new(dt, q.clone(), qd[..1].to_vec(), a.clone()).unwrap_err();
+    assert!(err.to_string().starts_with("qd:"), "{err}");
+    let err = HeadPlan::for_robot(dt, q.clone(), qd.clone(), a[..6].to_vec(), 7).unwrap_err();
+    assert!(err.to_string().starts_with("accel_bound:"), "{err}");
+    // A well-formed plan for a 6-joint robot is never certified on the 7-joint Panda.
+    let six = HeadPlan::new(dt, vec![vec![0.0; 6]; 2], vec![vec![0.0; 6]; 2], vec![10.0; 6]).unwrap();
+    let v = verdict(&scene, &six);
+    assert!(
+        !v.safe
+            && v.violations
+                .iter()
+                .any(|x| x.kind == rail_robot::ViolationKind::InvalidPlan),
+        "{v:?}"
+    );
     // Out-of-range configurations are an error, not a panic.
     assert!(HeadPlanVerifier::new(
-        &scene,
+        scene.clone(),
         VerifierConfig {
             partitions: 0,
             ..Default::default()
@@ -208,7 +228,7 @@ fn plans_built_through_the_library_without_validation_are_not_certified() {
     )
     .is_err());
     assert!(HeadPlanVerifier::new(
-        &scene,
+        scene.clone(),
         VerifierConfig {
             refine: 60,
             ..Default::default()

@@ -8,7 +8,10 @@
 //! reachable sets sliceable in `k` and the joint limits a box on `k`.
 
 use super::PlanError;
-use rail_robot::{HeadPlan, JointLimits, RobotModel};
+use rail_robot::{HeadPlan, JointLimits, RobotError, RobotModel};
+
+/// Longest fastest stop built, in steps (100 s at the policy's 20 Hz).
+pub const MAX_STOP_STEPS: usize = 2000;
 
 /// The family for one robot and one knot spacing.
 #[derive(Clone, Debug, PartialEq)]
@@ -147,13 +150,22 @@ impl ArmFamily {
     /// decelerates at the constant `qd0_j / t_s` to rest at the same knot `t_s = n_s dt`, the
     /// shortest whole number of steps with `|qd0_j| / t_s <= a_j` for all `j`. Returns the knots
     /// (ending at rest; two knots at rest when already at rest) and the decelerations.
-    pub fn fastest_stop(&self, q0: &[f64], qd0: &[f64]) -> (HeadPlan, Vec<f64>) {
+    /// An error where the knots overflow (a speed of 1e300 rad/s).
+    pub fn fastest_stop(&self, q0: &[f64], qd0: &[f64]) -> Result<(HeadPlan, Vec<f64>), RobotError> {
         let t_s = qd0
             .iter()
             .zip(&self.accel_bound)
             .map(|(v, a)| v.abs() / a)
             .fold(0.0f64, f64::max);
-        let n_s = ((t_s / self.dt) * (1.0 + 1e-12)).ceil().max(1.0) as usize;
+        let n_s = ((t_s / self.dt) * (1.0 + 1e-12)).ceil().max(1.0);
+        // A stop this long is far outside any velocity limit: refuse it rather than allocate it.
+        if n_s.is_nan() || n_s > MAX_STOP_STEPS as f64 {
+            return Err(RobotError::invalid(
+                "qd",
+                format!("the fastest stop would take more than {MAX_STOP_STEPS} steps"),
+            ));
+        }
+        let n_s = n_s as usize;
         let ts = n_s as f64 * self.dt;
         let acc: Vec<f64> = qd0.iter().map(|v| -v / ts).collect();
         let mut q = vec![q0.to_vec()];
@@ -171,20 +183,12 @@ impl ArmFamily {
                 (0..q0.len()).map(|j| qd0[j] + acc[j] * t).collect()
             });
         }
-        (
-            HeadPlan {
-                dt: self.dt,
-                q,
-                qd,
-                accel_bound: self.accel_bound.clone(),
-            },
-            acc,
-        )
+        Ok((HeadPlan::new(self.dt, q, qd, self.accel_bound.clone())?, acc))
     }
 
     /// The member `k` sampled at the knots `i dt`, `i = 0..n_knots`, in the verifier's format.
-    /// The first knot is `(q0, qd0)`, the last one is at rest.
-    pub fn plan(&self, q0: &[f64], qd0: &[f64], k: &[f64]) -> HeadPlan {
+    /// The first knot is `(q0, qd0)`, the last one is at rest; an error where a knot overflows.
+    pub fn plan(&self, q0: &[f64], qd0: &[f64], k: &[f64]) -> Result<HeadPlan, RobotError> {
         let n = self.n_knots();
         let mut q = Vec::with_capacity(n);
         let mut qd = Vec::with_capacity(n);
@@ -203,12 +207,7 @@ impl ArmFamily {
         }
         q[0] = q0.to_vec();
         qd[0] = qd0.to_vec();
-        HeadPlan {
-            dt: self.dt,
-            q,
-            qd,
-            accel_bound: self.accel_bound.clone(),
-        }
+        HeadPlan::new(self.dt, q, qd, self.accel_bound.clone())
     }
 
     /// Lowest and highest position of joint `j` over `[0, t_f]` for `k`: the extremes are

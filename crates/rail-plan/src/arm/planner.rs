@@ -21,6 +21,7 @@ use super::PlanError;
 use rail_robot::cull::Cull;
 use rail_robot::{HeadPlan, HeadPlanVerifier, Scene, VerifierConfig};
 use rail_sets::OrientedBox;
+use std::sync::Arc;
 use std::time::Instant;
 
 /// What the backup plan should approach at `t_p`.
@@ -121,7 +122,8 @@ pub struct PlanOutcome {
 
 /// The planner bound to one scene.
 pub struct ArmPlanner {
-    scene: Scene,
+    /// The verifier that certifies every plan returned; it owns the scene.
+    verifier: HeadPlanVerifier,
     family: ArmFamily,
     cfg: ArmPlannerConfig,
     last_k: Option<Vec<f64>>,
@@ -132,12 +134,14 @@ pub struct ArmPlanner {
 }
 
 /// The verifier on `scene` (one place, so the contract has one checker).
-pub fn verifier<'a>(scene: &'a Scene, cfg: &VerifierConfig) -> Result<HeadPlanVerifier<'a>, PlanError> {
+fn verifier(scene: Arc<Scene>, cfg: &VerifierConfig) -> Result<HeadPlanVerifier, PlanError> {
     HeadPlanVerifier::new(scene, *cfg).map_err(|e| PlanError::new("verifier", e.to_string()))
 }
 
 impl ArmPlanner {
-    pub fn new(scene: Scene, cfg: ArmPlannerConfig) -> Result<Self, PlanError> {
+    /// A planner on `scene` (a `Scene` or a shared `Arc<Scene>`).
+    pub fn new(scene: impl Into<Arc<Scene>>, cfg: ArmPlannerConfig) -> Result<Self, PlanError> {
+        let scene: Arc<Scene> = scene.into();
         let mut family = ArmFamily::for_robot(&scene.robot, cfg.dt, cfg.plan_steps, cfg.accel_bound.clone())?;
         if let Some(b) = cfg.brake_steps {
             family = ArmFamily::new(cfg.dt, cfg.plan_steps, b, family.accel_bound)?;
@@ -155,11 +159,10 @@ impl ArmPlanner {
         if !(cfg.margin.is_finite() && cfg.margin >= 0.0) {
             return Err(PlanError::new("margin", "must be a finite number >= 0"));
         }
-        verifier(&scene, &cfg.verifier)?;
         let cull = Cull::new(&scene.robot, &scene.base);
         let inflated = inflated_obstacles(&scene.obstacles, cfg.margin);
         Ok(ArmPlanner {
-            scene,
+            verifier: verifier(scene, &cfg.verifier)?,
             family,
             cfg,
             last_k: None,
@@ -169,7 +172,11 @@ impl ArmPlanner {
     }
 
     pub fn scene(&self) -> &Scene {
-        &self.scene
+        self.verifier.scene()
+    }
+    /// The verifier every returned plan passed (the planner's `cfg.verifier` on its scene).
+    pub fn verifier(&self) -> &HeadPlanVerifier {
+        &self.verifier
     }
     pub fn family(&self) -> &ArmFamily {
         &self.family
@@ -184,18 +191,18 @@ impl ArmPlanner {
 
     /// Is `plan` certified on this planner's scene?
     pub fn certified(&self, plan: &HeadPlan) -> bool {
-        plan.validate(self.scene.robot.n_joints).is_ok()
-            && verifier(&self.scene, &self.cfg.verifier).is_ok_and(|v| v.verify(plan).safe)
+        self.verifier.verify(plan).safe
     }
 
     /// The braking-only member from `(q0, qd0)` (the plan [`ArmPlanner::plan`] tries first), for
     /// callers that want to know why it was refused.
-    pub fn braking_plan(&self, q0: &[f64], qd0: &[f64]) -> HeadPlan {
-        self.family.fastest_stop(q0, qd0).0
+    /// `None` where its knots are not a valid plan (an overflow).
+    pub fn braking_plan(&self, q0: &[f64], qd0: &[f64]) -> Option<HeadPlan> {
+        self.family.fastest_stop(q0, qd0).ok().map(|p| p.0)
     }
 
     fn check_state(&self, q0: &[f64], qd0: &[f64], target: &ArmTarget) -> Result<(), PlanError> {
-        let n = self.scene.robot.n_joints;
+        let n = self.scene().robot.n_joints;
         let target_vec = match target {
             ArmTarget::Stop => None,
             ArmTarget::Reference(r) => Some(("reference", r)),
@@ -222,13 +229,14 @@ impl ArmPlanner {
     pub fn plan(&mut self, q0: &[f64], qd0: &[f64], target: &ArmTarget) -> Result<PlanOutcome, PlanError> {
         self.check_state(q0, qd0, target)?;
         let t_start = Instant::now();
-        let ver = verifier(&self.scene, &self.cfg.verifier)?;
+        let ver = &self.verifier;
+        let scene = ver.scene();
         let fam = &self.family;
         let mut out = PlanOutcome::default();
-        // 1. Braking at once, always tried first.
-        let (brake_plan, k_brake) = fam.fastest_stop(q0, qd0);
+        // 1. Braking at once, always tried first (knots that overflow are not a plan).
+        let brake = fam.fastest_stop(q0, qd0).ok();
         let t_v = Instant::now();
-        out.braking_certified = ver.verify(&brake_plan).safe;
+        out.braking_certified = brake.as_ref().is_some_and(|(p, _)| ver.verify(p).safe);
         out.verify_us += t_v.elapsed().as_micros() as u64;
         let q_target = match target {
             ArmTarget::Stop => None,
@@ -238,7 +246,7 @@ impl ArmPlanner {
         // span keeps the sets tight, as ARMTD's) centred on the way from the stopping member
         // (`k = -qd0 / t_p`) to k* (the member whose q(t_p) is the target): at k* first, then
         // nearer the stop, until a plan is certified.
-        if let (Some(qt), Some(lbox)) = (q_target, fam.limit_box(q0, qd0, &self.scene.robot.limits)) {
+        if let (Some(qt), Some(lbox)) = (q_target, fam.limit_box(q0, qd0, &scene.robot.limits)) {
             out.nlp_ran = true;
             let t_solve = Instant::now();
             let n = q0.len();
@@ -264,8 +272,8 @@ impl ArmPlanner {
                 // constraints; a constraint no kappa in K satisfies ends the attempt (the NLP
                 // has no solution in this K: try the next).
                 let mut builder = NearReach::new(
-                    &self.scene.robot,
-                    &self.scene.base,
+                    &scene.robot,
+                    &scene.base,
                     fam,
                     q0,
                     qd0,
@@ -285,7 +293,7 @@ impl ArmPlanner {
                     feasible = constraints_from(
                         &reach,
                         from,
-                        &self.scene.obstacles,
+                        &scene.obstacles,
                         &self.inflated,
                         self.cfg.margin,
                         true,
@@ -329,7 +337,9 @@ impl ArmPlanner {
                     continue;
                 }
                 let k = kbox.k_of(&sol.kappa);
-                let plan = fam.plan(q0, qd0, &k);
+                let Ok(plan) = fam.plan(q0, qd0, &k) else {
+                    continue;
+                };
                 let t_v = Instant::now();
                 let safe = ver.verify(&plan).safe;
                 out.verify_us += t_v.elapsed().as_micros() as u64;
@@ -347,11 +357,9 @@ impl ArmPlanner {
             out.solve_us = t_solve.elapsed().as_micros() as u64;
         }
         if out.backup.is_none() && out.braking_certified {
-            out.backup = Some(ArmBackup {
-                plan: brake_plan,
-                k: k_brake,
-                braking: true,
-            });
+            if let Some((plan, k)) = brake {
+                out.backup = Some(ArmBackup { plan, k, braking: true });
+            }
         }
         out.elapsed_us = t_start.elapsed().as_micros() as u64;
         Ok(out)

@@ -57,8 +57,8 @@ fn perturbed_pieces(rng: &mut impl Rng, k: f64, a: f64, alpha: f64, beta: f64, b
 
 /// A random trajectory through the plan's knots with `|qdd_j| <= accel_bound_j`.
 fn random_through_knots(rng: &mut impl Rng, plan: &HeadPlan, bang_prob: f64) -> Vec<(Vec<f64>, f64)> {
-    let n = plan.accel_bound.len();
-    let dt = plan.dt;
+    let n = plan.accel_bound().len();
+    let dt = plan.dt();
     let mut segs = Vec::new();
     for i in 0..plan.n_steps() {
         let alpha = rng.gen_range(0.05..0.6);
@@ -66,8 +66,8 @@ fn random_through_knots(rng: &mut impl Rng, plan: &HeadPlan, bang_prob: f64) -> 
         let bang = rng.gen_bool(bang_prob);
         let mut pieces = vec![[0.0; 3]; n];
         for (j, pc) in pieces.iter_mut().enumerate() {
-            let k = (plan.qd[i + 1][j] - plan.qd[i][j]) / dt;
-            *pc = perturbed_pieces(rng, k, plan.accel_bound[j], alpha, beta, bang);
+            let k = (plan.qd()[i + 1][j] - plan.qd()[i][j]) / dt;
+            *pc = perturbed_pieces(rng, k, plan.accel_bound()[j], alpha, beta, bang);
         }
         for (p, dur) in [(0, alpha), (1, beta - alpha), (2, 1.0 - beta)] {
             segs.push(((0..n).map(|j| pieces[j][p]).collect(), dur * dt));
@@ -78,8 +78,8 @@ fn random_through_knots(rng: &mut impl Rng, plan: &HeadPlan, bang_prob: f64) -> 
 
 fn audit_traj(plan: &HeadPlan, segs: &[(Vec<f64>, f64)]) -> Trajectory {
     Trajectory {
-        q0: std::array::from_fn(|j| plan.q[0][j]),
-        qd0: std::array::from_fn(|j| plan.qd[0][j]),
+        q0: std::array::from_fn(|j| plan.q()[0][j]),
+        qd0: std::array::from_fn(|j| plan.qd()[0][j]),
         segments: segs.iter().map(|(a, d)| (std::array::from_fn(|j| a[j]), *d)).collect(),
     }
 }
@@ -98,31 +98,36 @@ fn family_members_meet_their_knots_and_end_at_rest() {
     let q0 = [0.1, -0.4, 1.0];
     let qd0 = [0.8, -1.2, 0.0];
     let k = [-3.0, 2.5, 1.0];
-    let plan = fam.plan(&q0, &qd0, &k);
-    assert_eq!(plan.q.len(), 23);
-    assert_eq!(plan.q[0], q0.to_vec());
-    assert_eq!(plan.qd[22], vec![0.0; 3]);
+    let plan = fam.plan(&q0, &qd0, &k).unwrap();
+    assert_eq!(plan.q().len(), 23);
+    assert_eq!(plan.q()[0], q0.to_vec());
+    assert_eq!(plan.qd()[22], vec![0.0; 3]);
     for j in 0..3 {
         // Constant acceleration per knot interval: each step's end is the closed form.
         for i in 0..22 {
-            let acc = (plan.qd[i + 1][j] - plan.qd[i][j]) / 0.05;
-            let q1 = plan.q[i][j] + plan.qd[i][j] * 0.05 + 0.5 * acc * 0.05 * 0.05;
-            assert!((q1 - plan.q[i + 1][j]).abs() < 1e-12, "joint {j} step {i}");
+            let acc = (plan.qd()[i + 1][j] - plan.qd()[i][j]) / 0.05;
+            let q1 = plan.q()[i][j] + plan.qd()[i][j] * 0.05 + 0.5 * acc * 0.05 * 0.05;
+            assert!((q1 - plan.q()[i + 1][j]).abs() < 1e-12, "joint {j} step {i}");
             assert!(acc.abs() <= 10.0 + 1e-9, "joint {j} step {i}: {acc}");
         }
     }
     // Braking-only stops at t_p.
     let kb = fam.braking_k(&qd0);
-    let p = fam.plan(&q0, &qd0, &kb);
-    assert!(p.qd[16].iter().all(|v| v.abs() < 1e-12), "{:?}", p.qd[16]);
+    let p = fam.plan(&q0, &qd0, &kb).unwrap();
+    assert!(p.qd()[16].iter().all(|v| v.abs() < 1e-12), "{:?}", p.qd()[16]);
     // The fastest stop: 1.2 rad/s at 10 rad/s^2 takes 0.12 s, so 3 steps; knots consistent.
-    let (stop, acc) = fam.fastest_stop(&q0, &qd0);
-    assert_eq!(stop.q.len(), 4);
-    assert_eq!(stop.qd[3], vec![0.0; 3]);
+    let (stop, acc) = fam.fastest_stop(&q0, &qd0).unwrap();
+    assert_eq!(stop.q().len(), 4);
+    assert_eq!(stop.qd()[3], vec![0.0; 3]);
     assert!(acc.iter().all(|a| a.abs() <= 10.0));
     for j in 0..3 {
-        assert!((stop.q[3][j] - (q0[j] + 0.5 * qd0[j] * 0.15)).abs() < 1e-12);
+        assert!((stop.q()[3][j] - (q0[j] + 0.5 * qd0[j] * 0.15)).abs() < 1e-12);
     }
+    // Speeds far past any limit: the stop is refused, not allocated (1e300 rad/s would need
+    // about 1e300 knots), and members whose knots overflow are errors, not plans.
+    let e = fam.fastest_stop(&q0, &[1e300, 0.0, 0.0]).unwrap_err();
+    assert!(e.to_string().starts_with("qd:"), "{e}");
+    assert!(fam.plan(&[f64::MAX, 0.0, 0.0], &[1e300, 0.0, 0.0], &[0.0; 3]).is_err());
 }
 
 #[test]
@@ -470,8 +475,8 @@ fn every_panda_plan_passes_the_audit() {
         let Some(b) = out.backup else { continue };
         stats.plans += 1;
         stats.nlp += usize::from(!b.braking);
-        assert_eq!(b.plan.q[0], q0);
-        assert!(b.plan.qd.last().unwrap().iter().all(|v| *v == 0.0));
+        assert_eq!(b.plan.q()[0], q0);
+        assert!(b.plan.qd().last().unwrap().iter().all(|v| *v == 0.0));
         for r in 0..4 {
             let segs = random_through_knots(&mut rng, &b.plan, if r == 0 { 1.0 } else { 0.3 });
             let traj = audit_traj(&b.plan, &segs);
@@ -613,7 +618,7 @@ fn every_urdf_arm_plan_passes_the_dense_check() {
         for r in 0..4 {
             let segs = random_through_knots(&mut rng, &b.plan, if r == 0 { 1.0 } else { 0.3 });
             // Dense samples (3000 per second) of the exact piecewise-quadratic motion.
-            let (mut q, mut v) = (b.plan.q[0].clone(), b.plan.qd[0].clone());
+            let (mut q, mut v) = (b.plan.q()[0].clone(), b.plan.qd()[0].clone());
             for (acc, dur) in &segs {
                 let n_s = ((dur * 3000.0).ceil() as usize).max(1);
                 for s in 0..=n_s {

@@ -1,0 +1,276 @@
+//! The can in the model's phases (paper Sec. VI-B): held as a box fixed to the hand, or free
+//! on its support as an obstacle to links 1-7 that the gripper may push.
+
+use super::buffer::{self, buffered_open_robot, buffered_robot, inflate, robot_with_can};
+use super::{boxes, err, ArmSafety, SafetyError};
+use crate::push::{self, boxes_apart, gripper_path_bound, PushRule};
+use rail_filter::Refusal;
+use rail_mujoco::ObstacleBox;
+use rail_plan::arm::ArmPlanner;
+use rail_robot::fk::link_poses;
+use rail_robot::robosuite_panda::robosuite_panda;
+use rail_robot::{HeadPlan, HeadPlanVerifier, LinkBox, Pose, Scene, VerifierConfig};
+
+/// The can as the hand holds it: its axis and centre in the hand frame.
+#[derive(Clone, Debug, PartialEq)]
+pub struct CanGrasp {
+    pub center: [f64; 3],
+    /// Row-major rotation of the can in the hand frame.
+    pub rotation: [f64; 9],
+    /// Cylinder radius and half-height (m).
+    pub radius: f64,
+    pub half_height: f64,
+}
+
+fn mat_mul_t(a: &[f64; 9], b: &[f64; 9]) -> [f64; 9] {
+    // a^T b, row-major.
+    let mut r = [0.0; 9];
+    for i in 0..3 {
+        for k in 0..3 {
+            r[3 * i + k] = (0..3).map(|j| a[3 * j + i] * b[3 * j + k]).sum();
+        }
+    }
+    r
+}
+
+fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
+    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let [w, x, y, z] = q.map(|v| v / n);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
+impl CanGrasp {
+    /// The can at world pose `(pos, quat [w, x, y, z])` seen from the hand of the robosuite
+    /// Panda (base at `base`) at joint angles `q` (the simulator's measured joints).
+    pub fn from_world(base: [f64; 3], q: &[f64; 7], pos: [f64; 3], quat: [f64; 4]) -> CanGrasp {
+        let m = robosuite_panda();
+        let base = Pose::from_wxyz([1.0, 0.0, 0.0, 0.0], base).expect("a finite base");
+        let h = link_poses(&m, &base, q)[m.link_index("hand").expect("hand")];
+        let r = h.rotation();
+        let t = h.translation();
+        let rh: [f64; 9] = std::array::from_fn(|k| r[(k / 3, k % 3)]);
+        let d = [pos[0] - t[0], pos[1] - t[1], pos[2] - t[2]];
+        let center = std::array::from_fn(|i| (0..3).map(|j| rh[3 * j + i] * d[j]).sum());
+        CanGrasp {
+            center,
+            rotation: mat_mul_t(&rh, &quat_to_mat(quat)),
+            radius: rail_mujoco::layout::CAN_RADIUS,
+            half_height: rail_mujoco::layout::CAN_HALF_HEIGHT,
+        }
+    }
+}
+
+/// Where the can may rest while held (the monitor's phases).
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+pub enum Support {
+    /// Reaching, picking, lifting: bin 1's floor.
+    Bin1Floor,
+    /// Carrying, lowering, releasing: bin 2's floor.
+    Bin2Floor,
+}
+
+impl Support {
+    pub(super) fn geom(self) -> &'static str {
+        match self {
+            Support::Bin1Floor => "bin1:floor",
+            Support::Bin2Floor => "bin2:floor",
+        }
+    }
+}
+
+/// The free can as the gripper may push it.
+pub(super) struct FreeCan {
+    /// The hand and fingers (buffered) against the can's box; with the fingers open.
+    /// Every conflict, not the first (the push starts at the earliest step of contact).
+    pub(super) gripper: HeadPlanVerifier,
+    pub(super) gripper_open: HeadPlanVerifier,
+    pub(super) can: LinkBox,
+    /// Every obstacle but the can's support.
+    pub(super) others: Vec<(String, LinkBox)>,
+}
+
+impl ArmSafety {
+    /// From now on the can is held as `grasp` and may rest on `support` only.
+    pub fn hold_can(&mut self, grasp: CanGrasp, support: Support) -> Result<(), SafetyError> {
+        let keep: Vec<ObstacleBox> = self
+            .obstacles
+            .iter()
+            .filter(|o| o.name != support.geom())
+            .cloned()
+            .collect();
+        if keep.len() == self.obstacles.len() {
+            return Err(err("support", format!("no obstacle named {}", support.geom())));
+        }
+        let base = self.robot.scene().base;
+        let held_can = super::verifier(
+            Scene {
+                robot: robot_with_can(&grasp, true),
+                base,
+                obstacles: boxes(&keep)?,
+            },
+            self.verifier,
+        )?;
+        // The planner: robot and can against all but the support (the robot's own check against
+        // the support floor is in the re-verification of every backup).
+        let plan_scene = Scene {
+            robot: robot_with_can(&grasp, false),
+            base,
+            obstacles: boxes(&keep)?,
+        };
+        self.planner =
+            ArmPlanner::new(plan_scene, self.planner_cfg.clone()).map_err(|e| err(e.field.clone(), e.msg))?;
+        self.held_can = Some(held_can);
+        self.arm_vs_free_can = None;
+        self.free_can = None;
+        self.held = Some((grasp, support));
+        Ok(())
+    }
+
+    /// The can, not held, stands at world pose `(pos, quat [w, x, y, z])` on `support`: from
+    /// now on links 1-7 must clear its box (the cylinder's bounding box grown by
+    /// [`buffer::EXTRA`]; the links carry their tracking buffer). The gripper-can pair stays
+    /// allowed (paper Sec. VI-B), but a plan whose gripper may touch the can must leave room for
+    /// the push: the can's box grown by [`push::MARGIN`] times the gripper's path length bound
+    /// over the plan, plus [`push::SLIDE`], must clear every obstacle but `support` (a pushed
+    /// can moves no farther than what pushes it; see [`push`] for what that assumes). The caller
+    /// sets it again whenever the can moves.
+    ///
+    /// With [`PushRule::Ignored`] (the paper's rule taken literally) the push is not checked:
+    /// only links 1-7 must clear the can.
+    pub fn set_free_can(
+        &mut self,
+        pos: [f64; 3],
+        quat: [f64; 4],
+        support: Support,
+        rule: PushRule,
+        hand_q: &[f64; 7],
+    ) -> Result<(), SafetyError> {
+        if self.held.is_some() {
+            return Err(err("can", "the can is held; release it first"));
+        }
+        let can = self.free_can_box(pos, quat, hand_q)?;
+        // Every conflict for the push check, not the first found.
+        let all = VerifierConfig {
+            stop_at_first: false,
+            ..self.verifier
+        };
+        let only = |keep: &dyn Fn(&str) -> bool, open: bool, cfg: VerifierConfig| {
+            let mut robot = if open { buffered_open_robot() } else { buffered_robot() };
+            for l in robot.links.iter_mut() {
+                if !keep(&l.name) {
+                    l.volumes.clear();
+                }
+            }
+            super::verifier(
+                Scene {
+                    robot,
+                    base: self.robot.scene().base,
+                    obstacles: vec![can],
+                },
+                cfg,
+            )
+        };
+        let gripper = |n: &str| n == "hand" || n == "fingers";
+        self.arm_vs_free_can = Some(only(&|n| !gripper(n), false, self.verifier)?);
+        let others = self
+            .obstacles
+            .iter()
+            .filter(|o| o.name != support.geom())
+            .map(|o| Ok((o.name.clone(), boxes(std::slice::from_ref(o))?.remove(0))))
+            .collect::<Result<Vec<_>, SafetyError>>()?;
+        self.free_can = match rule {
+            PushRule::Certified => Some(FreeCan {
+                gripper: only(&gripper, false, all)?,
+                gripper_open: only(&gripper, true, all)?,
+                can,
+                others,
+            }),
+            PushRule::Ignored => None,
+        };
+        Ok(())
+    }
+
+    /// The free can's box: the cylinder (radius and half-height grown by [`buffer::EXTRA`])
+    /// about its axis, turned about that axis to face the hand at `hand_q` (any turn encloses
+    /// the cylinder; this one is narrowest between the open fingers).
+    fn free_can_box(&self, pos: [f64; 3], quat: [f64; 4], hand_q: &[f64; 7]) -> Result<LinkBox, SafetyError> {
+        let r = rail_mujoco::layout::CAN_RADIUS + buffer::EXTRA;
+        let h = rail_mujoco::layout::CAN_HALF_HEIGHT + buffer::EXTRA;
+        if let Some(k) = hand_q.iter().position(|x| !x.is_finite()) {
+            return Err(err(format!("hand_q[{k}]"), "must be a finite number"));
+        }
+        let upright =
+            LinkBox::from_quaternion(pos.into(), [r, r, h].into(), quat).map_err(|e| err("can pose", e.reason))?;
+        let axis = upright.rotation().column(2).into_owned();
+        let m = robosuite_panda();
+        let hand = link_poses(&m, &self.robot.scene().base, hand_q)[m.link_index("hand").expect("hand")];
+        let hx = hand.rotation().column(0).into_owned();
+        let x = hx - axis * axis.dot(&hx);
+        if x.norm() < 1e-6 {
+            return Ok(upright);
+        }
+        let x = x.normalize();
+        let y = axis.cross(&x);
+        let rot = nalgebra::Matrix3::from_columns(&[x, y, axis]);
+        LinkBox::from_rotation_matrix(pos.into(), [r, r, h].into(), rot).or(Ok(upright))
+    }
+
+    /// Refuses `plan` if its gripper may touch the free can and the can, pushed as far as the
+    /// gripper travels, may reach an obstacle.
+    pub(super) fn check_push(&self, plan: &HeadPlan) -> Result<(), Refusal> {
+        let Some(fc) = &self.free_can else {
+            return Ok(());
+        };
+        let gripper = if self.fingers_open {
+            &fc.gripper_open
+        } else {
+            &fc.gripper
+        };
+        let touch = gripper.verify(plan);
+        if touch.safe {
+            return Ok(());
+        }
+        let step = touch.conflicts.iter().map(|c| c.step).min().unwrap_or(0);
+        let travel = gripper_path_bound(&self.robot.scene().base, plan, step);
+        let grow = push::MARGIN * travel + push::SLIDE;
+        // Rule 5: a NaN or infinite travel is a refusal.
+        if !grow.is_finite() {
+            return Err(Refusal::invalid("the gripper's path bound is not finite"));
+        }
+        let pushed = inflate(&fc.can, grow);
+        for (name, o) in &fc.others {
+            if !boxes_apart(&pushed, o) {
+                return Err(Refusal::collision(
+                    step,
+                    format!(
+                        "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}",
+                        grow * 1e3,
+                        travel * 1e3
+                    ),
+                ));
+            }
+        }
+        Ok(())
+    }
+
+    /// The can is no longer held (released, or never grasped).
+    pub fn release_can(&mut self) -> Result<(), SafetyError> {
+        self.planner = ArmPlanner::new(self.robot.scene().clone(), self.planner_cfg.clone())
+            .map_err(|e| err(e.field.clone(), e.msg))?;
+        self.held_can = None;
+        self.arm_vs_free_can = None;
+        self.free_can = None;
+        self.held = None;
+        Ok(())
+    }
+}

@@ -1,0 +1,208 @@
+use super::buffer::robot_with_can;
+use super::*;
+use rail_robot::fk::link_poses;
+use rail_robot::robosuite_panda::robosuite_panda;
+
+#[test]
+fn buffered_boxes_hold_the_measured_boxes_and_limits_shrink() {
+    let a = robosuite_panda();
+    let b = buffered_robot();
+    b.validate().unwrap();
+    for (la, lb) in a.links.iter().zip(&b.links) {
+        for (va, vb) in la.volumes.iter().zip(&lb.volumes) {
+            for k in 0..3 {
+                assert!(
+                    vb.half_extents()[k] >= va.half_extents()[k] + buffer::EXTRA,
+                    "{}",
+                    la.name
+                );
+            }
+        }
+    }
+    for j in 0..7 {
+        assert!(b.limits.q_min[j] > a.limits.q_min[j] && b.limits.q_max[j] < a.limits.q_max[j]);
+        assert!(b.limits.qd_max[j] <= buffer::SPEED_CAP[j]);
+    }
+}
+
+#[test]
+fn predict_is_the_controller_reference() {
+    let s = RefState::at_rest([0.0; 7]);
+    let p = [[0.01; 7], [0.03; 7]];
+    let m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+    let r = m.predict(&s, &p);
+    assert!((r[0].qd[0] - 0.2).abs() < 1e-12 && (r[1].qd[0] - 0.4).abs() < 1e-12);
+    assert_eq!(r[1].q, [0.03; 7]);
+}
+
+#[test]
+fn the_free_can_is_an_obstacle_to_the_arm_links_not_to_the_gripper() {
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+    let s = RefState::at_rest(q0);
+    let m0 = robosuite_panda();
+    let base = Pose::identity();
+    let poses = link_poses(&m0, &base, &q0);
+    let at = |name: &str| {
+        let t = poses[m0.link_index(name).unwrap()].translation();
+        [t.x, t.y, t.z]
+    };
+    let up = [1.0, 0.0, 0.0, 0.0];
+    let hold = [q0, q0];
+    // The can where link 4's frame is: refused, naming the can.
+    let mut m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+    m.verify_head(&s, &hold).unwrap();
+    m.set_free_can(at("link4"), up, Support::Bin1Floor, PushRule::Certified, &q0)
+        .unwrap();
+    let r = m.verify_head(&s, &hold).unwrap_err();
+    assert_eq!(r.kind, rail_filter::RefusalKind::Collision, "{r}");
+    assert!(r.to_string().contains("can"), "{r}");
+    // At the grip site (between the fingers, under the hand): the gripper-can pair is ignored.
+    let h = poses[m0.link_index("hand").unwrap()];
+    let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
+    m.set_free_can([g.x, g.y, g.z], up, Support::Bin1Floor, PushRule::Certified, &q0)
+        .unwrap();
+    m.verify_head(&s, &hold).unwrap();
+    // Held, the free can is gone (its own scene replaces it) and cannot be set.
+    let grasp = CanGrasp::from_world([0.0; 3], &q0, [g.x, g.y, g.z], up);
+    m.hold_can(grasp, Support::Bin1Floor).unwrap_err(); // no bin1:floor among no obstacles
+    assert!(m
+        .set_free_can(
+            at("link4"),
+            [f64::NAN, 0.0, 0.0, 0.0],
+            Support::Bin1Floor,
+            PushRule::Certified,
+            &q0
+        )
+        .is_err());
+}
+
+#[test]
+fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+    let m0 = robosuite_panda();
+    let base = Pose::identity();
+    let h = link_poses(&m0, &base, &q0)[m0.link_index("hand").unwrap()].clone();
+    let rot: [f64; 9] = std::array::from_fn(|k| h.rotation()[(k / 3, k % 3)]);
+    let hq = rail_mujoco::obstacles::mat_to_quat(&rot);
+    let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
+    // A small box beside the can's lower half, along the hand's x axis (the gripper's
+    // narrow side), past the fingertips: the gripper clears it, the can's box is 1.4 cm off.
+    let cube = |dx: f64| {
+        let c = h.apply(&nalgebra::Vector3::new(dx, 0.0, 0.125));
+        ObstacleBox {
+            name: "clutter:1".into(),
+            center: [c.x, c.y, c.z],
+            half_extents: [0.01, 0.01, 0.01],
+            rotation: hq,
+        }
+    };
+    let floor = ObstacleBox {
+        name: "bin1:floor".into(),
+        center: [g.x, g.y, g.z - 0.3],
+        half_extents: [0.3, 0.3, 0.01],
+        rotation: [1.0, 0.0, 0.0, 0.0],
+    };
+    let s = RefState::at_rest(q0);
+    let mut m = ArmSafety::new([0.0; 3], vec![cube(0.05), floor.clone()], 8).unwrap();
+    m.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+        .unwrap();
+    m.verify_head(&s, &[q0, q0]).unwrap();
+    // Moving joint 1 sweeps the gripper (and the can it may push) about a centimetre.
+    let targets: Vec<Target> = (1..=8)
+        .map(|k| {
+            let mut p = q0;
+            p[0] += 0.002 * (k * k) as f64 / 8.0;
+            p
+        })
+        .collect();
+    let r = m.verify_head(&s, &targets).unwrap_err();
+    assert!(r.to_string().contains("push the can"), "{r}");
+    // The paper's rule does not look at the push.
+    m.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Ignored, &q0)
+        .unwrap();
+    m.verify_head(&s, &targets).unwrap();
+    // The can lower, its top below the hand, between the fingers, a box 1.2 cm off it, and a
+    // motion of about 2 mm: the open gripper's two finger boxes leave the can untouched,
+    // so it passes; the box over the whole travel may push it (1 cm slide at least).
+    let low = h.apply(&nalgebra::Vector3::new(0.0, 0.0, 0.097 + 0.03));
+    let mut low_cube = cube(0.048);
+    let c = h.apply(&nalgebra::Vector3::new(0.048, 0.0, 0.097 + 0.03));
+    low_cube.center = [c.x, c.y, c.z];
+    let mut m2 = ArmSafety::new([0.0; 3], vec![low_cube, floor.clone()], 8).unwrap();
+    m2.set_free_can([low.x, low.y, low.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+        .unwrap();
+    let small: Vec<Target> = (1..=8)
+        .map(|k| {
+            let mut p = q0;
+            p[0] += 0.0004 * (k * k) as f64 / 8.0;
+            p
+        })
+        .collect();
+    let r = m2.verify_head(&s, &small).unwrap_err();
+    assert!(r.to_string().contains("push the can"), "{r}");
+    m2.fingers_open = true;
+    m2.verify_head(&s, &small).unwrap();
+    // The same motion with the box far: passes.
+    let mut far = ArmSafety::new([0.0; 3], vec![cube(0.3), floor], 8).unwrap();
+    far.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
+        .unwrap();
+    far.verify_head(&s, &targets).unwrap();
+}
+
+#[test]
+fn fast_plans_are_refused_as_limits_slow_ones_pass_in_free_space() {
+    let m = ArmSafety::new([0.0; 3], vec![], 8).unwrap();
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+    let s = RefState::at_rest(q0);
+    // A step of 0.01 rad in 50 ms from rest: the cubic starts at 16 rad/s^2.
+    let mut p = q0;
+    p[0] += 0.01;
+    let r = m.verify_head(&s, &[p]).unwrap_err();
+    assert_eq!(r.kind, rail_filter::RefusalKind::Limit, "{r}");
+    // 0.0002 rad: 0.32 rad/s^2, under the admitted 1.5.
+    let mut p = q0;
+    p[0] += 0.0002;
+    m.verify_head(&s, &[p, p, p]).unwrap();
+}
+
+#[test]
+fn the_can_box_has_the_grasp_s_pose_and_the_buffer() {
+    // A can tilted by 0.3 rad about x and turned by 0.5 about z, in the hand frame.
+    let (a, b) = (0.3f64, 0.5f64);
+    let rx = [1.0, 0.0, 0.0, 0.0, a.cos(), -a.sin(), 0.0, a.sin(), a.cos()];
+    let rz = [b.cos(), -b.sin(), 0.0, b.sin(), b.cos(), 0.0, 0.0, 0.0, 1.0];
+    let mut r = [0.0; 9];
+    for i in 0..3 {
+        for k in 0..3 {
+            r[3 * i + k] = (0..3).map(|j| rz[3 * i + j] * rx[3 * j + k]).sum();
+        }
+    }
+    let g = CanGrasp {
+        center: [0.001, 0.0, 0.11],
+        rotation: r,
+        radius: 0.025,
+        half_height: 0.04,
+    };
+    let m = robot_with_can(&g, true);
+    let can = &m.links[m.link_index("can").unwrap()];
+    assert!(m.links.iter().filter(|l| l.name != "can").all(|l| l.volumes.is_empty()));
+    let bx = &can.volumes[0];
+    for k in 0..9 {
+        assert!(
+            (bx.rotation()[(k / 3, k % 3)] - r[k]).abs() < 1e-12,
+            "rotation entry {k}"
+        );
+    }
+    for k in 0..3 {
+        assert!((bx.center()[k] - g.center[k]).abs() < 1e-15);
+    }
+    let grow = buffer::MARGIN * (3.15e-3 + CAN_SLIP) + buffer::EXTRA;
+    assert!((bx.half_extents()[2] - (0.04 + grow)).abs() < 1e-12);
+    assert!((bx.half_extents()[0] - (0.025 + grow)).abs() < 1e-12);
+}
+
+#[test]
+fn cubic_peak_matches_the_simulator_s_formula() {
+    // Same numbers as rail-mujoco's tracking test: from rest to 0.01 rad in 50 ms.
+    assert!((cubic_peak_acc(0.0, 0.0, 0.01) - 16.0).abs() < 1e-12);
+}
