@@ -1,19 +1,24 @@
 //! Kinematic trees of revolute and fixed joints with box link volumes.
 
 use crate::error::RobotError;
-use nalgebra::{Matrix3, UnitQuaternion, Vector3};
+use nalgebra::{Isometry3, Matrix3, Rotation3, Translation3, UnitQuaternion, Vector3};
 use rail_sets::OrientedBox;
 
 /// A rigid transform `x -> rotation * x + translation`: a proper rotation and a finite
 /// translation, checked at construction (a scaled or singular matrix would silently move or
-/// collapse the robot). Kept as a matrix because every kinematic product uses it so.
+/// collapse the robot). Kept as a matrix, not an `Isometry3`, because every kinematic product
+/// and the interval arithmetic of the verifier multiply its entries; it converts to and from
+/// nalgebra's (and parry's) `Isometry3` for callers that hold poses that way.
 ///
 /// ```
-/// use nalgebra::{UnitQuaternion, Vector3};
+/// use nalgebra::{Isometry3, UnitQuaternion, Vector3};
 /// use rail_robot::Pose;
 /// let p = Pose::new(UnitQuaternion::from_euler_angles(0.0, 0.0, 1.0), Vector3::new(1.0, 0.0, 0.0)).unwrap();
 /// assert!((p.apply(&Vector3::zeros()) - Vector3::new(1.0, 0.0, 0.0)).norm() < 1e-15);
 /// assert!(Pose::from_matrix(nalgebra::Matrix3::zeros(), Vector3::zeros()).is_err());
+/// let iso: Isometry3<f64> = p.into();
+/// let back = Pose::from_isometry(&iso).unwrap();
+/// assert!((back.rotation() - p.rotation()).norm() < 1e-15);
 /// ```
 #[derive(Clone, Copy, Debug, PartialEq)]
 pub struct Pose {
@@ -55,6 +60,11 @@ impl Pose {
         Self::new(q, Vector3::from(translation))
     }
 
+    /// From nalgebra's rigid transform (its translation must be finite).
+    pub fn from_isometry(iso: &Isometry3<f64>) -> Result<Self, RobotError> {
+        Self::new(iso.rotation, iso.translation.vector)
+    }
+
     pub fn rotation(&self) -> &Matrix3<f64> {
         &self.rotation
     }
@@ -71,6 +81,13 @@ impl Pose {
     }
     pub fn apply(&self, x: &Vector3<f64>) -> Vector3<f64> {
         self.rotation * x + self.translation
+    }
+}
+
+impl From<Pose> for Isometry3<f64> {
+    fn from(p: Pose) -> Self {
+        let r = Rotation3::from_matrix_unchecked(p.rotation);
+        Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_rotation_matrix(&r))
     }
 }
 
