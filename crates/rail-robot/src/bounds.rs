@@ -53,7 +53,7 @@ impl Kinked {
         }
     }
     /// Zeros of `f` in `(ta, tb)` on the piece where `f` has slope sign `slope_sign`.
-    fn sign_changes(&self, ta: f64, tb: f64, slope_sign: f64, out: &mut Vec<f64>) {
+    fn sign_changes(&self, ta: f64, tb: f64, slope_sign: f64, out: &mut Candidates) {
         for (a, b, lo, hi) in [
             (self.a1, self.b1, f64::NEG_INFINITY, self.sb),
             (self.a2, self.b2, self.sb, f64::INFINITY),
@@ -65,6 +65,29 @@ impl Kinked {
                 }
             }
         }
+    }
+}
+
+/// Candidate times of an extremum: the window's ends and at most one zero per piece (on the
+/// stack: this runs for every joint of every window).
+struct Candidates {
+    t: [f64; 4],
+    n: usize,
+}
+
+impl Candidates {
+    fn ends(ta: f64, tb: f64) -> Self {
+        Candidates {
+            t: [ta, tb, 0.0, 0.0],
+            n: 2,
+        }
+    }
+    fn push(&mut self, z: f64) {
+        self.t[self.n] = z;
+        self.n += 1;
+    }
+    fn as_slice(&self) -> &[f64] {
+        &self.t[..self.n]
     }
 }
 
@@ -125,28 +148,27 @@ impl KnotInterval {
         let t = self.duration;
         let vmax = self.vmax();
         let vmin = self.vmin();
-        let mut cand = Vec::with_capacity(6);
-        let eval_max =
-            |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::NEG_INFINITY, f64::max);
+        let eval_max = |f: &dyn Fn(f64) -> f64, c: &Candidates| {
+            c.as_slice().iter().map(|&s| f(s)).fold(f64::NEG_INFINITY, f64::max)
+        };
         let eval_min =
-            |f: &dyn Fn(f64) -> f64, cands: &[f64]| cands.iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min);
+            |f: &dyn Fn(f64) -> f64, c: &Candidates| c.as_slice().iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min);
         let fwd_hi = |s: f64| self.q0 + vmax.integral(s);
         let bwd_hi = |s: f64| self.q1 - (vmin.integral(t) - vmin.integral(s));
         let fwd_lo = |s: f64| self.q0 + vmin.integral(s);
         let bwd_lo = |s: f64| self.q1 - (vmax.integral(t) - vmax.integral(s));
         // Maxima of fwd_hi where vmax goes + -> - (its decreasing piece), of bwd_hi where
         // vmin does; minima of fwd_lo where vmin goes - -> +, of bwd_lo where vmax does.
-        cand.clear();
-        cand.extend([ta, tb]);
+        let mut cand = Candidates::ends(ta, tb);
         vmax.sign_changes(ta, tb, -1.0, &mut cand);
         let u1 = eval_max(&fwd_hi, &cand);
-        cand.truncate(2);
+        let mut cand = Candidates::ends(ta, tb);
         vmin.sign_changes(ta, tb, -1.0, &mut cand);
         let u2 = eval_max(&bwd_hi, &cand);
-        cand.truncate(2);
+        let mut cand = Candidates::ends(ta, tb);
         vmin.sign_changes(ta, tb, 1.0, &mut cand);
         let l1 = eval_min(&fwd_lo, &cand);
-        cand.truncate(2);
+        let mut cand = Candidates::ends(ta, tb);
         vmax.sign_changes(ta, tb, 1.0, &mut cand);
         let l2 = eval_min(&bwd_lo, &cand);
         let (hi, lo) = (u1.min(u2), l1.max(l2));

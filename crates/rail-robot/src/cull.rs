@@ -150,42 +150,27 @@ impl Cull {
             return all(out);
         }
         // Point forward kinematics at the mid configuration, with the axes in the world.
-        let n = model.links.len();
-        scratch.rot.clear();
-        scratch.pos.clear();
         scratch.axis_world.clear();
         scratch
             .axis_world
             .resize(joints.len(), (Vector3::zeros(), Vector3::zeros()));
-        for l in &model.links {
-            let (rp, tp) = match l.parent {
-                Some(p) => (scratch.rot[p], scratch.pos[p]),
-                None => (*base.rotation(), *base.translation()),
-            };
-            let mut r = rp * l.origin.rotation;
-            let t = tp + rp * l.origin.translation;
-            if let Joint::Revolute { axis, index } = l.joint {
-                scratch.axis_world[index] = (t, r * axis);
-                r *= rotation(&axis, mid_half[index].0);
-            }
-            scratch.rot.push(r);
-            scratch.pos.push(t);
-        }
-        debug_assert_eq!(scratch.rot.len(), n);
+        point_fk(
+            model,
+            base,
+            |j| mid_half[j].0,
+            &mut scratch.rot,
+            &mut scratch.pos,
+            Some(&mut scratch.axis_world),
+        );
         for (li, l) in model.links.iter().enumerate() {
             if !wanted_link(li) {
                 continue;
             }
             let info = &self.links[li];
             for vol in &l.volumes {
-                let (r, t) = (scratch.rot[li], scratch.pos[li]);
-                let c = t + r * vol.center();
-                let axes = r * vol.rotation();
+                let (c, axes, slack) = placed_box(info, &scratch.rot[li], &scratch.pos[li], vol);
                 let h = vol.half_extents();
                 let half_diag = h.norm();
-                // Rounding of the box at m: frame error, plus the products placing the box.
-                let lever = vol.center().norm() + half_diag;
-                let slack = info.eps + info.delta * lever + 4.0 * EPS * (lever + c.norm());
                 let mut grow = slack;
                 for &j in &info.joints {
                     let (o, w) = &scratch.axis_world[j];
@@ -219,6 +204,116 @@ impl Cull {
             }
         }
     }
+}
+
+/// Frames of every link at exact joint values, from [`Cull::knot_frames`].
+#[derive(Clone, Debug, Default)]
+pub struct KnotFrames {
+    rot: Vec<Matrix3<f64>>,
+    pos: Vec<Vector3<f64>>,
+    /// The error bounds hold (the cull is enabled and every joint value is finite).
+    valid: bool,
+}
+
+impl Cull {
+    /// Point forward kinematics at the joint values `q` (a knot of a plan: a configuration
+    /// every admissible trajectory passes through), into `out`.
+    pub fn knot_frames(&self, model: &RobotModel, base: &Pose, q: &[f64], out: &mut KnotFrames) {
+        out.valid = self.enabled && q.len() == model.n_joints && q.iter().all(|x| x.is_finite());
+        if out.valid {
+            point_fk(model, base, |j| q[j], &mut out.rot, &mut out.pos, None);
+        }
+    }
+
+    /// Does some volume of link `link`, at the configuration of `frames`, certainly overlap
+    /// `obs`? "Certainly": a point is found inside both with margins that cover the rounding of
+    /// the frames ([`Cull::new`]'s bounds) and of the test itself. No is not a claim of
+    /// separation (the points tried are a heuristic); yes is exact: any sound enclosure of a
+    /// window containing that configuration meets `obs`.
+    pub fn certainly_overlaps(&self, model: &RobotModel, frames: &KnotFrames, link: usize, obs: &OrientedBox) -> bool {
+        if !frames.valid {
+            return false;
+        }
+        let info = &self.links[link];
+        model.links[link].volumes.iter().any(|vol| {
+            let (c, axes, slack) = placed_box(info, &frames.rot[link], &frames.pos[link], vol);
+            let h = vol.half_extents();
+            // Inside the link box as computed, by more than twice the frame error and the
+            // orthonormality defect of `axes` (so inside the exact box too), and the rounding
+            // of the local coordinates.
+            let in_link = |p: &Vector3<f64>| {
+                let d = p - c;
+                let m = 2.0 * slack
+                    + (info.delta + NORM_GROWTH) * (d.norm() + h.norm())
+                    + decision_slack(8, p.norm() + c.norm());
+                let u = axes.transpose() * d;
+                (0..3).all(|k| u[k].abs() + m < h[k])
+            };
+            let (oc, ro, ho) = (obs.center(), obs.rotation(), obs.half_extents());
+            let in_obs = |p: &Vector3<f64>| {
+                let m = decision_slack(8, p.norm() + oc.norm());
+                let u = ro.transpose() * (p - oc);
+                (0..3).all(|k| u[k].abs() + m < ho[k])
+            };
+            // The point of each box nearest the other's centre, kept a little inside it.
+            let pull = |u: Vector3<f64>, half: &Vector3<f64>| {
+                Vector3::from_fn(|k, _| {
+                    let lim = (half[k] * (1.0 - 1e-6) - 1e-9).max(0.0);
+                    u[k].clamp(-lim, lim)
+                })
+            };
+            let near_obs = oc + ro * pull(ro.transpose() * (c - oc), ho);
+            let near_link = c + axes * pull(axes.transpose() * (oc - c), h);
+            [c, *oc, near_obs, near_link].iter().any(|p| in_link(p) && in_obs(p))
+        })
+    }
+}
+
+/// Point forward kinematics with the joint angles `angle(j)`: each link's frame into `rot`,
+/// `pos` (cleared first) and, with `axis_world`, each joint's axis (origin, direction) in
+/// the world. The products are the ones [`Cull::new`]'s error bounds are derived for.
+fn point_fk(
+    model: &RobotModel,
+    base: &Pose,
+    angle: impl Fn(usize) -> f64,
+    rot: &mut Vec<Matrix3<f64>>,
+    pos: &mut Vec<Vector3<f64>>,
+    mut axis_world: Option<&mut Vec<(Vector3<f64>, Vector3<f64>)>>,
+) {
+    rot.clear();
+    pos.clear();
+    for l in &model.links {
+        let (rp, tp) = match l.parent {
+            Some(p) => (rot[p], pos[p]),
+            None => (*base.rotation(), *base.translation()),
+        };
+        let mut r = rp * l.origin.rotation;
+        let t = tp + rp * l.origin.translation;
+        if let Joint::Revolute { axis, index } = l.joint {
+            if let Some(aw) = axis_world.as_deref_mut() {
+                aw[index] = (t, r * axis);
+            }
+            r *= rotation(&axis, angle(index));
+        }
+        rot.push(r);
+        pos.push(t);
+    }
+}
+
+/// A link box placed by its link's frame `(r, t)`: centre, axes, and the bound on how far
+/// any of its points may be from the exact ones (frame error, plus the products placing
+/// the box).
+fn placed_box(
+    info: &LinkInfo,
+    r: &Matrix3<f64>,
+    t: &Vector3<f64>,
+    vol: &OrientedBox,
+) -> (Vector3<f64>, Matrix3<f64>, f64) {
+    let c = t + r * vol.center();
+    let axes = r * vol.rotation();
+    let lever = vol.center().norm() + vol.half_extents().norm();
+    let slack = info.eps + info.delta * lever + 4.0 * EPS * (lever + c.norm());
+    (c, axes, slack)
 }
 
 /// Is `box(c, axes, h) + ball(g)` certainly apart from `obs` along one of the 15 axes?
@@ -302,6 +397,59 @@ mod tests {
                 }
             }
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        /// A certain overlap at a configuration is an overlap for rail-audit's independent
+        /// kinematics and exact box test; and the test is not empty: a box around a point deep
+        /// in a link is found.
+        #[test]
+        fn certain_overlaps_are_overlaps(q in proptest::array::uniform7(-2.5f64..2.5),
+                                         link in 0usize..9,
+                                         u in proptest::array::uniform3(-1.0f64..=1.0),
+                                         offset in proptest::array::uniform3(-0.3f64..0.3),
+                                         half in proptest::array::uniform3(0.0f64..0.15),
+                                         quat in proptest::array::uniform4(-1.0f64..1.0)) {
+            let m = panda();
+            let base = Pose::identity();
+            let cull = Cull::new(&m, &base);
+            let mut frames = KnotFrames::default();
+            cull.knot_frames(&m, &base, &q, &mut frames);
+            let links: Vec<usize> = (0..m.links.len()).filter(|&i| !m.links[i].volumes.is_empty()).collect();
+            let li = links[link];
+            let poses = link_poses(&m, &base, &q);
+            let vol = &m.links[li].volumes[0];
+            let local = vol.center() + vol.rotation() * Vector3::new(u[0] * vol.half_extents().x, u[1] * vol.half_extents().y, u[2] * vol.half_extents().z);
+            let p = poses[li].apply(&local);
+            let wxyz = if quat.iter().map(|x| x * x).sum::<f64>() > 1e-3 { quat } else { [1.0, 0.0, 0.0, 0.0] };
+            let centre = p + Vector3::from(offset);
+            let obs = OrientedBox::from_quaternion(centre, Vector3::from(half), wxyz).unwrap();
+            let audit_links = rail_audit::panda_link_obbs(&q, [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
+            let k = rail_audit::LINK_NAMES.iter().position(|n| *n == m.links[li].name).unwrap();
+            let audit_obs = rail_audit::obb_from_quaternion(centre.into(), half, wxyz);
+            if cull.certainly_overlaps(&m, &frames, li, &obs) {
+                prop_assert!(rail_audit::obb_overlap(&audit_links[k], &audit_obs), "link {} obstacle {obs:?}", m.links[li].name);
+            }
+            // A box of 1 cm around the link's centre overlaps it for sure.
+            let at = poses[li].apply(vol.center());
+            let inside = OrientedBox::axis_aligned(at, Vector3::repeat(0.01)).unwrap();
+            prop_assert!(cull.certainly_overlaps(&m, &frames, li, &inside), "link {}", m.links[li].name);
+        }
+    }
+
+    #[test]
+    fn knot_frames_refuse_non_finite_joints() {
+        let m = panda();
+        let base = Pose::identity();
+        let cull = Cull::new(&m, &base);
+        let mut frames = KnotFrames::default();
+        let mut q = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+        q[2] = f64::NAN;
+        cull.knot_frames(&m, &base, &q, &mut frames);
+        let hand = m.link_index("hand").unwrap();
+        let everywhere = OrientedBox::axis_aligned(Vector3::zeros(), Vector3::repeat(10.0)).unwrap();
+        assert!(!cull.certainly_overlaps(&m, &frames, hand, &everywhere));
     }
 
     #[test]

@@ -87,7 +87,10 @@ impl Pose {
 impl From<Pose> for Isometry3<f64> {
     fn from(p: Pose) -> Self {
         let r = Rotation3::from_matrix_unchecked(p.rotation);
-        Isometry3::from_parts(Translation3::from(p.translation), UnitQuaternion::from_rotation_matrix(&r))
+        Isometry3::from_parts(
+            Translation3::from(p.translation),
+            UnitQuaternion::from_rotation_matrix(&r),
+        )
     }
 }
 

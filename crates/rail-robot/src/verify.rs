@@ -8,7 +8,7 @@
 //! occupancy enclosure ([`crate::occupancy`]), which is tested exactly against every box.
 
 use crate::bounds::KnotInterval;
-use crate::cull::{Cull, CullScratch};
+use crate::cull::{Cull, CullScratch, KnotFrames};
 use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
 use crate::occupancy::{forward_occupancy_of, OccupancyConfig};
@@ -266,6 +266,11 @@ struct Scratch {
     sub_joints: Vec<Interval>,
     sub_pairs: Vec<(usize, usize, bool)>,
     flagged: Vec<bool>,
+    /// Frames at the two knots of `knots_of` (computed when a step first needs them).
+    knots_of: Option<usize>,
+    knot_frames: [KnotFrames; 2],
+    /// The step in which a certain conflict was last found.
+    certain_at: Option<usize>,
 }
 
 /// Sub-windows the cull alone re-examines before a zonotope is built: a cull costs about a
@@ -316,10 +321,11 @@ impl HeadPlanVerifier {
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
             // Written as "certainly within", so a bound that overflowed cannot pass (rule 5).
-            if !(qb.lo() >= lim.q_min[j] && qb.hi() <= lim.q_max[j]) {
+            // Findings already known for the step are not new ones (they trigger no bisection).
+            if !(qb.lo() >= lim.q_min[j] && qb.hi() <= lim.q_max[j]) && !viol.contains(&(j, ViolationKind::Position)) {
                 viol.push((j, ViolationKind::Position));
             }
-            if !(vb.mag() <= lim.qd_max[j]) {
+            if !(vb.mag() <= lim.qd_max[j]) && !viol.contains(&(j, ViolationKind::Velocity)) {
                 viol.push((j, ViolationKind::Velocity));
             }
             out.push(qb);
@@ -336,6 +342,11 @@ impl HeadPlanVerifier {
     /// obstacle. A window with a possible conflict is bisected while `depth < refine`
     /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
     /// stands for it). Findings go to `conf` (link, obstacle) and `viol` (joint, kind).
+    ///
+    /// Above the leaves, a finding that is certain at one of the step's knots ([`Self::certain_violation`], [`Self::certain_conflict`]) is
+    /// kept as a known finding of the step instead of triggering a bisection: every leaf
+    /// window holding that knot's time would report it, so the step's findings are the same;
+    /// known findings are not looked for again in the step.
     #[allow(clippy::too_many_arguments)]
     fn check_window(
         &self,
@@ -347,12 +358,21 @@ impl HeadPlanVerifier {
         conf: &mut Vec<(usize, usize)>,
         viol: &mut Vec<(usize, ViolationKind)>,
     ) {
-        let (n_conf, n_viol) = (conf.len(), viol.len());
-        self.joint_bounds(plan, step, window, &mut scratch.joints, viol);
-        // Above the leaves any finding triggers a bisection, so the first one is enough.
         let leaf = depth >= self.cfg.refine;
+        let (mut n_conf, mut n_viol) = (conf.len(), viol.len());
+        let mut pz_deferred = false;
+        self.joint_bounds(plan, step, window, &mut scratch.joints, viol);
+        let mut certain_found = false;
+        if !leaf {
+            let k = partition_front(viol, n_viol, |v| self.certain_violation(plan, step, v));
+            n_viol += k;
+            certain_found = k > 0;
+        }
+        // Above the leaves any (uncertain) finding triggers a bisection, so the first one is
+        // enough; with `stop_at_first` any finding ends the verification.
         let stop_now = !leaf || self.cfg.stop_at_first;
-        if (!stop_now || viol.len() <= n_viol) && !self.scene.obstacles.is_empty() {
+        let done = self.cfg.stop_at_first && certain_found;
+        if (!stop_now || viol.len() <= n_viol) && !done && !self.scene.obstacles.is_empty() {
             let (robot, base, obstacles) = (&self.scene.robot, &self.scene.base, &self.scene.obstacles);
             // Only the pairs the cull cannot clear get polynomial zonotopes (issue 10).
             self.cull.flagged_pairs(
@@ -369,23 +389,26 @@ impl HeadPlanVerifier {
             scratch.pairs.retain(|p| !conf.contains(&(p.0, p.1)));
             // Pairs overlapping at the mid configuration are conflicts without more work.
             let mut decided = false;
-            for &(link, oi, at_mid) in &scratch.pairs {
-                if at_mid {
-                    conf.push((link, oi));
-                    if stop_now {
-                        decided = true;
-                        break;
+            let mut pairs = std::mem::take(&mut scratch.pairs);
+            for &(link, oi, at_mid) in &pairs {
+                if at_mid && !decided {
+                    if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
+                        conf.insert(n_conf, (link, oi));
+                        n_conf += 1;
+                        decided = self.cfg.stop_at_first;
+                    } else {
+                        conf.push((link, oi));
+                        decided = stop_now;
                     }
                 }
             }
-            scratch.pairs.retain(|p| !p.2 && !decided);
+            pairs.retain(|p| !p.2 && !decided);
             // The sub-windows cover the window and their joint boxes lie inside its box: a
             // pair the cull clears on every one is clear, one that overlaps at a
             // sub-window's mid configuration is a conflict.
-            if !scratch.pairs.is_empty() {
-                let mut survivors = std::mem::take(&mut scratch.pairs);
+            if !pairs.is_empty() {
                 scratch.flagged.clear();
-                scratch.flagged.resize(survivors.len(), false);
+                scratch.flagged.resize(pairs.len(), false);
                 for sub in 0..SUB_CULLS {
                     let w = window.1 - window.0;
                     let a = window.0 + w * sub as f64 / SUB_CULLS as f64;
@@ -401,11 +424,11 @@ impl HeadPlanVerifier {
                         obstacles,
                         &self.obstacle_hulls,
                         &scratch.sub_joints,
-                        Some(&survivors),
+                        Some(&pairs),
                         &mut scratch.cull,
                         &mut scratch.sub_pairs,
                     );
-                    for (p, flagged) in survivors.iter_mut().zip(scratch.flagged.iter_mut()) {
+                    for (p, flagged) in pairs.iter_mut().zip(scratch.flagged.iter_mut()) {
                         if let Some(f) = scratch.sub_pairs.iter().find(|f| (f.0, f.1) == (p.0, p.1)) {
                             *flagged = true;
                             p.2 |= f.2;
@@ -413,18 +436,29 @@ impl HeadPlanVerifier {
                     }
                 }
                 let mut flags = scratch.flagged.iter();
-                survivors.retain(|_| *flags.next().unwrap());
-                for &(link, oi, at_mid) in &survivors {
+                pairs.retain(|_| *flags.next().unwrap());
+                for &(link, oi, at_mid) in &pairs {
                     if at_mid && !decided {
-                        conf.push((link, oi));
-                        decided = stop_now;
+                        if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
+                            conf.insert(n_conf, (link, oi));
+                            n_conf += 1;
+                            decided = self.cfg.stop_at_first;
+                        } else {
+                            conf.push((link, oi));
+                            decided = stop_now;
+                        }
                     }
                 }
-                survivors.retain(|p| !p.2 && !decided);
-                scratch.pairs = survivors;
+                pairs.retain(|p| !p.2 && !decided);
             }
-            if !scratch.pairs.is_empty() {
-                let pairs = &scratch.pairs;
+            // Above the leaves of a step where a link certainly overlaps an obstacle, the
+            // links near it seldom clear in a coarse window: bisect rather than build their
+            // zonotopes here (the leaves build them, as without the known conflict).
+            if !leaf && !pairs.is_empty() && scratch.certain_at == Some(step) {
+                pz_deferred = true;
+                pairs.clear();
+            }
+            if !pairs.is_empty() {
                 let wanted = |l: usize| pairs.iter().any(|p| p.0 == l);
                 'links: for vo in forward_occupancy_of(robot, base, &scratch.joints, &self.cfg.occupancy, wanted) {
                     for &(link, oi, _) in pairs.iter().filter(|p| p.0 == vo.link) {
@@ -435,6 +469,14 @@ impl HeadPlanVerifier {
                             continue;
                         }
                         if zonotope_box_may_intersect(&vo.zonotope, obs) {
+                            if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
+                                conf.insert(n_conf, (link, oi));
+                                n_conf += 1;
+                                if self.cfg.stop_at_first {
+                                    break 'links;
+                                }
+                                continue;
+                            }
                             conf.push((link, oi));
                             if stop_now {
                                 break 'links;
@@ -443,9 +485,10 @@ impl HeadPlanVerifier {
                     }
                 }
             }
+            scratch.pairs = pairs;
         }
-        // Above the leaves, a window with a finding is replaced by its two halves.
-        if !leaf && (conf.len() > n_conf || viol.len() > n_viol) {
+        // Above the leaves, a window with an uncertain finding is replaced by its two halves.
+        if !leaf && (conf.len() > n_conf || viol.len() > n_viol || pz_deferred) {
             conf.truncate(n_conf);
             viol.truncate(n_viol);
             // Overflow-free midpoint (a window can end at f64::MAX).
@@ -455,6 +498,46 @@ impl HeadPlanVerifier {
                 self.check_window(plan, step, (mid, window.1), depth + 1, scratch, conf, viol);
             }
         }
+    }
+
+    /// Is the limit finding `(j, kind)` certain at knot `step` or `step + 1`: the joint value
+    /// or speed there beyond its limit? (A knot lies on every admissible trajectory.)
+    fn certain_violation(&self, plan: &HeadPlan, step: usize, &(j, kind): &(usize, ViolationKind)) -> bool {
+        let lim = &self.scene.robot.limits;
+        let knots = [step, step + 1];
+        match kind {
+            ViolationKind::Position => knots
+                .iter()
+                .any(|&k| plan.q[k][j] < lim.q_min[j] || plan.q[k][j] > lim.q_max[j]),
+            ViolationKind::Velocity => knots.iter().any(|&k| plan.qd[k][j].abs() > lim.qd_max[j]),
+            ViolationKind::InfeasibleKnots | ViolationKind::InvalidPlan => false,
+        }
+    }
+
+    /// Is the pair `(link, obstacle)` certainly overlapping at knot `step` or `step + 1`
+    /// ([`Cull::certainly_overlaps`])? The knots' frames are computed once per step.
+    fn certain_conflict(
+        &self,
+        plan: &HeadPlan,
+        step: usize,
+        (link, oi): (usize, usize),
+        scratch: &mut Scratch,
+    ) -> bool {
+        let (robot, base) = (&self.scene.robot, &self.scene.base);
+        if scratch.knots_of != Some(step) {
+            for (f, k) in scratch.knot_frames.iter_mut().zip([step, step + 1]) {
+                self.cull.knot_frames(robot, base, &plan.q[k], f);
+            }
+            scratch.knots_of = Some(step);
+        }
+        let certain = scratch
+            .knot_frames
+            .iter()
+            .any(|f| self.cull.certainly_overlaps(robot, f, link, &self.scene.obstacles[oi]));
+        if certain {
+            scratch.certain_at = Some(step);
+        }
+        certain
     }
 
     /// Verify a plan. One for another joint count is not safe (violation `InvalidPlan`).
@@ -514,6 +597,20 @@ impl HeadPlanVerifier {
         }
         v
     }
+}
+
+/// Reorders `v[from..]` so that the entries satisfying `keep` come first, in their order;
+/// returns how many.
+fn partition_front<T: Copy>(v: &mut [T], from: usize, keep: impl Fn(&T) -> bool) -> usize {
+    let mut kept = from;
+    for i in from..v.len() {
+        if keep(&v[i]) {
+            // Stable: the entry moves to `kept`, the ones not kept shift right in order.
+            v[kept..=i].rotate_right(1);
+            kept += 1;
+        }
+    }
+    kept - from
 }
 
 /// Remove repeated entries, keeping the first of each (a few dozen entries at most per step).
