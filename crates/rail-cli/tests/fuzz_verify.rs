@@ -209,7 +209,8 @@ fn fuzzed_verify_inputs_never_panic_and_never_certify_a_knot_collision() {
         .ok()
         .and_then(|s| s.parse().ok())
         .unwrap_or(8);
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-fuzz-{}-{seed}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-fuzz-{}-{seed}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let (scene_path, plan_path) = (dir.join("scene.json"), dir.join("plan.json"));
     let mut rng = ChaCha8Rng::seed_from_u64(seed);

@@ -54,7 +54,8 @@ fn results_do_not_depend_on_the_thread_count() {
 
 #[test]
 fn bad_maze_arguments_exit_2() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-maze-test-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-maze-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let bad = dir.join("bad.txt");
     std::fs::write(&bad, "#####\n#OXO#\n#####\n").unwrap();

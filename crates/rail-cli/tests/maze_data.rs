@@ -7,7 +7,8 @@ use common::rail;
 
 #[test]
 fn maze_dataset_writes_the_goal_as_environment_state() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-maze-data-test-{}", std::process::id()));
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-maze-data-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let ds = dir.join("ds");
     let (code, _, err) = rail(&[

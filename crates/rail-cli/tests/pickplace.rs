@@ -18,7 +18,8 @@ fn pickplace_bad_arguments_exit_2() {
 #[cfg(not(feature = "mujoco"))]
 #[test]
 fn without_mujoco_pickplace_says_how_to_build_it() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-cli-pickplace-{}", std::process::id()));
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-cli-pickplace-{}", std::process::id()));
     let out = dir.join("ds");
     let (code, _, err) = rail(&["pickplace", "data", "--episodes", "1", "--out", out.to_str().unwrap()]);
     assert_eq!(code, 2, "{err}");

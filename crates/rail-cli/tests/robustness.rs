@@ -19,7 +19,8 @@ fn example(name: &str) -> String {
 
 /// A fresh scratch directory for one test.
 fn scratch(name: &str) -> PathBuf {
-    let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-robust-{}-{name}", std::process::id()));
+    let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-robust-{}-{name}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     std::fs::create_dir_all(&d).unwrap();
     d
@@ -54,7 +55,8 @@ const TINY: [&str; 8] = [
 fn dataset() -> String {
     static DS: OnceLock<String> = OnceLock::new();
     DS.get_or_init(|| {
-        let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-robust-{}-dataset", std::process::id()));
+        let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+            .join(format!("rail-robust-{}-dataset", std::process::id()));
         let _ = std::fs::remove_dir_all(&d);
         let (code, _, err) = rail(&[
             "data",

@@ -6,7 +6,8 @@ use common::rail;
 
 #[test]
 fn data_train_eval_pipeline() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-train-test-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-train-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (ds, ck) = (dir.join("ds"), dir.join("ck"));
     let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());
@@ -111,7 +112,8 @@ fn data_train_eval_pipeline() {
 
 #[test]
 fn act_data_train_eval_pipeline() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-train-act-test-{}", std::process::id()));
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-train-act-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (ds, ck) = (dir.join("ds"), dir.join("ck"));
     let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());
@@ -210,7 +212,8 @@ fn act_data_train_eval_pipeline() {
 #[test]
 fn shipped_checkpoint_runs_under_the_filter() {
     let ck = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/diffusion-medium");
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-shipped-test-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-shipped-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
     let report = dir.join("r.json");
     let (code, _, err) = rail(&[
@@ -241,7 +244,8 @@ fn shipped_checkpoint_runs_under_the_filter() {
 
 #[test]
 fn observation_extra_features_widen_the_policy_input() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-train-extra-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-train-extra-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let (ds, ck) = (dir.join("ds"), dir.join("ck"));
     let (ds, ck) = (ds.to_str().unwrap(), ck.to_str().unwrap());

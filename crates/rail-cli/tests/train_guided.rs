@@ -6,7 +6,8 @@ use common::rail;
 
 #[test]
 fn guided_pipeline() {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-guided-test-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-guided-test-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     let path = |p: &str| dir.join(p).to_str().unwrap().to_string();
     let (ds, base, ck) = (path("ds"), path("base"), path("ck"));

@@ -13,7 +13,8 @@ use rail_policy::diffusion::{DiffusionConfig, DiffusionPolicy, MinMaxNormalizer}
 use std::path::{Path, PathBuf};
 
 fn tmp(name: &str) -> PathBuf {
-    let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-pickplace-{name}-{}", std::process::id()));
+    let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-pickplace-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&d);
     d
 }

@@ -96,7 +96,8 @@ fn load_policy_opens_lerobot_directories() {
 
 /// Copies a fixture into a temp dir, lets `edit` change it, and loads it.
 fn load_edited(version: &str, name: &str, edit: impl FnOnce(&Path)) -> Result<(), PolicyError> {
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-lerobot-{name}-{}", std::process::id()));
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-lerobot-{name}-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     for e in std::fs::read_dir(fixture(version)).unwrap() {
@@ -147,7 +148,8 @@ fn bad_lerobot_checkpoints_are_refused_with_a_clear_error() {
     });
     assert!(matches!(e, Err(PolicyError::Checkpoint(_))), "{e:?}");
     // DDPM checkpoints load, sampled with DDIM, and say so.
-    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-lerobot-ddpm-{}", std::process::id()));
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-lerobot-ddpm-{}", std::process::id()));
     let _ = std::fs::remove_dir_all(&dir);
     std::fs::create_dir_all(&dir).unwrap();
     for e in std::fs::read_dir(fixture("0.4")).unwrap() {
