@@ -54,6 +54,23 @@ pub fn scene_json(base: &[f64; 3], boxes: &[ObstacleBox]) -> String {
     serde_json::to_string_pretty(&spec).expect("plain numbers always serialise")
 }
 
+/// The row-major rotation matrix of the quaternion `[w, x, y, z]` (normalised first).
+pub fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
+    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
+    let [w, x, y, z] = q.map(|v| v / n);
+    [
+        1.0 - 2.0 * (y * y + z * z),
+        2.0 * (x * y - w * z),
+        2.0 * (x * z + w * y),
+        2.0 * (x * y + w * z),
+        1.0 - 2.0 * (x * x + z * z),
+        2.0 * (y * z - w * x),
+        2.0 * (x * z - w * y),
+        2.0 * (y * z + w * x),
+        1.0 - 2.0 * (x * x + y * y),
+    ]
+}
+
 /// The quaternion `[w, x, y, z]` of a row-major rotation matrix (Shepperd's method), with
 /// `w >= 0`.
 pub fn mat_to_quat(m: &[f64; 9]) -> [f64; 4] {

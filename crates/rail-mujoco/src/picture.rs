@@ -50,32 +50,14 @@ impl View {
 
 /// Corners of a box (world frame).
 fn corners(b: &ObstacleBox) -> Vec<[f64; 3]> {
-    let [w, x, y, z] = b.rotation;
-    // Rotation matrix of the unit quaternion.
-    let r = [
-        [
-            1.0 - 2.0 * (y * y + z * z),
-            2.0 * (x * y - w * z),
-            2.0 * (x * z + w * y),
-        ],
-        [
-            2.0 * (x * y + w * z),
-            1.0 - 2.0 * (x * x + z * z),
-            2.0 * (y * z - w * x),
-        ],
-        [
-            2.0 * (x * z - w * y),
-            2.0 * (y * z + w * x),
-            1.0 - 2.0 * (x * x + y * y),
-        ],
-    ];
+    let r = crate::obstacles::quat_to_mat(b.rotation);
     let mut out = Vec::with_capacity(8);
     for sx in [-1.0, 1.0] {
         for sy in [-1.0, 1.0] {
             for sz in [-1.0, 1.0] {
                 let l = [sx * b.half_extents[0], sy * b.half_extents[1], sz * b.half_extents[2]];
                 out.push(std::array::from_fn(|i| {
-                    b.center[i] + r[i][0] * l[0] + r[i][1] * l[1] + r[i][2] * l[2]
+                    b.center[i] + r[3 * i] * l[0] + r[3 * i + 1] * l[1] + r[3 * i + 2] * l[2]
                 }));
             }
         }

@@ -300,18 +300,7 @@ fn can_grasp_pose_matches_the_simulator() {
         let (sp, sr) = w.grip_site();
         let rh: [f64; 9] = [sr[1], -sr[0], sr[2], sr[4], -sr[3], sr[5], sr[7], -sr[6], sr[8]];
         let ph = [0, 1, 2].map(|i| sp[i] - rh[3 * i + 2] * 0.097);
-        let [qw, qx, qy, qz] = cq;
-        let rc = [
-            1.0 - 2.0 * (qy * qy + qz * qz),
-            2.0 * (qx * qy - qw * qz),
-            2.0 * (qx * qz + qw * qy),
-            2.0 * (qx * qy + qw * qz),
-            1.0 - 2.0 * (qx * qx + qz * qz),
-            2.0 * (qy * qz - qw * qx),
-            2.0 * (qx * qz - qw * qy),
-            2.0 * (qy * qz + qw * qx),
-            1.0 - 2.0 * (qx * qx + qy * qy),
-        ];
+        let rc = rail_mujoco::obstacles::quat_to_mat(cq);
         let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(seed);
         let mut worst: f64 = 0.0;
         for _ in 0..200 {

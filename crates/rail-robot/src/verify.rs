@@ -390,18 +390,8 @@ impl HeadPlanVerifier {
             // Pairs overlapping at the mid configuration are conflicts without more work.
             let mut decided = false;
             let mut pairs = std::mem::take(&mut scratch.pairs);
-            for &(link, oi, at_mid) in &pairs {
-                if at_mid && !decided {
-                    if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
-                        conf.insert(n_conf, (link, oi));
-                        n_conf += 1;
-                        decided = self.cfg.stop_at_first;
-                    } else {
-                        conf.push((link, oi));
-                        decided = stop_now;
-                    }
-                }
-            }
+            let at = MidFindings { leaf, stop_now };
+            at.record(self, plan, step, &pairs, scratch, conf, &mut n_conf, &mut decided);
             pairs.retain(|p| !p.2 && !decided);
             // The sub-windows cover the window and their joint boxes lie inside its box: a
             // pair the cull clears on every one is clear, one that overlaps at a
@@ -437,18 +427,7 @@ impl HeadPlanVerifier {
                 }
                 let mut flags = scratch.flagged.iter();
                 pairs.retain(|_| *flags.next().unwrap());
-                for &(link, oi, at_mid) in &pairs {
-                    if at_mid && !decided {
-                        if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
-                            conf.insert(n_conf, (link, oi));
-                            n_conf += 1;
-                            decided = self.cfg.stop_at_first;
-                        } else {
-                            conf.push((link, oi));
-                            decided = stop_now;
-                        }
-                    }
-                }
+                at.record(self, plan, step, &pairs, scratch, conf, &mut n_conf, &mut decided);
                 pairs.retain(|p| !p.2 && !decided);
             }
             // Above the leaves of a step where a link certainly overlaps an obstacle, the
@@ -596,6 +575,43 @@ impl HeadPlanVerifier {
             v.limits_ok &= v.conflicts.is_empty();
         }
         v
+    }
+}
+
+/// How a window records the pairs that overlap at a mid configuration.
+struct MidFindings {
+    leaf: bool,
+    stop_now: bool,
+}
+
+impl MidFindings {
+    /// Pairs of `pairs` overlapping at the mid configuration are conflicts: certain ones
+    /// (above the leaves) go to the step's known findings `conf[..n_conf]`, the others after
+    /// them; with `stop_now` the first uncertain one (or with `stop_at_first` any) decides.
+    #[allow(clippy::too_many_arguments)]
+    fn record(
+        &self,
+        v: &HeadPlanVerifier,
+        plan: &HeadPlan,
+        step: usize,
+        pairs: &[(usize, usize, bool)],
+        scratch: &mut Scratch,
+        conf: &mut Vec<(usize, usize)>,
+        n_conf: &mut usize,
+        decided: &mut bool,
+    ) {
+        for &(link, oi, at_mid) in pairs {
+            if at_mid && !*decided {
+                if !self.leaf && v.certain_conflict(plan, step, (link, oi), scratch) {
+                    conf.insert(*n_conf, (link, oi));
+                    *n_conf += 1;
+                    *decided = v.cfg.stop_at_first;
+                } else {
+                    conf.push((link, oi));
+                    *decided = self.stop_now;
+                }
+            }
+        }
     }
 }
 

@@ -33,22 +33,6 @@ fn mat_mul_t(a: &[f64; 9], b: &[f64; 9]) -> [f64; 9] {
     r
 }
 
-fn quat_to_mat(q: [f64; 4]) -> [f64; 9] {
-    let n = q.iter().map(|x| x * x).sum::<f64>().sqrt();
-    let [w, x, y, z] = q.map(|v| v / n);
-    [
-        1.0 - 2.0 * (y * y + z * z),
-        2.0 * (x * y - w * z),
-        2.0 * (x * z + w * y),
-        2.0 * (x * y + w * z),
-        1.0 - 2.0 * (x * x + z * z),
-        2.0 * (y * z - w * x),
-        2.0 * (x * z - w * y),
-        2.0 * (y * z + w * x),
-        1.0 - 2.0 * (x * x + y * y),
-    ]
-}
-
 impl CanGrasp {
     /// The can at world pose `(pos, quat [w, x, y, z])` seen from the hand of the robosuite
     /// Panda (base at `base`) at joint angles `q` (the simulator's measured joints).
@@ -63,7 +47,7 @@ impl CanGrasp {
         let center = std::array::from_fn(|i| (0..3).map(|j| rh[3 * j + i] * d[j]).sum());
         CanGrasp {
             center,
-            rotation: mat_mul_t(&rh, &quat_to_mat(quat)),
+            rotation: mat_mul_t(&rh, &rail_mujoco::obstacles::quat_to_mat(quat)),
             radius: rail_mujoco::layout::CAN_RADIUS,
             half_height: rail_mujoco::layout::CAN_HALF_HEIGHT,
         }
