@@ -320,12 +320,14 @@ impl HeadPlanVerifier {
             let k = knot_interval(plan, step, j);
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
-            // Written as "certainly within", so a bound that overflowed cannot pass (rule 5).
-            // Findings already known for the step are not new ones (they trigger no bisection).
-            if !(qb.lo() >= lim.q_min[j] && qb.hi() <= lim.q_max[j]) && !viol.contains(&(j, ViolationKind::Position)) {
+            // Written as "certainly within", so a bound that overflowed cannot pass (rule 5);
+            // findings already known for the step are not new ones (no bisection).
+            let may_leave = !(qb.lo() >= lim.q_min[j] && qb.hi() <= lim.q_max[j]);
+            if may_leave && !viol.contains(&(j, ViolationKind::Position)) {
                 viol.push((j, ViolationKind::Position));
             }
-            if !(vb.mag() <= lim.qd_max[j]) && !viol.contains(&(j, ViolationKind::Velocity)) {
+            let may_exceed = !(vb.mag() <= lim.qd_max[j]);
+            if may_exceed && !viol.contains(&(j, ViolationKind::Velocity)) {
                 viol.push((j, ViolationKind::Velocity));
             }
             out.push(qb);

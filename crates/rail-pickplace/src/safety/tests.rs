@@ -81,7 +81,7 @@ fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
     let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
     let m0 = robosuite_panda();
     let base = Pose::identity();
-    let h = link_poses(&m0, &base, &q0)[m0.link_index("hand").unwrap()].clone();
+    let h = link_poses(&m0, &base, &q0)[m0.link_index("hand").unwrap()];
     let rot: [f64; 9] = std::array::from_fn(|k| h.rotation()[(k / 3, k % 3)]);
     let hq = rail_mujoco::obstacles::mat_to_quat(&rot);
     let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
