@@ -285,11 +285,21 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
     let t0 = Instant::now();
     let start = run.trainer.steps_done();
     let out = a.out.clone();
+    let log = LossLog::new(
+        &a.out,
+        "Diffusion Policy",
+        &a.dataset,
+        "loss (MSE on the noise)",
+        serde_json::json!({"policy": "diffusion", "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start}),
+    );
     let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
     let result = run.run_until(
         a.steps,
         |_, loss| progress.step(loss),
-        Some((a.save_every, |r: &DiffusionRun| r.save(&out))),
+        Some((a.save_every, |r: &DiffusionRun| {
+            r.save(&out)?;
+            log.write_checkpoint(&r.losses)
+        })),
     );
     progress.finish();
     result.map_err(|e| run_error(e, &a.out, || DiffusionRun::saved_settings(&a.out).ok().map(|s| s.2)))?;
@@ -297,13 +307,7 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
     let secs = t0.elapsed().as_secs_f64();
     run.save(&a.out)
         .map_err(|e| run_error(e, &a.out, || DiffusionRun::saved_settings(&a.out).ok().map(|s| s.2)))?;
-    let loss_json = serde_json::json!({"steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses});
-    write_loss(
-        &a.out,
-        &loss_json,
-        &losses,
-        &format!("Diffusion Policy on {}", a.dataset.display()),
-    )?;
+    log.write(&losses, serde_json::json!({}))?;
     let done = a.steps - start;
     Ok(format!(
         "trained {done} steps{} (batch {batch}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
@@ -319,11 +323,63 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
     ))
 }
 
-/// Writes `loss.json` and `loss.svg` into `out`, each whole or not at all.
-pub fn write_loss(out: &Path, json: &serde_json::Value, losses: &[f32], title: &str) -> Result<(), String> {
-    crate::output::write_atomic(&out.join("loss.json"), json.to_string().as_bytes())
+/// What a training run writes as `loss.json` and `loss.svg`: its settings, the loss of every
+/// step, and a curve titled by the policy and the dataset's name (not its machine path), its
+/// y-axis naming the loss the policy minimises.
+pub struct LossLog {
+    out: PathBuf,
+    meta: serde_json::Map<String, serde_json::Value>,
+    title: String,
+    y_desc: &'static str,
+    started: Instant,
+}
+
+impl LossLog {
+    /// A log into `out` for `policy` (e.g. "Diffusion Policy") trained on `dataset`; `meta` (a
+    /// JSON object) is written beside the losses, `y_desc` labels the curve's loss axis.
+    pub fn new(out: &Path, policy: &str, dataset: &Path, y_desc: &'static str, meta: serde_json::Value) -> Self {
+        let name = dataset
+            .file_name()
+            .map(|n| n.to_string_lossy().into_owned())
+            .unwrap_or_else(|| dataset.display().to_string());
+        let meta = match meta {
+            serde_json::Value::Object(m) => m,
+            _ => serde_json::Map::new(),
+        };
+        Self {
+            out: out.to_path_buf(),
+            meta,
+            title: format!("{policy} on {name}"),
+            y_desc,
+            started: Instant::now(),
+        }
+    }
+
+    /// Writes `loss.json` (with `seconds_this_run` so far and `extra` merged in) and `loss.svg`,
+    /// each whole or not at all.
+    pub fn write(&self, losses: &[f32], extra: serde_json::Value) -> Result<(), String> {
+        let mut json = self.meta.clone();
+        json.insert("seconds_this_run".into(), self.started.elapsed().as_secs_f64().into());
+        if let serde_json::Value::Object(m) = extra {
+            json.extend(m);
+        }
+        json.insert("loss".into(), losses.into());
+        let out = &self.out;
+        crate::output::write_atomic(
+            &out.join("loss.json"),
+            serde_json::Value::Object(json).to_string().as_bytes(),
+        )
         .map_err(|e| format!("--out {}: loss.json: {e}", out.display()))?;
-    crate::plot::plot_loss_curve(losses, 50, title, &out.join("loss.svg")).map_err(|e| format!("loss curve: {e}"))
+        crate::plot::plot_loss_curve(losses, LOSS_WINDOW, &self.title, self.y_desc, &out.join("loss.svg"))
+            .map_err(|e| format!("loss curve: {e}"))
+    }
+
+    /// [`write`](Self::write) from inside a training loop's checkpoint, so that `loss.json`
+    /// grows as the run goes.
+    pub fn write_checkpoint(&self, losses: &[f32]) -> Result<(), PolicyError> {
+        self.write(losses, serde_json::json!({}))
+            .map_err(|e| PolicyError::Io(std::io::Error::other(e)))
+    }
 }
 
 /// Losses averaged for the progress bar and the summary line.
@@ -340,6 +396,29 @@ pub fn recent_mean(losses: &[f32]) -> f32 {
 pub struct TrainProgress {
     pb: ProgressBar,
     recent: std::collections::VecDeque<f32>,
+    /// Plain log lines instead of the bar, when stderr is not a terminal (a log file, CI).
+    plain: Option<PlainLog>,
+}
+
+/// When the last plain progress line was written, and how fast the run has gone since it began.
+struct PlainLog {
+    steps: usize,
+    start_step: usize,
+    started: Instant,
+    last: Option<Instant>,
+}
+
+/// Seconds between plain progress lines.
+const PLAIN_EVERY_S: f64 = 30.0;
+
+/// A duration as `1h02m`, `3m05s` or `12s`.
+fn hms(secs: f64) -> String {
+    let s = secs.max(0.0).round() as u64;
+    match (s / 3600, (s / 60) % 60, s % 60) {
+        (0, 0, s) => format!("{s}s"),
+        (0, m, s) => format!("{m}m{s:02}s"),
+        (h, m, _) => format!("{h}h{m:02}m"),
+    }
 }
 
 impl TrainProgress {
@@ -355,7 +434,14 @@ impl TrainProgress {
             .iter()
             .copied()
             .collect();
-        Self { pb, recent }
+        use std::io::IsTerminal;
+        let plain = (!std::io::stderr().is_terminal()).then(|| PlainLog {
+            steps,
+            start_step: done,
+            started: Instant::now(),
+            last: None,
+        });
+        Self { pb, recent, plain }
     }
 
     /// Records one step's loss.
@@ -367,6 +453,26 @@ impl TrainProgress {
         let mean = self.recent.iter().sum::<f32>() / self.recent.len() as f32;
         self.pb.set_message(format!("{mean:.4}"));
         self.pb.inc(1);
+        if let Some(log) = self.plain.as_mut() {
+            let step = self.pb.position() as usize;
+            let now = Instant::now();
+            let due = log
+                .last
+                .is_none_or(|t| now.duration_since(t).as_secs_f64() >= PLAIN_EVERY_S);
+            if due || step >= log.steps {
+                log.last = Some(now);
+                let secs = now.duration_since(log.started).as_secs_f64();
+                let rate = (step - log.start_step) as f64 / secs.max(1e-9);
+                let eta = (log.steps - step.min(log.steps)) as f64 / rate.max(1e-9);
+                eprintln!(
+                    "train step {step}/{}: loss {mean:.4} (mean of the last {}), {rate:.2} steps/s, elapsed {}, eta {}",
+                    log.steps,
+                    self.recent.len(),
+                    hms(secs),
+                    hms(eta)
+                );
+            }
+        }
     }
 
     /// Removes the bar.

@@ -2,7 +2,7 @@
 //! the loss (L1 + KL), a loss curve, and a checkpoint that `rail maze eval --policy act
 //! --checkpoint` loads. `--horizon` is ACT's `chunk_size`.
 
-use crate::train::{check_batch, check_resume, frames, run_error, write_loss, Given, TrainArgs};
+use crate::train::{check_batch, check_resume, frames, run_error, Given, LossLog, TrainArgs};
 use rail_policy::act::{ActConfig, ActRun, ActTrainConfig};
 
 use rail_policy::train_state::TRAIN_STATE_DIR;
@@ -87,11 +87,22 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
     let start = run.trainer.steps_done();
     let out = a.out.clone();
     let t0 = Instant::now();
+    let params = run.trainer.policy().num_params();
+    let log = LossLog::new(
+        &a.out,
+        "ACT",
+        &a.dataset,
+        "loss (L1 + KL weight x KL)",
+        serde_json::json!({"policy": "act", "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "parameters": params}),
+    );
     let mut progress = crate::train::TrainProgress::new(a.steps, start, &run.losses);
     let result = run.run_until(
         a.steps,
         |_, loss| progress.step(loss),
-        Some((a.save_every, |r: &ActRun| r.save(&out))),
+        Some((a.save_every, |r: &ActRun| {
+            r.save(&out)?;
+            log.write_checkpoint(&r.losses)
+        })),
     );
     progress.finish();
     result.map_err(|e| run_error(e, &a.out, saved_step))?;
@@ -99,17 +110,7 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
     let policy = run.trainer.policy();
     let losses = run.losses.clone();
     let secs = t0.elapsed().as_secs_f64();
-    let loss_json = serde_json::json!({
-        "policy": "act", "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start,
-        "seconds_this_run": secs,
-        "parameters": policy.num_params(), "loss": losses,
-    });
-    write_loss(
-        &a.out,
-        &loss_json,
-        &losses,
-        &format!("ACT on {} (L1 + KL)", a.dataset.display()),
-    )?;
+    log.write(&losses, serde_json::json!({}))?;
     Ok(format!(
         "trained ACT ({} parameters) {} steps{} (batch {batch}) in {:.1} s ({:.0} ms/step), final loss {:.4}; checkpoint in {}",
         policy.num_params(),

@@ -227,17 +227,21 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
     policy
         .save(&a.out)
         .map_err(|e| format!("--out {}: {e}", a.out.display()))?;
-    let loss_json = serde_json::json!({
-        "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start, "seconds_this_run": secs, "loss": losses,
-        "maze": maze, "plans": plans.len(), "label_seconds": label_secs,
-        "labels": {"base_policy": policy_bal, "demonstrations": demo_bal},
-        "train_accuracy_t0": acc, "classifier_parameters": params, "scale": g.scale,
-    });
-    crate::train::write_loss(
+    let log = crate::train::LossLog::new(
         &a.out,
-        &loss_json,
+        "Safety classifier",
+        &a.dataset,
+        "loss (binary cross-entropy)",
+        serde_json::json!({"policy": "guided", "steps": a.steps, "batch": batch, "seed": a.seed, "resumed_at": start}),
+    );
+    log.write(
         &losses,
-        &format!("Safety classifier (BCE) on {}", a.dataset.display()),
+        serde_json::json!({
+            "seconds_this_run": secs,
+            "maze": maze, "plans": plans.len(), "label_seconds": label_secs,
+            "labels": {"base_policy": policy_bal, "demonstrations": demo_bal},
+            "train_accuracy_t0": acc, "classifier_parameters": params, "scale": g.scale,
+        }),
     )?;
     Ok(format!(
         "labelled {balance}; trained the classifier ({params} parameters) {} steps{} (batch {}) in {:.1} s ({:.1} ms/step), final BCE {:.4}, accuracy on its plans at t = 0: safe {:.1}%, unsafe {:.1}%; guided checkpoint (scale {}) in {}",

@@ -522,6 +522,13 @@ fn diverging_training_stops_and_keeps_the_last_good_checkpoint() {
     // Whatever was saved is the last good checkpoint, and it loads.
     if ck.join("config.json").exists() {
         assert!(err.contains("last good checkpoint"), "{err}");
+        // loss.json is written with every checkpoint, so it holds the saved steps' losses.
+        let read = |p: std::path::PathBuf| -> serde_json::Value {
+            serde_json::from_str(&std::fs::read_to_string(p).unwrap()).unwrap()
+        };
+        let saved_step = read(ck.join("train_state/state.json"))["step"].as_u64().unwrap();
+        let losses = read(ck.join("loss.json"))["loss"].as_array().unwrap().len() as u64;
+        assert_eq!(losses, saved_step);
         let (code, _, err) = rail(&[
             "maze",
             "eval",

@@ -37,6 +37,19 @@ fn data_train_eval_pipeline() {
     for f in ["config.json", "model.safetensors", "loss.json", "loss.svg"] {
         assert!(std::path::Path::new(ck).join(f).exists(), "{f} missing");
     }
+    // stderr is not a terminal here: progress comes as plain lines, the first and the last step.
+    assert!(err.contains("train step 1/4: loss "), "{err}");
+    assert!(
+        err.contains("train step 4/4: loss ") && err.contains("steps/s, elapsed"),
+        "{err}"
+    );
+    // The curve names the loss and the dataset, not the machine's path to it.
+    let svg = std::fs::read_to_string(std::path::Path::new(ck).join("loss.svg")).unwrap();
+    assert!(
+        svg.contains("Diffusion Policy on ds") && svg.contains("MSE on the noise"),
+        "{svg}"
+    );
+    assert!(!svg.contains(&dir.display().to_string()));
     // Refuses to overwrite.
     let (code, _, err) = rail(&["train", "--dataset", ds, "--out", ck, "--steps", "1"]);
     assert_eq!(code, 2);
