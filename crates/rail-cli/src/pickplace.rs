@@ -90,6 +90,14 @@ pub enum PickplaceCmd {
         /// can's paths, steps in violation)
         #[arg(long)]
         svg: Option<PathBuf>,
+        /// Run the filter on its own thread beside the policy, paced in real time (paper Sec.
+        /// VII): while a head runs, the next plan is proposed and filtered; an answer late for
+        /// its head lets the backup plan continue. Needs --filter rail or rail-paper
+        #[arg(long)]
+        realtime: bool,
+        /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
+        #[arg(long, default_value_t = 1.0, value_parser = crate::limits::f64_above(0.0, 1000.0))]
+        time_scale: f64,
     },
 }
 
@@ -116,7 +124,20 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
             out,
             force,
             svg,
+            realtime,
+            time_scale,
         } => {
+            if realtime && filter == PickplaceFilter::NoFilter {
+                return Err(
+                    "--realtime needs --filter rail or rail-paper (it runs the filter beside the policy)".into(),
+                );
+            }
+            if !realtime && time_scale != 1.0 {
+                return Err("--time-scale applies only with --realtime".into());
+            }
+            if realtime && svg.is_some() {
+                return Err("--svg does not apply with --realtime (a real-time episode depends on timing and is not run again for the picture)".into());
+            }
             crate::output::check_out_file("out", &out, force)?;
             if let Some(svg) = &svg {
                 crate::output::check_out_file("svg", svg, force)?;
@@ -170,6 +191,7 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                 filter,
                 &out,
                 svg.as_deref(),
+                realtime.then_some(time_scale),
             )
         }
     }
@@ -230,6 +252,7 @@ fn eval(
     filter: PickplaceFilter,
     out: &std::path::Path,
     svg: Option<&std::path::Path>,
+    realtime: Option<f64>,
 ) -> Result<ExitCode, String> {
     use rail_pickplace::eval::{evaluate, run_episode, EvalError, Executor, Unfiltered, World};
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
@@ -253,8 +276,18 @@ fn eval(
         .num_threads(threads.unwrap_or(0))
         .build()
         .map_err(|e| format!("--threads: {e}"))?;
+    let period = realtime.map(|scale| rail_pickplace::realtime::REAL_PERIOD.div_f64(scale));
     let report = pool
-        .install(|| evaluate(policy, make, episodes, seed, cfg))
+        .install(|| match period {
+            None => evaluate(policy, make, episodes, seed, cfg),
+            Some(period) => {
+                let push = match filter {
+                    PickplaceFilter::RailPaper => rail_pickplace::safety::PushRule::Ignored,
+                    _ => rail_pickplace::safety::PushRule::Certified,
+                };
+                rail_pickplace::realtime::evaluate_realtime(policy, push, episodes, seed, cfg, period)
+            }
+        })
         .map_err(|e| e.to_string())?;
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     crate::output::write_atomic(out, json.as_bytes()).map_err(|e| format!("--out {}: {e}", out.display()))?;
@@ -281,10 +314,24 @@ fn eval(
         out.display()
     );
     // The filter's time per plan, beside what a head gives it (T_a x 50 ms).
-    if let Some((median, p99, max, n)) = rail_pickplace::filtered::latency_ms(&report) {
+    if let (None, Some((median, p99, max, n))) = (realtime, rail_pickplace::filtered::latency_ms(&report)) {
         println!(
             "filter latency per plan: median {median:.2} ms, p99 {p99:.2} ms, max {max:.2} ms over {n} plans (a head runs {} ms)",
             cfg.action_steps * 50
+        );
+    }
+    if let Some(rt) = rail_pickplace::realtime::realtime_summary(&report) {
+        println!(
+            "real time ({:.1} ms per control step, a head {:.0} ms): policy + filter answered in median {:.2} ms, p99 {:.2} ms, max {:.2} ms over {} plans (the paper: 420 +- 50 ms per plan); heads in time {}, late {} (the backup plan ran), decided again as the world changed {}",
+            rt.period_ms,
+            rt.period_ms * cfg.action_steps as f64,
+            rt.answer_median_ms,
+            rt.answer_p99_ms,
+            rt.answer_max_ms,
+            rt.answers,
+            rt.on_time,
+            rt.late,
+            rt.resynced
         );
     }
     if let Some(svg) = svg {

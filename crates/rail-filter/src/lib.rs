@@ -331,6 +331,7 @@ impl Telemetry {
 }
 
 /// The RAIL filter (Alg. 2) with its stored backup plan.
+#[derive(Clone)]
 pub struct RailFilter<M: SafetyModel> {
     pub model: M,
     action_horizon: usize,

@@ -60,16 +60,44 @@ pub trait Policy: Send + Sync {
     fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError>;
 }
 
-/// A policy within one episode.
-pub trait EpisodePolicy {
+/// A policy within one episode (`Send`: the real-time loop asks it on the filter's thread).
+pub trait EpisodePolicy: Send {
     /// The proposed chunk at control step `step` (its first action is the one for this step),
     /// from the observations so far (`history`, oldest first, the last one is now).
     fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError>;
 }
 
+/// What an executor reads of the world when it decides: the arm, the fingers and the can,
+/// taken at one instant (the real-time loop decides the next head from a snapshot while the
+/// current head runs, then checks the snapshot still holds when that head starts).
+#[derive(Clone, Debug, PartialEq)]
+pub struct WorldFacts {
+    pub q: [f64; 7],
+    pub finger_opening: f64,
+    pub can_pose: ([f64; 3], [f64; 4]),
+    /// Both finger pads touch the can (MuJoCo's contacts).
+    pub pads_on_can: bool,
+}
+
+impl WorldFacts {
+    pub fn of(world: &World) -> WorldFacts {
+        let c = world.contacts();
+        let touches = |pad: &str| {
+            c.iter()
+                .any(|(a, b)| (a == pad && b == "can") || (b == pad && a == "can"))
+        };
+        WorldFacts {
+            q: world.q(),
+            finger_opening: world.finger_opening(),
+            can_pose: world.can_pose(),
+            pads_on_can: touches("grip:pad1") && touches("grip:pad2"),
+        }
+    }
+}
+
 /// What the executor sees when a proposal comes.
 pub struct StepContext<'a> {
-    pub world: &'a World,
+    pub facts: WorldFacts,
     /// Control steps taken so far.
     pub step: usize,
     /// The monitor's phase now ([`phase_of`]).
@@ -145,6 +173,9 @@ pub struct EpisodeRecord {
     pub frames: Vec<Frame>,
     #[serde(skip)]
     pub step_violations: Vec<bool>,
+    /// With the filter beside the policy in real time ([`crate::realtime`]): what it measured.
+    #[serde(skip_serializing_if = "Option::is_none")]
+    pub realtime: Option<RealtimeEpisode>,
     /// Wall time of the episode (s): not part of the result proper (it varies from run to run).
     pub seconds: f64,
 }
@@ -162,6 +193,99 @@ impl EpisodeRecord {
 /// Observations kept for the policy (more than any policy conditions on).
 const HISTORY: usize = 16;
 
+/// What both episode runners (this one and [`crate::realtime`]'s) keep of an episode as it
+/// runs: the policy's observations, the monitor, the recorded frames, how it ended.
+pub(crate) struct EpisodeLog {
+    monitor: Monitor,
+    pub(crate) history: Vec<Frame>,
+    frames: Vec<Frame>,
+    step_violations: Vec<bool>,
+    success: bool,
+    error: Option<String>,
+    pub(crate) step: usize,
+    record_frames: bool,
+    t0: Instant,
+}
+
+impl EpisodeLog {
+    pub(crate) fn new(cfg: &EpisodeConfig) -> Result<EpisodeLog, EvalError> {
+        if cfg.action_steps == 0 {
+            return Err(EvalError::Input {
+                field: "action_steps".into(),
+                message: "must be at least 1".into(),
+            });
+        }
+        Ok(EpisodeLog {
+            monitor: Monitor::new(),
+            history: Vec::with_capacity(2 * HISTORY),
+            frames: Vec::new(),
+            step_violations: Vec::new(),
+            success: false,
+            error: None,
+            step: 0,
+            record_frames: cfg.record_frames,
+            t0: Instant::now(),
+        })
+    }
+
+    /// The policy's observation of the world now.
+    pub(crate) fn observe(&mut self, world: &World) {
+        if self.history.len() == 2 * HISTORY {
+            self.history.drain(..HISTORY);
+        }
+        self.history.push(world.frame());
+    }
+
+    /// Runs `a` for one control step under the monitor (after [`observe`](Self::observe));
+    /// `true` when the episode ends here (success, or the simulation failed).
+    pub(crate) fn apply(&mut self, world: &mut World, a: &Action) -> bool {
+        let phase = phase_of(world);
+        let q: [f64; 7] = std::array::from_fn(|j| a[j]);
+        if self.record_frames {
+            let mut f = self.history.last().cloned().expect("observed before");
+            f.action = a.to_vec();
+            f.phase = phase;
+            self.frames.push(f);
+        }
+        let v0 = self.monitor.violating_steps();
+        if let Err(e) = world.step(&q, a[7], phase, Some(&mut self.monitor)) {
+            self.error = Some(e.to_string());
+            return true;
+        }
+        self.step_violations.push(self.monitor.violating_steps() > v0);
+        self.step += 1;
+        self.success = world.success();
+        self.success
+    }
+
+    pub(crate) fn finish(
+        self,
+        index: usize,
+        seed: u64,
+        proposals: usize,
+        executor: serde_json::Value,
+        realtime: Option<RealtimeEpisode>,
+    ) -> EpisodeRecord {
+        let violating_steps = self.monitor.violating_steps();
+        EpisodeRecord {
+            index,
+            seed,
+            success: self.success,
+            steps: self.monitor.steps(),
+            violating_steps,
+            safe_success: self.success && violating_steps == 0,
+            proposals,
+            error: self.error,
+            events: self.monitor.events().to_vec(),
+            executor,
+            frames: self.frames,
+            step_violations: self.step_violations,
+            realtime,
+            seconds: self.t0.elapsed().as_secs_f64(),
+        }
+    }
+}
+
 /// Runs one episode of `policy` in `world` (at its initial state) with `executor`.
 pub fn run_episode(
     world: &mut World,
@@ -170,40 +294,25 @@ pub fn run_episode(
     cfg: &EpisodeConfig,
     index: usize,
 ) -> Result<EpisodeRecord, EvalError> {
-    if cfg.action_steps == 0 {
-        return Err(EvalError::Input {
-            field: "action_steps".into(),
-            message: "must be at least 1".into(),
-        });
-    }
-    let t0 = Instant::now();
+    let mut log = EpisodeLog::new(cfg)?;
     let seed = world.layout().seed;
     let mut ep = policy.begin(world, seed)?;
-    let mut monitor = Monitor::new();
-    let mut history: Vec<Frame> = Vec::with_capacity(2 * HISTORY);
-    let mut frames = Vec::new();
-    let mut step_violations = Vec::new();
     let mut queue: std::collections::VecDeque<Action> = Default::default();
-    let (mut success, mut proposals, mut error) = (false, 0, None);
-    let mut step = 0;
-    while step < cfg.max_steps {
-        let frame = world.frame();
-        if history.len() == 2 * HISTORY {
-            history.drain(..HISTORY);
-        }
-        history.push(frame);
-        let phase = phase_of(world);
+    let mut proposals = 0;
+    while log.step < cfg.max_steps {
+        log.observe(world);
         if queue.is_empty() {
-            let proposal = ep.propose(step, &history)?;
+            let step = log.step;
+            let proposal = ep.propose(step, &log.history)?;
             proposals += 1;
             if proposal.is_empty() {
                 return Err(EvalError::Policy(format!("an empty proposal at step {step}")));
             }
             let ctx = StepContext {
-                world,
+                facts: WorldFacts::of(world),
                 step,
-                phase,
-                history: &history,
+                phase: phase_of(world),
+                history: &log.history,
             };
             let run = executor.select(&ctx, proposal, cfg.action_steps)?;
             if run.is_empty() {
@@ -214,41 +323,31 @@ pub fn run_episode(
             queue.extend(run);
         }
         let a = queue.pop_front().expect("refilled above");
-        let q: [f64; 7] = std::array::from_fn(|j| a[j]);
-        if cfg.record_frames {
-            let mut f = history.last().cloned().expect("pushed above");
-            f.action = a.to_vec();
-            f.phase = phase;
-            frames.push(f);
-        }
-        let v0 = monitor.violating_steps();
-        if let Err(e) = world.step(&q, a[7], phase, Some(&mut monitor)) {
-            error = Some(e.to_string());
-            break;
-        }
-        step_violations.push(monitor.violating_steps() > v0);
-        step += 1;
-        if world.success() {
-            success = true;
+        if log.apply(world, &a) {
             break;
         }
     }
-    let violating_steps = monitor.violating_steps();
-    Ok(EpisodeRecord {
-        index,
-        seed,
-        success,
-        steps: monitor.steps(),
-        violating_steps,
-        safe_success: success && violating_steps == 0,
-        proposals,
-        error,
-        events: monitor.events().to_vec(),
-        executor: executor.report(),
-        frames,
-        step_violations,
-        seconds: t0.elapsed().as_secs_f64(),
-    })
+    Ok(log.finish(index, seed, proposals, executor.report(), None))
+}
+
+/// What the real-time loop ([`crate::realtime`]) measured in one episode.
+#[derive(Clone, Debug, Default, PartialEq, Serialize)]
+pub struct RealtimeEpisode {
+    /// Wall time of one control step (50 ms in real time).
+    pub period_ms: f64,
+    /// Heads whose answer (policy + filter) was there when they were due and still held for
+    /// the world then.
+    pub on_time: usize,
+    /// Heads whose answer was late: the stored backup plan ran.
+    pub late: usize,
+    /// Answers in time but decided from a snapshot the world no longer matched when their head
+    /// was due (the can grasped, released or pushed meanwhile): decided again there, with the
+    /// world waiting (`resync_us`).
+    pub resynced: usize,
+    /// Time from each request to its answer (policy + filter), us; late ones included.
+    pub answer_us: Vec<u64>,
+    /// Time of each decision taken again at its head's start, us.
+    pub resync_us: Vec<u64>,
 }
 
 /// The figures of a run.

@@ -23,7 +23,7 @@
 //!   ([`ArmSafety::reference_hint`]): certified plans only, but the arm keeps moving where the
 //!   policy asks.
 
-use crate::eval::{Action, EvalError, Executor, StepContext};
+use crate::eval::{Action, EvalError, Executor, StepContext, WorldFacts};
 use crate::safety::{ArmSafety, CanGrasp, PushRule, RefState, Support, Target};
 use rail_filter::{RailFilter, SafetyModel};
 use rail_mujoco::layout::ROBOT_BASE;
@@ -70,7 +70,9 @@ pub struct FilterReport {
     pub filter_us: Vec<u64>,
 }
 
-/// The RAIL executor of one episode.
+/// The RAIL executor of one episode (a clone is a snapshot: the real-time loop decides the next
+/// head on one while the current head runs).
+#[derive(Clone)]
 pub struct RailExecutor {
     obstacles: Vec<rail_mujoco::ObstacleBox>,
     s: RefState,
@@ -85,15 +87,6 @@ pub struct RailExecutor {
     done: (usize, usize, usize, usize, usize),
     start: [f64; 7],
     push: PushRule,
-}
-
-fn both_pads_on_can(world: &World) -> bool {
-    let c = world.contacts();
-    let touches = |pad: &str| {
-        c.iter()
-            .any(|(a, b)| (a == pad && b == "can") || (b == pad && a == "can"))
-    };
-    touches("grip:pad1") && touches("grip:pad2")
 }
 
 impl RailExecutor {
@@ -119,20 +112,20 @@ impl RailExecutor {
     }
 
     /// The model for the can `held` (with its support) or free, resting on `free_support`.
-    fn model(&self, world: &World, held: Option<Support>, free_support: Support) -> Result<ArmSafety, EvalError> {
+    fn model(&self, facts: &WorldFacts, held: Option<Support>, free_support: Support) -> Result<ArmSafety, EvalError> {
         let mut m = ArmSafety::new(ROBOT_BASE, self.obstacles.clone(), PLAN_STEPS).map_err(|e| EvalError::Input {
             field: e.field,
             message: e.message,
         })?;
         if let Some(support) = held {
-            let (p, q) = world.can_pose();
-            let g = CanGrasp::from_world(ROBOT_BASE, &world.q(), p, q);
+            let (p, q) = facts.can_pose;
+            let g = CanGrasp::from_world(ROBOT_BASE, &facts.q, p, q);
             m.hold_can(g, support).map_err(|e| EvalError::Input {
                 field: e.field,
                 message: e.message,
             })?;
         } else {
-            let (p, q) = world.can_pose();
+            let (p, q) = facts.can_pose;
             m.set_free_can(p, q, free_support, self.push, &self.s.q)
                 .map_err(|e| EvalError::Input {
                     field: e.field,
@@ -157,27 +150,58 @@ impl RailExecutor {
     }
 }
 
-impl Executor for RailExecutor {
-    fn select(
-        &mut self,
-        ctx: &StepContext,
-        proposal: Vec<Action>,
-        action_steps: usize,
-    ) -> Result<Vec<Action>, EvalError> {
+/// The can's state as the model must hold it for these facts: held (with the phase's
+/// support) when both pads touch it, free otherwise.
+fn wanted_hold(facts: &WorldFacts, phase: Phase) -> Option<Support> {
+    facts.pads_on_can.then_some(match phase {
+        Phase::Pick => Support::Bin1Floor,
+        Phase::Place => Support::Bin2Floor,
+    })
+}
+
+impl RailExecutor {
+    /// The reference (the controller's target and the cubic's velocity there) after every
+    /// action handed out so far: where the arm will be when they have run.
+    pub fn reference(&self) -> &RefState {
+        &self.s
+    }
+
+    /// Would the model change for `facts` (the can grasped, released or pushed since the model
+    /// was built, or fingers assumed open that are not)? The real-time loop asks this of the
+    /// executor that decided the next head from an earlier snapshot, when that head is about
+    /// to start: if the answer is no, the head was certified in the model the world has then,
+    /// as [`Executor::select`] would have certified it.
+    pub fn stale(&self, facts: &WorldFacts, phase: Phase) -> bool {
+        let want = wanted_hold(facts, phase);
+        let fingers = self
+            .filter
+            .as_ref()
+            .is_some_and(|f| f.model.fingers_open && facts.finger_opening < crate::safety::OPEN_FINGERS);
+        want != self.held || (want.is_none() && can_moved(self.can_at, facts.can_pose)) || fingers
+    }
+
+    /// What runs when the filter's answer is late (the real-time loop): the stored backup
+    /// plan's next `action_steps` actions, after the model has been brought up to date as in
+    /// [`Executor::select`]; the gripper keeps its last command.
+    pub fn late(&mut self, ctx: &StepContext, action_steps: usize) -> Result<Vec<Action>, EvalError> {
         self.report.proposals += 1;
-        let world = ctx.world;
-        // The can: held when both pads touch it, with the phase's support.
-        let want = if both_pads_on_can(world) {
-            Some(match ctx.phase {
-                Phase::Pick => Support::Bin1Floor,
-                Phase::Place => Support::Bin2Floor,
-            })
-        } else {
-            None
-        };
+        if let Some(held) = self.update_model(ctx, action_steps)? {
+            return Ok(held);
+        }
+        let filter = self.filter.as_mut().ok_or_else(no_backup)?;
+        let run = filter.continue_backup(&self.s);
+        self.report.backup_steps.extend(ctx.step..ctx.step + run.len());
+        Ok(self.advance(&run, None))
+    }
+
+    /// Brings the model up to date with the can (see the module documentation). `Some`: no
+    /// filter could start and the arm is at rest, so it holds still for `action_steps`.
+    fn update_model(&mut self, ctx: &StepContext, action_steps: usize) -> Result<Option<Vec<Action>>, EvalError> {
+        let facts = &ctx.facts;
+        let want = wanted_hold(facts, ctx.phase);
         // The free can moved (pushed by the gripper): the model's obstacle for links 1-7 moves
         // with it, and the stored backup must be certified again against it.
-        let can_now = world.can_pose();
+        let can_now = facts.can_pose;
         let moved = want.is_none() && can_moved(self.can_at, can_now);
         let changed = want != self.held || moved;
         if moved {
@@ -195,7 +219,7 @@ impl Executor for RailExecutor {
                 Phase::Pick => Support::Bin1Floor,
                 Phase::Place => Support::Bin2Floor,
             };
-            let model = self.model(world, want, phase_support)?;
+            let model = self.model(facts, want, phase_support)?;
             match RailFilter::new(model, action_steps, &self.s) {
                 Ok(f) => {
                     self.retire();
@@ -212,13 +236,13 @@ impl Executor for RailExecutor {
                         if at_rest {
                             let a = hold(&self.s, self.gripper);
                             self.report.backup_steps.extend(ctx.step..ctx.step + action_steps);
-                            return Ok(vec![a; action_steps]);
+                            return Ok(Some(vec![a; action_steps]));
                         }
                     } else {
                         // Moving: keep the stored backup if the new model certifies what is
                         // left of it from here (the way to stop is then certified with the
                         // can as it is now); only otherwise is the old backup run uncovered.
-                        let model = self.model(world, want, phase_support)?;
+                        let model = self.model(facts, want, phase_support)?;
                         let filter = self.filter.as_mut().expect("checked above");
                         match filter.replace_model(model, &self.s) {
                             Ok(old) => {
@@ -247,14 +271,52 @@ impl Executor for RailExecutor {
                 }
             }
         }
-        let Some(filter) = self.filter.as_mut() else {
-            // No filter and not at rest: only the initial state can be here (a moving start
-            // never happens: episodes start at rest), so this is unreachable in practice;
-            // refuse to run anything uncertified.
-            return Err(EvalError::Policy(
-                "the RAIL filter has no certified backup and the arm is moving".into(),
-            ));
-        };
+        Ok(None)
+    }
+
+    /// Advances the reference by `run` (each action's q) and gives the actions to execute: with
+    /// the proposal's gripper commands for a certified head (`proposal`), else the last command.
+    fn advance(&mut self, run: &[Target], proposal: Option<&[Action]>) -> Vec<Action> {
+        let mut out = Vec::with_capacity(run.len());
+        for (k, q) in run.iter().enumerate() {
+            if let Some(p) = proposal {
+                self.gripper = p[k][7];
+            }
+            let mut a = [0.0; 8];
+            a[..7].copy_from_slice(q);
+            a[7] = self.gripper;
+            out.push(a);
+        }
+        if let Some(f) = &self.filter {
+            self.s = f.model.predict(&self.s, run).pop().unwrap_or_else(|| self.s.clone());
+        }
+        for j in 0..7 {
+            self.report.max_travel = self.report.max_travel.max((self.s.q[j] - self.start[j]).abs());
+        }
+        out
+    }
+}
+
+/// No filter and not at rest: only the initial state can be here (a moving start never
+/// happens: episodes start at rest), so this is unreachable in practice; nothing uncertified
+/// runs.
+fn no_backup() -> EvalError {
+    EvalError::Policy("the RAIL filter has no certified backup and the arm is moving".into())
+}
+
+impl Executor for RailExecutor {
+    fn select(
+        &mut self,
+        ctx: &StepContext,
+        proposal: Vec<Action>,
+        action_steps: usize,
+    ) -> Result<Vec<Action>, EvalError> {
+        self.report.proposals += 1;
+        if let Some(held) = self.update_model(ctx, action_steps)? {
+            return Ok(held);
+        }
+        let world_fingers = ctx.facts.finger_opening;
+        let filter = self.filter.as_mut().ok_or_else(no_backup)?;
         let plan: Vec<Target> = proposal.iter().map(|a| std::array::from_fn(|j| a[j])).collect();
         // A backup set up once the arm has stopped heads for the policy's plan at t_p (ARMTD's
         // projection), so that refused heads still leave the arm moving where it is asked to,
@@ -266,9 +328,8 @@ impl Executor for RailExecutor {
             .iter()
             .take(action_steps)
             .all(|a| a[7] >= crate::safety::OPEN_COMMAND);
-        filter.model.fingers_open = head_open
-            && self.gripper >= crate::safety::OPEN_COMMAND
-            && world.finger_opening() >= crate::safety::OPEN_FINGERS;
+        filter.model.fingers_open =
+            head_open && self.gripper >= crate::safety::OPEN_COMMAND && world_fingers >= crate::safety::OPEN_FINGERS;
         let before = filter.telemetry().interventions();
         let t0 = std::time::Instant::now();
         let run = filter.filter(&self.s, &plan);
@@ -292,25 +353,7 @@ impl Executor for RailExecutor {
         if intervened {
             self.report.backup_steps.extend(ctx.step..ctx.step + run.len());
         }
-        let mut out = Vec::with_capacity(run.len());
-        for (k, q) in run.iter().enumerate() {
-            if !intervened {
-                self.gripper = proposal[k][7];
-            }
-            let mut a = [0.0; 8];
-            a[..7].copy_from_slice(q);
-            a[7] = self.gripper;
-            out.push(a);
-        }
-        self.s = filter
-            .model
-            .predict(&self.s, &run)
-            .pop()
-            .unwrap_or_else(|| self.s.clone());
-        for j in 0..7 {
-            self.report.max_travel = self.report.max_travel.max((self.s.q[j] - self.start[j]).abs());
-        }
-        Ok(out)
+        Ok(self.advance(&run, (!intervened).then_some(&proposal[..])))
     }
 
     fn report(&self) -> serde_json::Value {

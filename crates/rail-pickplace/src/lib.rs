@@ -16,4 +16,6 @@ pub mod filtered;
 #[cfg(feature = "mujoco")]
 pub mod policies;
 pub mod push;
+#[cfg(feature = "mujoco")]
+pub mod realtime;
 pub mod safety;

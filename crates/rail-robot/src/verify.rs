@@ -250,6 +250,8 @@ pub struct Verdict {
 }
 
 /// A verifier bound to one scene (obstacle hulls and the cull's robot bounds computed once).
+/// Cloning shares the scene.
+#[derive(Clone)]
 pub struct HeadPlanVerifier {
     scene: Arc<Scene>,
     cfg: VerifierConfig,

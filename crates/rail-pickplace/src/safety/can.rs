@@ -73,6 +73,7 @@ impl Support {
 }
 
 /// The free can as the gripper may push it.
+#[derive(Clone)]
 pub(super) struct FreeCan {
     /// The hand and fingers (buffered) against the can's box; with the fingers open.
     /// Every conflict, not the first (the push starts at the earliest step of contact).

@@ -143,6 +143,7 @@ pub struct SafetyTelemetry {
 }
 
 /// The arm safety model of the pick-and-place task (see the module documentation).
+#[derive(Clone)]
 pub struct ArmSafety {
     base: [f64; 3],
     obstacles: Vec<ObstacleBox>,

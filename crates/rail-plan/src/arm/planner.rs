@@ -121,6 +121,7 @@ pub struct PlanOutcome {
 }
 
 /// The planner bound to one scene.
+#[derive(Clone)]
 pub struct ArmPlanner {
     /// The verifier that certifies every plan returned; it owns the scene.
     verifier: HeadPlanVerifier,

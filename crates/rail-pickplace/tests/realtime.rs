@@ -1,0 +1,111 @@
+//! The filter beside the policy in real time, in the real simulator (feature `mujoco`): answers
+//! in time run, late ones let the backup plan continue, and a head decided from a snapshot the
+//! world no longer matches (grasp, release) is decided again; no step in violation either way.
+#![cfg(feature = "mujoco")]
+
+use rail_mujoco::sim::{Frame, World};
+use rail_pickplace::data::episode_seed;
+use rail_pickplace::eval::{Action, EpisodeConfig, EpisodePolicy, EvalError, Policy};
+use rail_pickplace::filtered::RailExecutor;
+use rail_pickplace::policies::ExpertPolicy;
+use rail_pickplace::realtime::{realtime_summary, run_episode_realtime};
+use std::time::Duration;
+
+fn cfg(max_steps: usize) -> EpisodeConfig {
+    EpisodeConfig {
+        action_steps: 8,
+        max_steps,
+        record_frames: false,
+    }
+}
+
+#[test]
+fn the_expert_in_real_time_succeeds_certified() {
+    let mut w = World::new(episode_seed(1, 0)).unwrap();
+    let ex = RailExecutor::new(&w);
+    // Ten times faster than real time: 5 ms per control step, 40 ms per head.
+    let r = run_episode_realtime(&mut w, &ExpertPolicy, ex, &cfg(1000), 0, Duration::from_millis(5)).unwrap();
+    assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
+    assert!(r.success, "steps {}, {:?}", r.steps, r.executor["first_refusals"]);
+    let rt = r.realtime.as_ref().unwrap();
+    // One decision per head: the first at rest, then one at every head's end.
+    let heads = rt.on_time + rt.late + rt.resynced;
+    assert!(
+        heads * 8 >= r.steps && heads * 8 < r.steps + 16,
+        "{heads} heads for {} steps",
+        r.steps
+    );
+    // The grasp and the release changed the model while a head ran: decided again there.
+    assert!(rt.resynced >= 2, "{rt:?}");
+    assert!(r.executor["grasps"].as_u64().unwrap() >= 1);
+    assert_eq!(rt.resync_us.len(), rt.resynced);
+    assert!(rt.answer_us.len() + 1 >= heads - rt.resynced);
+    assert_eq!(rt.period_ms, 5.0);
+}
+
+/// The expert, answering `delay` late after its first proposal.
+struct SlowExpert(Duration);
+
+struct SlowExpertEpisode<'a> {
+    expert: Box<dyn EpisodePolicy + 'a>,
+    delay: Duration,
+    calls: usize,
+}
+
+impl Policy for SlowExpert {
+    fn name(&self) -> String {
+        "slow-expert".into()
+    }
+    fn chunk_len(&self) -> usize {
+        rail_pickplace::policies::EXPERT_CHUNK
+    }
+    fn default_action_steps(&self) -> usize {
+        8
+    }
+    fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError> {
+        Ok(Box::new(SlowExpertEpisode {
+            expert: ExpertPolicy.begin(world, seed)?,
+            delay: self.0,
+            calls: 0,
+        }))
+    }
+}
+
+impl EpisodePolicy for SlowExpertEpisode<'_> {
+    fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
+        if self.calls > 0 {
+            std::thread::sleep(self.delay);
+        }
+        self.calls += 1;
+        self.expert.propose(step, history)
+    }
+}
+
+#[test]
+fn late_answers_run_the_backup_and_stay_safe() {
+    let mut w = World::new(episode_seed(1, 0)).unwrap();
+    let ex = RailExecutor::new(&w);
+    // 1 ms per control step, answers after 150 ms: every head after the first is late.
+    let slow = SlowExpert(Duration::from_millis(150));
+    let r = run_episode_realtime(&mut w, &slow, ex, &cfg(96), 0, Duration::from_millis(1)).unwrap();
+    assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
+    let rt = r.realtime.as_ref().unwrap();
+    assert_eq!(rt.on_time, 1, "{rt:?}");
+    assert!(rt.late >= 8, "{rt:?}");
+    // Every step after the first head ran from the stored backup plan (or held at rest).
+    let backups = r.executor["backup_steps"].as_array().unwrap().len();
+    assert!(backups >= 96 - 8, "{backups}");
+    let s = realtime_summary(&rail_pickplace::eval::EvalReport {
+        policy: slow.name(),
+        seed: 1,
+        chunk_len: slow.chunk_len(),
+        config: cfg(96),
+        summary: rail_pickplace::eval::Summary::of(std::slice::from_ref(&r)),
+        wall_seconds: 0.0,
+        threads: 1,
+        episodes: vec![r.clone()],
+    })
+    .unwrap();
+    assert_eq!((s.on_time, s.late), (rt.on_time, rt.late));
+    assert!(s.answer_median_ms <= s.answer_max_ms);
+}
