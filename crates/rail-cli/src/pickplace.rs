@@ -98,6 +98,11 @@ pub enum PickplaceCmd {
         /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
         #[arg(long, default_value_t = 1.0, value_parser = crate::limits::f64_above(0.0, 1000.0))]
         time_scale: f64,
+        /// Certified resampling: when the filter refuses a plan, draw up to K more from the policy
+        /// (one batched sampling run) and run the first that certifies before the backup
+        /// (--policy diffusion with --filter rail or rail-paper), 0..=256
+        #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
+        resample: usize,
     },
 }
 
@@ -126,7 +131,19 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
             svg,
             realtime,
             time_scale,
+            resample,
         } => {
+            if resample > 0 && filter == PickplaceFilter::NoFilter {
+                return Err(
+                    "--resample needs --filter rail or rail-paper (it draws plans when the filter refuses one)".into(),
+                );
+            }
+            if resample > 0 && policy != PickplacePolicy::Diffusion {
+                return Err(format!(
+                    "--resample applies to --policy diffusion (a {} policy draws the same plan again)",
+                    format!("{policy:?}").to_lowercase()
+                ));
+            }
             if realtime && filter == PickplaceFilter::NoFilter {
                 return Err(
                     "--realtime needs --filter rail or rail-paper (it runs the filter beside the policy)".into(),
@@ -181,6 +198,7 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                 action_steps: t_a,
                 max_steps,
                 record_frames: false,
+                resample,
             };
             eval(
                 policy.as_ref(),
@@ -318,6 +336,27 @@ fn eval(
         println!(
             "filter latency per plan: median {median:.2} ms, p99 {p99:.2} ms, max {max:.2} ms over {n} plans (a head runs {} ms)",
             cfg.action_steps * 50
+        );
+    }
+    if cfg.resample > 0 {
+        let heads: u64 = report
+            .episodes
+            .iter()
+            .filter_map(|e| e.executor.get("resampled_heads").and_then(|v| v.as_u64()))
+            .sum();
+        let mut draws: Vec<u64> = report
+            .episodes
+            .iter()
+            .filter_map(|e| e.executor.get("draw_us").and_then(|v| v.as_array()))
+            .flatten()
+            .filter_map(|v| v.as_u64())
+            .collect();
+        draws.sort_unstable();
+        let median = draws.get(draws.len() / 2).map_or(0.0, |&v| v as f64 / 1e3);
+        println!(
+            "certified resampling (K = {}): {heads} heads ran from drawn plans; {} draws, median {median:.1} ms each",
+            cfg.resample,
+            draws.len()
         );
     }
     if let Some(rt) = rail_pickplace::realtime::realtime_summary(&report) {

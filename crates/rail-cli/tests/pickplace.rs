@@ -49,3 +49,58 @@ fn pickplace_eval_needs_a_checkpoint_for_learned_policies() {
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--checkpoint"), "{err}");
 }
+
+#[cfg(feature = "mujoco")]
+#[test]
+fn pickplace_realtime_and_resampling_options_are_checked_and_run() {
+    let bad = |args: &[&str], needle: &str| {
+        let mut a = vec!["pickplace", "eval", "--out", "/tmp/never.json"];
+        a.extend_from_slice(args);
+        let (code, _, err) = rail(&a);
+        assert_eq!(code, 2, "{args:?}: {err}");
+        assert!(err.contains(needle), "{args:?}: {err}");
+    };
+    bad(&["--realtime"], "--realtime needs --filter");
+    bad(&["--time-scale", "2"], "--time-scale applies only with --realtime");
+    bad(&["--time-scale", "0", "--realtime", "--filter", "rail"], "--time-scale");
+    bad(
+        &["--realtime", "--filter", "rail", "--svg", "/tmp/never.svg"],
+        "--svg does not apply",
+    );
+    bad(&["--resample", "4"], "--resample needs --filter");
+    bad(
+        &["--resample", "4", "--filter", "rail"],
+        "--resample applies to --policy diffusion",
+    );
+    bad(&["--resample", "257", "--filter", "rail"], "--resample");
+    // One short episode of the expert in real time, twenty times faster than real time.
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-cli-pickplace-rt-{}", std::process::id()));
+    std::fs::create_dir_all(&dir).unwrap();
+    let out = dir.join("rt.json");
+    let (code, stdout, err) = rail(&[
+        "pickplace",
+        "eval",
+        "--filter",
+        "rail",
+        "--realtime",
+        "--time-scale",
+        "20",
+        "--episodes",
+        "1",
+        "--max-steps",
+        "64",
+        "--out",
+        out.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(stdout.contains("real time (2.5 ms per control step"), "{stdout}");
+    let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+    let rt = &v["episodes"][0]["realtime"];
+    assert_eq!(v["summary"]["collision_pct"], 0.0);
+    assert!(
+        rt["on_time"].as_u64().unwrap() + rt["late"].as_u64().unwrap() >= 8,
+        "{rt}"
+    );
+    let _ = std::fs::remove_dir_all(&dir);
+}

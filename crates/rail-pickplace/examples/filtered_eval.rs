@@ -75,6 +75,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         action_steps: 8,
         max_steps: 1000,
         record_frames: false,
+        resample: 0,
     };
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(RailExecutor::new(w))) };

@@ -65,7 +65,17 @@ pub trait EpisodePolicy: Send {
     /// The proposed chunk at control step `step` (its first action is the one for this step),
     /// from the observations so far (`history`, oldest first, the last one is now).
     fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError>;
+
+    /// Certified resampling: `k` more chunks for the same step and observations, drawn with
+    /// other seeds than [`propose`](Self::propose)'s (so that resampling leaves the first
+    /// plans as they are); none for a policy that is not stochastic.
+    fn propose_more(&mut self, _step: usize, _history: &[Frame], _k: usize) -> Result<Vec<Vec<Action>>, EvalError> {
+        Ok(Vec::new())
+    }
 }
+
+/// More plans for a refused proposal, drawn on demand (certified resampling).
+pub type DrawMore<'a> = dyn FnMut() -> Result<Vec<Vec<Action>>, EvalError> + 'a;
 
 /// What an executor reads of the world when it decides: the arm, the fingers and the can,
 /// taken at one instant (the real-time loop decides the next head from a snapshot while the
@@ -116,6 +126,18 @@ pub trait Executor {
         proposal: Vec<Action>,
         action_steps: usize,
     ) -> Result<Vec<Action>, EvalError>;
+    /// [`select`](Self::select) with certified resampling: when the proposal's head is
+    /// refused, `more()` draws further plans from the policy to try before the backup. The
+    /// default ignores them.
+    fn select_resampling(
+        &mut self,
+        ctx: &StepContext,
+        proposal: Vec<Action>,
+        action_steps: usize,
+        _more: &mut DrawMore<'_>,
+    ) -> Result<Vec<Action>, EvalError> {
+        self.select(ctx, proposal, action_steps)
+    }
     /// What the executor has to say about the episode, for its record (JSON; null for none).
     fn report(&self) -> serde_json::Value {
         serde_json::Value::Null
@@ -147,6 +169,9 @@ pub struct EpisodeConfig {
     pub max_steps: usize,
     /// Keep every frame (observation and executed action) in the record, for pictures.
     pub record_frames: bool,
+    /// Certified resampling: plans drawn from the policy when a head is refused, tried before
+    /// the backup (0: plain RAIL).
+    pub resample: usize,
 }
 
 /// One episode's result.
@@ -314,7 +339,13 @@ pub fn run_episode(
                 phase: phase_of(world),
                 history: &log.history,
             };
-            let run = executor.select(&ctx, proposal, cfg.action_steps)?;
+            let run = if cfg.resample > 0 {
+                let history = &log.history;
+                let mut more = || ep.propose_more(step, history, cfg.resample);
+                executor.select_resampling(&ctx, proposal, cfg.action_steps, &mut more)?
+            } else {
+                executor.select(&ctx, proposal, cfg.action_steps)?
+            };
             if run.is_empty() {
                 return Err(EvalError::Policy(format!(
                     "the executor chose no action at step {step}"

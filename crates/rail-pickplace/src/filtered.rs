@@ -66,8 +66,13 @@ pub struct FilterReport {
     pub first_refusals: Vec<String>,
     /// Control steps run from a backup plan (or held at rest) rather than a certified head.
     pub backup_steps: Vec<usize>,
-    /// Wall time of each filter call (head check, backup planning and check; us).
+    /// Wall time of each filter call (head check, backup planning and check; us), drawing
+    /// resampled plans not included.
     pub filter_us: Vec<u64>,
+    /// Heads that ran from a plan drawn by certified resampling after the proposal's was
+    /// refused, and the time of each draw (us).
+    pub resampled_heads: usize,
+    pub draw_us: Vec<u64>,
 }
 
 /// The RAIL executor of one episode (a clone is a snapshot: the real-time loop decides the next
@@ -304,6 +309,17 @@ fn no_backup() -> EvalError {
     EvalError::Policy("the RAIL filter has no certified backup and the arm is moving".into())
 }
 
+/// Does every action of the head (the first `action_steps`) command the fingers open?
+fn head_open(plan: &[Action], action_steps: usize) -> bool {
+    plan.iter()
+        .take(action_steps)
+        .all(|a| a[7] >= crate::safety::OPEN_COMMAND)
+}
+
+fn targets(plan: &[Action]) -> Vec<Target> {
+    plan.iter().map(|a| std::array::from_fn(|j| a[j])).collect()
+}
+
 impl Executor for RailExecutor {
     fn select(
         &mut self,
@@ -311,30 +327,74 @@ impl Executor for RailExecutor {
         proposal: Vec<Action>,
         action_steps: usize,
     ) -> Result<Vec<Action>, EvalError> {
+        self.select_resampling(ctx, proposal, action_steps, &mut || Ok(Vec::new()))
+    }
+
+    /// Certified resampling: the drawn plans are tried in order after a refusal, each
+    /// certified as the proposal is. While the model holds the fingers open, only drawn plans
+    /// whose head keeps them open are tried (the others are dropped unverified).
+    fn select_resampling(
+        &mut self,
+        ctx: &StepContext,
+        proposal: Vec<Action>,
+        action_steps: usize,
+        more: &mut crate::eval::DrawMore<'_>,
+    ) -> Result<Vec<Action>, EvalError> {
         self.report.proposals += 1;
         if let Some(held) = self.update_model(ctx, action_steps)? {
             return Ok(held);
         }
         let world_fingers = ctx.facts.finger_opening;
         let filter = self.filter.as_mut().ok_or_else(no_backup)?;
-        let plan: Vec<Target> = proposal.iter().map(|a| std::array::from_fn(|j| a[j])).collect();
+        let plan = targets(&proposal);
         // A backup set up once the arm has stopped heads for the policy's plan at t_p (ARMTD's
         // projection), so that refused heads still leave the arm moving where it is asked to,
         // through certified plans only.
         filter.model.reference_hint = plan.get(PLAN_STEPS - 1).or(plan.last()).copied();
         // The fingers stay open through the head and any backup (which keeps the last command)
         // when they are open now and every command is: the open gripper's model applies.
-        let head_open = proposal
-            .iter()
-            .take(action_steps)
-            .all(|a| a[7] >= crate::safety::OPEN_COMMAND);
-        filter.model.fingers_open =
-            head_open && self.gripper >= crate::safety::OPEN_COMMAND && world_fingers >= crate::safety::OPEN_FINGERS;
+        let fingers_open = head_open(&proposal, action_steps)
+            && self.gripper >= crate::safety::OPEN_COMMAND
+            && world_fingers >= crate::safety::OPEN_FINGERS;
+        filter.model.fingers_open = fingers_open;
         let before = filter.telemetry().interventions();
+        let (mut drawn, mut draw_error, mut draw_time) = (Vec::new(), None, std::time::Duration::ZERO);
         let t0 = std::time::Instant::now();
-        let run = filter.filter(&self.s, &plan);
-        self.report.filter_us.push(t0.elapsed().as_micros() as u64);
+        let run = filter.filter_resampling(&self.s, &plan, || {
+            let t = std::time::Instant::now();
+            match more() {
+                Ok(plans) if plans.is_empty() => {}
+                Ok(plans) => {
+                    draw_time = t.elapsed();
+                    drawn = plans
+                        .into_iter()
+                        .filter(|p| !p.is_empty() && (!fingers_open || head_open(p, action_steps)))
+                        .collect()
+                }
+                Err(e) => draw_error = Some(e),
+            }
+            drawn.iter().map(|p| targets(p)).collect()
+        });
+        if let Some(e) = draw_error {
+            return Err(e);
+        }
+        self.report
+            .filter_us
+            .push((t0.elapsed() - draw_time).as_micros() as u64);
+        if !draw_time.is_zero() {
+            self.report.draw_us.push(draw_time.as_micros() as u64);
+        }
         let intervened = filter.telemetry().interventions() > before;
+        // The plan whose head runs: the proposal, or the drawn plan that certified.
+        let accepted = match filter.last_record().and_then(|r| r.accepted) {
+            Some(0) => Some(&proposal[..]),
+            Some(k) => {
+                self.report.resampled_heads += 1;
+                drawn.get(k - 1).map(|p| &p[..])
+            }
+            None => None,
+        };
+        let accepted = accepted.filter(|_| !intervened).map(|p| p.to_vec());
         if intervened && self.report.first_refusals.len() < 8 {
             let why = match filter.last_record().and_then(|r| r.refusal.as_ref()) {
                 Some(r) => r.to_string(),
@@ -353,7 +413,7 @@ impl Executor for RailExecutor {
         if intervened {
             self.report.backup_steps.extend(ctx.step..ctx.step + run.len());
         }
-        Ok(self.advance(&run, (!intervened).then_some(&proposal[..])))
+        Ok(self.advance(&run, accepted.as_deref()))
     }
 
     fn report(&self) -> serde_json::Value {

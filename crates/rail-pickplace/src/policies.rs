@@ -278,28 +278,58 @@ impl Policy for LearnedPolicy {
     }
 }
 
-impl EpisodePolicy for LearnedEpisode<'_> {
-    fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
+impl LearnedEpisode<'_> {
+    /// The policy's input: its last `n_obs_steps` observations.
+    fn observations(&self, history: &[Frame]) -> Vec<Vec<f32>> {
         let n = self.p.policy.n_obs_steps();
         let from = history.len().saturating_sub(n);
-        let obs: Vec<Vec<f32>> = history[from..].iter().map(|f| self.p.input.vector(f)).collect();
+        history[from..].iter().map(|f| self.p.input.vector(f)).collect()
+    }
+}
+
+/// A predicted chunk as the task's actions (8 values each).
+fn chunk_actions(step: usize, chunk: &[Vec<f32>]) -> Result<Vec<Action>, EvalError> {
+    chunk
+        .iter()
+        .map(|a| {
+            if a.len() != 8 {
+                return Err(EvalError::Policy(format!(
+                    "step {step}: an action of {} values",
+                    a.len()
+                )));
+            }
+            Ok(std::array::from_fn(|j| a[j] as f64))
+        })
+        .collect()
+}
+
+impl EpisodePolicy for LearnedEpisode<'_> {
+    fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
+        let obs = self.observations(history);
         let chunk = self
             .p
             .policy
             .predict_chunk(&obs, proposal_seed(self.seed, self.k))
             .map_err(|e| EvalError::Policy(format!("step {step}: {e}")))?;
         self.k += 1;
-        chunk
-            .iter()
-            .map(|a| {
-                if a.len() != 8 {
-                    return Err(EvalError::Policy(format!(
-                        "step {step}: an action of {} values",
-                        a.len()
-                    )));
-                }
-                Ok(std::array::from_fn(|j| a[j] as f64))
-            })
-            .collect()
+        chunk_actions(step, &chunk)
+    }
+
+    fn propose_more(&mut self, step: usize, history: &[Frame], k: usize) -> Result<Vec<Vec<Action>>, EvalError> {
+        if !self.p.policy.is_stochastic() || k == 0 {
+            return Ok(Vec::new());
+        }
+        let obs = self.observations(history);
+        // Seeds off the proposals' stream (proposal k's seed is that of the last propose).
+        let base = proposal_seed(self.seed, self.k.wrapping_sub(1));
+        let seeds: Vec<u64> = (1..=k as u64)
+            .map(|i| base ^ i.wrapping_mul(0x9E37_79B9_7F4A_7C15))
+            .collect();
+        let chunks = self
+            .p
+            .policy
+            .predict_chunks(&obs, &seeds)
+            .map_err(|e| EvalError::Policy(format!("step {step}: {e}")))?;
+        chunks.iter().map(|c| chunk_actions(step, c)).collect()
     }
 }

@@ -102,7 +102,13 @@ pub fn run_episode_realtime(
                         history: &req.history,
                     };
                     let mut ex = req.exec;
-                    let actions = ex.select(&ctx, plan.clone(), ta)?;
+                    let actions = if cfg.resample > 0 {
+                        let (step, history) = (req.next_step, &req.history);
+                        let mut more = || ep.propose_more(step, history, cfg.resample);
+                        ex.select_resampling(&ctx, plan.clone(), ta, &mut more)?
+                    } else {
+                        ex.select(&ctx, plan.clone(), ta)?
+                    };
                     Ok((ex, actions, plan))
                 })();
                 let _ = req

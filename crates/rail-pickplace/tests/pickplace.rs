@@ -99,6 +99,7 @@ fn the_expert_replays_the_demonstration_safely_through_the_runner() {
         action_steps: 8,
         max_steps: 1000,
         record_frames: true,
+        resample: 0,
     };
     for k in 0..2 {
         let seed = episode_seed(3, k);
@@ -149,6 +150,7 @@ fn the_executor_hook_decides_what_runs() {
         action_steps: 8,
         max_steps: 20,
         record_frames: false,
+        resample: 0,
     };
     let mut w = World::new(episode_seed(0, 0)).unwrap();
     let mut ex = OneAtATime {
@@ -196,6 +198,7 @@ fn evaluations_do_not_depend_on_the_thread_count() {
         action_steps: 8,
         max_steps: 1000,
         record_frames: false,
+        resample: 0,
     };
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let run = |threads: usize, policy: &dyn rail_pickplace::eval::Policy, cfg: &EpisodeConfig| {
@@ -275,6 +278,7 @@ fn a_filtered_episode_s_picture_shows_backups_and_the_certified_gripper() {
         action_steps: 8,
         max_steps: 1000,
         record_frames: true,
+        resample: 0,
     };
     let mut w = World::new(episode_seed(3, 0)).unwrap();
     let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
@@ -295,4 +299,87 @@ fn a_filtered_episode_s_picture_shows_backups_and_the_certified_gripper() {
     );
     assert!(count("backup") >= 2 && count("intervention") >= 2);
     assert!(svg.contains("backup runs"));
+}
+
+/// Proposes the expert's plan with a jump (refused) for its first proposals, and draws the
+/// expert's plan itself when asked for more: certified resampling must run the drawn plans.
+struct JumpWithCleanDraws;
+
+struct JumpWithCleanDrawsEpisode<'a> {
+    expert: Box<dyn rail_pickplace::eval::EpisodePolicy + 'a>,
+    clean: Vec<Action>,
+    asked: usize,
+}
+
+impl rail_pickplace::eval::Policy for JumpWithCleanDraws {
+    fn name(&self) -> String {
+        "jump-with-clean-draws".into()
+    }
+    fn chunk_len(&self) -> usize {
+        rail_pickplace::policies::EXPERT_CHUNK
+    }
+    fn default_action_steps(&self) -> usize {
+        8
+    }
+    fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn rail_pickplace::eval::EpisodePolicy + '_>, EvalError> {
+        Ok(Box::new(JumpWithCleanDrawsEpisode {
+            expert: ExpertPolicy.begin(world, seed)?,
+            clean: Vec::new(),
+            asked: 0,
+        }))
+    }
+}
+
+impl rail_pickplace::eval::EpisodePolicy for JumpWithCleanDrawsEpisode<'_> {
+    fn propose(&mut self, step: usize, history: &[rail_mujoco::sim::Frame]) -> Result<Vec<Action>, EvalError> {
+        self.clean = self.expert.propose(step, history)?;
+        let mut plan = self.clean.clone();
+        if step < 24 {
+            for a in plan.iter_mut() {
+                a[0] += 0.3;
+            }
+        }
+        Ok(plan)
+    }
+    fn propose_more(
+        &mut self,
+        _step: usize,
+        _history: &[rail_mujoco::sim::Frame],
+        k: usize,
+    ) -> Result<Vec<Vec<Action>>, EvalError> {
+        self.asked += 1;
+        Ok(vec![self.clean.clone(); k])
+    }
+}
+
+#[test]
+fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
+    let run = |resample: usize| {
+        let cfg = EpisodeConfig {
+            action_steps: 8,
+            max_steps: 1000,
+            record_frames: false,
+            resample,
+        };
+        let mut w = World::new(episode_seed(3, 0)).unwrap();
+        let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
+        run_episode(&mut w, &JumpWithCleanDraws, &mut ex, &cfg, 0).unwrap()
+    };
+    let (plain, resampled) = (run(0), run(2));
+    for r in [&plain, &resampled] {
+        assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
+        assert!(r.success);
+    }
+    let x = |r: &rail_pickplace::eval::EpisodeRecord, k: &str| r.executor[k].as_u64().unwrap();
+    // Plain RAIL ran backups for the three jumps; with resampling the drawn (clean) plans
+    // certified and ran instead, the time of each draw recorded.
+    assert_eq!(x(&plain, "resampled_heads"), 0);
+    assert!(x(&plain, "interventions") >= 3);
+    assert!(x(&resampled, "resampled_heads") >= 3, "{}", resampled.executor);
+    assert!(x(&resampled, "interventions") + 3 <= x(&plain, "interventions"));
+    assert_eq!(
+        resampled.executor["draw_us"].as_array().unwrap().len(),
+        x(&resampled, "resampled_heads") as usize + x(&resampled, "interventions") as usize
+    );
+    assert!(resampled.steps < plain.steps, "{} vs {}", resampled.steps, plain.steps);
 }

@@ -16,6 +16,7 @@ fn cfg(max_steps: usize) -> EpisodeConfig {
         action_steps: 8,
         max_steps,
         record_frames: false,
+        resample: 0,
     }
 }
 
