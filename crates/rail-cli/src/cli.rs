@@ -177,6 +177,24 @@ pub enum Cmd {
     /// unfiltered evaluation (needs a build with --features mujoco)
     #[command(subcommand)]
     Pickplace(crate::pickplace::PickplaceCmd),
+    /// Write a rail Diffusion Policy checkpoint in LeRobot's layout (>= 0.4: config.json,
+    /// model.safetensors, the processors' normaliser statistics), for LeRobot's own tools
+    Export(ExportArgs),
+}
+
+#[derive(clap::Args)]
+pub struct ExportArgs {
+    /// A Diffusion Policy checkpoint directory (`rail train --policy diffusion`)
+    #[arg(long)]
+    pub checkpoint: PathBuf,
+    /// How many of the last observation values are LeRobot's observation.environment_state
+    /// (the rest are observation.state); rail's maze: 2 (the goal). At least 1: LeRobot's
+    /// Diffusion Policy needs an environment state or an image
+    #[arg(long, value_parser = usize_in(1, 1_000_000))]
+    pub environment_state_dim: usize,
+    /// Output directory (must not exist, or be empty)
+    #[arg(long)]
+    pub out: PathBuf,
 }
 
 #[derive(clap::Args)]

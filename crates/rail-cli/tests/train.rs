@@ -320,3 +320,112 @@ fn observation_extra_features_widen_the_policy_input() {
     assert!(err.contains("--observation-extra observation.nothing"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+#[test]
+fn a_trained_checkpoint_exports_to_lerobot_and_evaluates_the_same() {
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-export-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let (ds, ck, lr) = (dir.join("ds"), dir.join("ck"), dir.join("lerobot"));
+    let (ds, ck, lr) = (ds.to_str().unwrap(), ck.to_str().unwrap(), lr.to_str().unwrap());
+    let (code, _, err) = rail(&[
+        "data", "maze", "--maze", "u", "--steps", "2000", "--seed", "3", "--out", ds,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let (code, _, err) = rail(&[
+        "train",
+        "--dataset",
+        ds,
+        "--out",
+        ck,
+        "--steps",
+        "3",
+        "--batch",
+        "4",
+        "--horizon",
+        "32",
+        "--down-dims",
+        "16,32",
+        "--inference-steps",
+        "2",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    // Bad input names the option.
+    let (code, _, err) = rail(&[
+        "export",
+        "--checkpoint",
+        ck,
+        "--environment-state-dim",
+        "6",
+        "--out",
+        lr,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--environment-state-dim 6"), "{err}");
+    let (code, _, err) = rail(&[
+        "export",
+        "--checkpoint",
+        ds,
+        "--environment-state-dim",
+        "2",
+        "--out",
+        lr,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("--checkpoint"), "{err}");
+    let (code, out, err) = rail(&[
+        "export",
+        "--checkpoint",
+        ck,
+        "--environment-state-dim",
+        "2",
+        "--out",
+        lr,
+    ]);
+    assert_eq!(code, 0, "{err}");
+    assert!(
+        out.contains("observation.state 4, observation.environment_state 2"),
+        "{out}"
+    );
+    assert!(err.contains("note: rail trained this policy"), "{err}");
+    for f in [
+        "config.json",
+        "model.safetensors",
+        "policy_preprocessor.json",
+        "policy_postprocessor.json",
+    ] {
+        assert!(std::path::Path::new(lr).join(f).exists(), "{f} missing");
+    }
+    // Not overwritten.
+    let (code, _, err) = rail(&[
+        "export",
+        "--checkpoint",
+        ck,
+        "--environment-state-dim",
+        "2",
+        "--out",
+        lr,
+    ]);
+    assert_eq!(code, 2, "{err}");
+    assert!(err.contains("not empty"), "{err}");
+    // rail evaluates the exported checkpoint (read back as a LeRobot one).
+    let report = dir.join("r.json");
+    let (code, _, err) = rail(&[
+        "maze",
+        "eval",
+        "--maze",
+        "u",
+        "--policy",
+        "diffusion",
+        "--checkpoint",
+        lr,
+        "--episodes",
+        "1",
+        "--max-steps",
+        "50",
+        "--out",
+        report.to_str().unwrap(),
+    ]);
+    assert_eq!(code, 0, "{err}");
+    let _ = std::fs::remove_dir_all(&dir);
+}

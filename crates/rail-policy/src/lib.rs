@@ -16,6 +16,7 @@ pub mod diffusion;
 pub mod error;
 pub mod guided;
 pub mod lerobot;
+pub mod lerobot_export;
 pub mod nn;
 pub mod normalize;
 pub mod policy;

@@ -78,7 +78,8 @@ impl MinMaxNormalizer {
         self.min.len()
     }
 
-    fn scale_offset(&self, i: usize) -> (f32, f32) {
+    /// Dimension `i`'s map `y = scale * x + offset`, as [`normalize`](Self::normalize) applies it.
+    pub fn scale_offset(&self, i: usize) -> (f32, f32) {
         if let Some(a) = &self.affine {
             return (a.scale[i], a.offset[i]);
         }

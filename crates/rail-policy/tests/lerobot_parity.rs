@@ -5,6 +5,7 @@
 use std::path::{Path, PathBuf};
 
 use rail_policy::lerobot::load_lerobot_diffusion;
+use rail_policy::lerobot_export::{export_lerobot_diffusion, POSTPROCESSOR_STATE, PREPROCESSOR_STATE};
 use rail_policy::{load_policy, PolicyError};
 use serde_json::Value;
 
@@ -40,7 +41,12 @@ fn max_abs_diff(a: &[Vec<f32>], b: &[Vec<f32>]) -> f32 {
 }
 
 fn check_parity(version: &str) {
-    let dir = fixture(version);
+    check_parity_in(&fixture(version), version);
+}
+
+/// LeRobot's actions (the fixture's `parity.json`) from the checkpoint in `dir`.
+fn check_parity_in(dir: &Path, version: &str) {
+    let dir = dir.to_path_buf();
     let (policy, notes) = load_lerobot_diffusion(&dir).unwrap_or_else(|e| panic!("lerobot {version}: {e}"));
     assert!(notes.is_empty(), "{notes:?}");
     let fx: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("parity.json")).unwrap()).unwrap();
@@ -164,4 +170,124 @@ fn bad_lerobot_checkpoints_are_refused_with_a_clear_error() {
     assert_eq!(p.config().num_inference_steps, 100);
     assert!(notes.iter().any(|n| n.contains("DDPM")), "{notes:?}");
     std::fs::remove_dir_all(&dir).unwrap();
+}
+
+fn scratch(name: &str) -> PathBuf {
+    let d = PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-lerobot-{name}-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&d);
+    d
+}
+
+/// The f32 tensors of a safetensors file by name: shape and values.
+fn tensors(path: &Path) -> std::collections::BTreeMap<String, (Vec<usize>, Vec<f32>)> {
+    let bytes = std::fs::read(path).unwrap();
+    let st = safetensors::SafeTensors::deserialize(&bytes).unwrap();
+    st.tensors()
+        .into_iter()
+        .map(|(name, v)| {
+            let vals = v
+                .data()
+                .chunks_exact(4)
+                .map(|b| f32::from_le_bytes([b[0], b[1], b[2], b[3]]))
+                .collect();
+            (name, (v.shape().to_vec(), vals))
+        })
+        .collect()
+}
+
+#[test]
+fn exporting_a_lerobot_checkpoint_gives_back_its_tensors_and_lerobot_s_actions() {
+    let (policy, _) = load_lerobot_diffusion(&fixture("0.4")).unwrap();
+    let out = scratch("export-fixture");
+    let notes = export_lerobot_diffusion(&policy, 2, &out).unwrap();
+    assert!(notes.is_empty(), "{notes:?}");
+    // The same parameters, names, shapes and values as LeRobot wrote them.
+    let (want, got) = (
+        tensors(&fixture("0.4").join("model.safetensors")),
+        tensors(&out.join("model.safetensors")),
+    );
+    assert_eq!(want.keys().collect::<Vec<_>>(), got.keys().collect::<Vec<_>>());
+    for (name, w) in &want {
+        assert_eq!(w, &got[name], "{name}");
+    }
+    // The statistics LeRobot normalises with (state and action, MIN_MAX).
+    let want = tensors(&fixture("0.4").join(PREPROCESSOR_STATE));
+    for out_file in [PREPROCESSOR_STATE, POSTPROCESSOR_STATE] {
+        let got = tensors(&out.join(out_file));
+        for key in [
+            "observation.state.min",
+            "observation.state.max",
+            "action.min",
+            "action.max",
+        ] {
+            for (w, g) in want[key].1.iter().zip(&got[key].1) {
+                assert!((w - g).abs() <= 1e-5 * w.abs().max(1.0), "{out_file} {key}: {w} vs {g}");
+            }
+        }
+    }
+    // Read back, the exported checkpoint gives LeRobot's own actions.
+    std::fs::copy(fixture("0.4").join("parity.json"), out.join("parity.json")).unwrap();
+    check_parity_in(&out, "0.4 exported");
+    let cfg: Value = serde_json::from_str(&std::fs::read_to_string(out.join("config.json")).unwrap()).unwrap();
+    assert_eq!(cfg["drop_n_last_frames"], 7);
+    assert_eq!(cfg["input_features"]["observation.environment_state"]["shape"][0], 2);
+    let _ = std::fs::remove_dir_all(&out);
+}
+
+#[test]
+fn a_rail_policy_exported_to_lerobot_and_read_back_predicts_the_same() {
+    use rail_policy::diffusion::{DiffusionConfig, DiffusionPolicy, MinMaxNormalizer};
+    let config = DiffusionConfig {
+        horizon: 16,
+        n_obs_steps: 2,
+        n_action_steps: 8,
+        obs_dim: 5,
+        action_dim: 2,
+        num_train_timesteps: 100,
+        num_inference_steps: 10,
+        down_dims: vec![16, 32],
+        kernel_size: 5,
+        n_groups: 8,
+        diffusion_step_embed_dim: 32,
+        action_start: 0,
+    };
+    // Column 1 is constant (rail only shifts it), column 4 nearly so.
+    let rows: Vec<Vec<f32>> = (0..50)
+        .map(|i| {
+            let t = i as f32 / 10.0;
+            vec![t.sin() * 3.0, 0.25, t * 0.1 - 2.0, 100.0 + t, 1e-5 * t]
+        })
+        .collect();
+    let obs = MinMaxNormalizer::fit(5, rows.iter().map(|r| &r[..])).unwrap();
+    let acts: Vec<Vec<f32>> = (0..50)
+        .map(|i| vec![i as f32 * 0.01 - 0.2, -(i as f32) * 0.3])
+        .collect();
+    let act = MinMaxNormalizer::fit(2, acts.iter().map(|r| &r[..])).unwrap();
+    let policy = DiffusionPolicy::new(config, obs, act, 11).unwrap();
+    let out = scratch("export-rail");
+    // rail's windows start at the last observation: LeRobot's chunk starts one index later.
+    let notes = export_lerobot_diffusion(&policy, 2, &out).unwrap();
+    assert!(notes.len() == 1 && notes[0].contains("1 step(s) later"), "{notes:?}");
+    let (back, notes) = load_lerobot_diffusion(&out).unwrap();
+    assert!(notes.is_empty(), "{notes:?}");
+    assert_eq!(back.config().action_start, 1);
+    let history = vec![rows[3].clone(), rows[4].clone()];
+    // The same denoised horizon for the same noise: the weights and normalisers are the same.
+    for k in 0..2 {
+        let noise: Vec<f32> = (0..16 * 2)
+            .map(|i| ((i * 7 + k * 13) % 11) as f32 / 5.0 - 1.0)
+            .collect();
+        let (a, b) = (
+            policy.denoise_horizon(&history, &noise).unwrap(),
+            back.denoise_horizon(&history, &noise).unwrap(),
+        );
+        let d = max_abs_diff(&a, &b);
+        assert!(d < 1e-4, "noise {k}: {d}");
+    }
+    // The split must leave observation.state at least one value, and name the environment state.
+    for bad in [0, 5] {
+        let e = export_lerobot_diffusion(&policy, bad, &scratch("export-bad")).unwrap_err();
+        assert!(e.to_string().contains("environment_state_dim"), "{e}");
+    }
+    let _ = std::fs::remove_dir_all(&out);
 }

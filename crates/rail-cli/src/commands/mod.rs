@@ -30,7 +30,36 @@ pub fn run(cmd: Cmd, given: &Given) -> Result<ExitCode> {
         Cmd::Arm(ArmCmd::Eval(a)) => arm::eval(a),
         Cmd::Verify(a) => arm::verify(a),
         Cmd::Pickplace(c) => crate::pickplace::run(c).or_bad(),
+        Cmd::Export(a) => export(a),
     }
+}
+
+/// `rail export`: a rail Diffusion Policy in LeRobot's layout.
+fn export(a: crate::cli::ExportArgs) -> Result<ExitCode> {
+    let policy = rail_policy::diffusion::DiffusionPolicy::load(&a.checkpoint)
+        .map_err(|e| anyhow::anyhow!("--checkpoint {}: {e}", a.checkpoint.display()))?;
+    let obs_dim = policy.config().obs_dim;
+    if a.environment_state_dim >= obs_dim {
+        anyhow::bail!(
+            "--environment-state-dim {}: the policy observes {obs_dim} values, and observation.state needs at least one",
+            a.environment_state_dim
+        );
+    }
+    check_empty_out(&a.out)?;
+    let notes = rail_policy::lerobot_export::export_lerobot_diffusion(&policy, a.environment_state_dim, &a.out)
+        .map_err(|e| anyhow::anyhow!("--out {}: {e}", a.out.display()))?;
+    for n in &notes {
+        eprintln!("note: {n}");
+    }
+    println!(
+        "wrote {} as a LeRobot Diffusion Policy (observation.state {}, observation.environment_state {}, action {}) to {}",
+        a.checkpoint.display(),
+        obs_dim - a.environment_state_dim,
+        a.environment_state_dim,
+        policy.config().action_dim,
+        a.out.display()
+    );
+    Ok(ExitCode::SUCCESS)
 }
 
 /// The library's errors (messages that already name the file or field: `Result<_, String>`
