@@ -2,10 +2,12 @@
 //!
 //! ```text
 //! DIR/meta/info.json                          codebase_version "v3.0", fps, features, paths
-//! DIR/meta/stats.json                         per feature: min, max, mean, std, count
+//! DIR/meta/stats.json                         per feature (index columns too): min, max, mean,
+//!                                             std, count, q01, q10, q50, q90, q99 (stats.rs)
 //! DIR/meta/tasks.parquet                      task_index, task
 //! DIR/meta/episodes/chunk-000/file-000.parquet episode_index, tasks, length, data/chunk_index,
-//!                                             data/file_index, dataset_from_index, dataset_to_index
+//!                                             data/file_index, dataset_from_index, dataset_to_index,
+//!                                             stats/{feature}/{stat} per episode
 //! DIR/data/chunk-000/file-000.parquet         observation.state, action (fixed-size lists of
 //!                                             float32), timestamp, frame_index, episode_index,
 //!                                             index, task_index
@@ -89,6 +91,7 @@ fn write_batch(path: &Path, batch: &RecordBatch) -> Result<(), DatasetError> {
 }
 
 mod read;
+mod stats;
 #[cfg(test)]
 mod tests;
 mod write;

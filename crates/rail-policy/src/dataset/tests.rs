@@ -100,6 +100,53 @@ fn extra_features_round_trip_with_stats_and_info() {
     let stats: Value = serde_json::from_str(&std::fs::read_to_string(dir.join("meta/stats.json")).unwrap()).unwrap();
     assert_eq!(stats["observation.joints"]["max"][1], 4.0);
     assert_eq!(stats["observation.joints"]["count"][0], 5);
+    // Every feature, the index columns too, has LeRobot's statistics with quantiles; the
+    // dataset's quantiles envelope the episodes' (episode 0: q = 0..2, episode 1: q = 0..1).
+    for f in [
+        "observation.state",
+        "action",
+        "observation.joints",
+        "timestamp",
+        "frame_index",
+        "episode_index",
+        "index",
+        "task_index",
+    ] {
+        for k in ["min", "max", "mean", "std", "count", "q01", "q10", "q50", "q90", "q99"] {
+            assert!(stats[f][k].is_array(), "{f} {k}");
+        }
+    }
+    let q = |k: &str| stats["observation.joints"][k][0].as_f64().unwrap();
+    assert!((q("q01") - 0.01).abs() < 1e-12 && (q("q50") - 0.5).abs() < 1e-12 && (q("q99") - 1.98).abs() < 1e-12);
+    assert_eq!(stats["index"]["max"][0], 4.0);
+    // Per episode, in meta/episodes: stats/{feature}/{stat}.
+    let file = std::fs::File::open(dir.join("meta/episodes/chunk-000/file-000.parquet")).unwrap();
+    let batch = parquet::arrow::arrow_reader::ParquetRecordBatchReaderBuilder::try_new(file)
+        .unwrap()
+        .build()
+        .unwrap()
+        .next()
+        .unwrap()
+        .unwrap();
+    let list = |name: &str, row: usize| -> Vec<f64> {
+        let col = batch.column_by_name(name).unwrap_or_else(|| panic!("{name} missing"));
+        let l = col
+            .as_any()
+            .downcast_ref::<arrow_array::ListArray>()
+            .unwrap()
+            .value(row);
+        l.as_any()
+            .downcast_ref::<arrow_array::Float64Array>()
+            .unwrap()
+            .values()
+            .to_vec()
+    };
+    assert_eq!(list("stats/observation.joints/max", 0), vec![2.0, 4.0]);
+    assert_eq!(list("stats/observation.joints/max", 1), vec![1.0, 2.0]);
+    assert_eq!(list("stats/action/min", 0), vec![-2.0]);
+    assert_eq!(list("stats/index/min", 1), vec![3.0]);
+    assert!((list("stats/observation.state/q50", 0)[0] - 1.0).abs() < 1e-12);
+    assert!(batch.column_by_name("stats/episode_index/count").is_some());
     let taken = vec![("action".to_string(), vec!["a".to_string()])];
     assert!(DatasetWriter::with_extra_features(&dir, &meta, taken).is_err());
     std::fs::remove_dir_all(&dir).unwrap();

@@ -4,50 +4,14 @@ use super::*;
 use arrow_array::builder::{ListBuilder, StringBuilder};
 use arrow_array::{ArrayRef, FixedSizeListArray, Float32Array, Int64Array, RecordBatch, StringArray};
 use arrow_schema::{DataType, Field, Schema};
-use serde_json::{json, Value};
+use serde_json::json;
 use std::path::{Path, PathBuf};
 use std::sync::Arc;
 
-/// Per-dimension running statistics (Welford), in LeRobot's stats.json form at the end.
-#[derive(Clone, Debug)]
-struct RunningStats {
-    n: u64,
-    min: Vec<f64>,
-    max: Vec<f64>,
-    mean: Vec<f64>,
-    m2: Vec<f64>,
-}
+use super::stats::{episode_columns, EpisodeStats, RunningStats};
 
-impl RunningStats {
-    fn new(dim: usize) -> Self {
-        Self {
-            n: 0,
-            min: vec![f64::INFINITY; dim],
-            max: vec![f64::NEG_INFINITY; dim],
-            mean: vec![0.0; dim],
-            m2: vec![0.0; dim],
-        }
-    }
-
-    fn add(&mut self, row: &[f32]) {
-        self.n += 1;
-        let n = self.n as f64;
-        for (k, &x) in row.iter().enumerate() {
-            let x = x as f64;
-            self.min[k] = self.min[k].min(x);
-            self.max[k] = self.max[k].max(x);
-            let d = x - self.mean[k];
-            self.mean[k] += d / n;
-            self.m2[k] += d * (x - self.mean[k]);
-        }
-    }
-
-    fn json(&self) -> Value {
-        let n = self.n.max(1) as f64;
-        let std: Vec<f64> = self.m2.iter().map(|v| (v / n).sqrt()).collect();
-        json!({"min": self.min, "max": self.max, "mean": self.mean, "std": std, "count": [self.n]})
-    }
-}
+/// The index columns every frame has, after the vector features.
+const INDEX_FEATURES: [&str; 5] = ["timestamp", "frame_index", "episode_index", "index", "task_index"];
 
 /// Write `episodes` as a LeRobotDataset v3.0 under `dir`; `progress(frames_written)` is
 /// called after every episode.
@@ -123,12 +87,13 @@ pub struct DatasetWriter {
     ti: Vec<i64>,
     file_index: usize,
     global: usize,
-    obs_stats: RunningStats,
-    act_stats: RunningStats,
-    /// Extra vector features (name, value names), their current file's values and statistics.
+    /// Extra vector features (name, value names) and their current file's values.
     extra: Vec<(String, Vec<String>)>,
     extra_vals: Vec<Vec<f32>>,
-    extra_stats: Vec<RunningStats>,
+    /// Statistics over the dataset of every feature ([`DatasetWriter::feature_names`]'s order)
+    /// and per episode.
+    stats: Vec<RunningStats>,
+    episode_stats: Vec<Vec<EpisodeStats>>,
 }
 
 impl DatasetWriter {
@@ -208,12 +173,26 @@ impl DatasetWriter {
             ti: Vec::new(),
             file_index: 0,
             global: 0,
-            obs_stats: RunningStats::new(od),
-            act_stats: RunningStats::new(ad),
             extra_vals: vec![Vec::new(); extra.len()],
-            extra_stats: extra.iter().map(|(_, n)| RunningStats::new(n.len())).collect(),
+            stats: [od, ad]
+                .into_iter()
+                .chain(extra.iter().map(|(_, n)| n.len()))
+                .chain(INDEX_FEATURES.map(|_| 1))
+                .map(RunningStats::new)
+                .collect(),
+            episode_stats: Vec::new(),
             extra,
         })
+    }
+
+    /// Every feature's name: `observation.state`, `action`, the extra features, the index columns.
+    fn feature_names(&self) -> Vec<String> {
+        ["observation.state", "action"]
+            .into_iter()
+            .map(String::from)
+            .chain(self.extra.iter().map(|(n, _)| n.clone()))
+            .chain(INDEX_FEATURES.map(String::from))
+            .collect()
     }
 
     /// Frames pushed so far.
@@ -287,8 +266,19 @@ impl DatasetWriter {
         for (f, (o, a)) in ep.observation.iter().zip(&ep.action).enumerate() {
             self.obs.extend_from_slice(o);
             self.act.extend_from_slice(a);
-            self.obs_stats.add(o);
-            self.act_stats.add(a);
+            self.stats[0].add(o);
+            self.stats[1].add(a);
+            let ne = self.extra.len();
+            let index = [
+                (f as f64 / self.meta.fps) as f32 as f64,
+                f as f64,
+                e as f64,
+                (self.global + f) as f64,
+                task as f64,
+            ];
+            for (k, v) in index.into_iter().enumerate() {
+                self.stats[2 + ne + k].add_f64(std::iter::once(v));
+            }
             self.ts.push((f as f64 / self.meta.fps) as f32);
             self.fi.push(f as i64);
             self.ei.push(e as i64);
@@ -298,9 +288,28 @@ impl DatasetWriter {
         for (k, rows) in extra.iter().enumerate() {
             for v in rows {
                 self.extra_vals[k].extend_from_slice(v);
-                self.extra_stats[k].add(v);
+                self.stats[2 + k].add(v);
             }
         }
+        // This episode's statistics, feature by feature (the index columns as stored).
+        let (od, ad) = (self.meta.observation_names.len(), self.meta.action_names.len());
+        let mut eps = vec![
+            EpisodeStats::of(od, ep.observation.iter().map(|r| &r[..])),
+            EpisodeStats::of(ad, ep.action.iter().map(|r| &r[..])),
+        ];
+        for ((_, names), rows) in self.extra.iter().zip(extra) {
+            eps.push(EpisodeStats::of(names.len(), rows.iter().map(|r| &r[..])));
+        }
+        let (fps, global) = (self.meta.fps, self.global);
+        eps.push(EpisodeStats::of_scalars((0..n).map(|f| (f as f64 / fps) as f32 as f64)));
+        eps.push(EpisodeStats::of_scalars((0..n).map(|f| f as f64)));
+        eps.push(EpisodeStats::of_scalars((0..n).map(|_| e as f64)));
+        eps.push(EpisodeStats::of_scalars((0..n).map(|f| (global + f) as f64)));
+        eps.push(EpisodeStats::of_scalars((0..n).map(|_| task as f64)));
+        for (st, es) in self.stats.iter_mut().zip(&eps) {
+            st.add_episode(es);
+        }
+        self.episode_stats.push(eps);
         self.global += n;
         Ok(())
     }
@@ -368,6 +377,8 @@ impl DatasetWriter {
             ("meta/episodes/chunk_index", i64col(&|_| 0)),
             ("meta/episodes/file_index", i64col(&|_| 0)),
         ];
+        let stat_cols = episode_columns(&self.feature_names(), &self.episode_stats);
+        let ep_cols = ep_cols.into_iter().map(|(k, v)| (k.to_string(), v)).chain(stat_cols);
         let batch = RecordBatch::try_from_iter(ep_cols).map_err(|e| fmt(dir, e))?;
         write_batch(&dir.join("meta/episodes/chunk-000/file-000.parquet"), &batch)?;
         // meta/tasks: LeRobot reads it with pandas and looks tasks up by the row's index label,
@@ -402,8 +413,8 @@ impl DatasetWriter {
         .map_err(|e| fmt(dir, e))?;
         write_batch(&dir.join("meta/tasks.parquet"), &batch)?;
         // meta/stats.json
-        let mut stats_json = json!({"observation.state": self.obs_stats.json(), "action": self.act_stats.json()});
-        for ((name, _), st) in self.extra.iter().zip(&self.extra_stats) {
+        let mut stats_json = json!({});
+        for (name, st) in self.feature_names().iter().zip(&self.stats) {
             stats_json[name.as_str()] = st.json();
         }
         let p = dir.join("meta/stats.json");
