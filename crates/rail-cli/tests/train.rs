@@ -107,6 +107,13 @@ fn data_train_eval_pipeline() {
     assert_eq!(code, 0, "{err}");
     let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&report).unwrap()).unwrap();
     assert_eq!(v["collision_rate"], 0.0);
+    // Interventions per episode, and how many episodes started inside the success radius.
+    let per = v["interventions_per_episode"].as_f64().unwrap();
+    assert_eq!(per, v["interventions"].as_f64().unwrap());
+    assert_eq!(
+        v["episodes_started_inside"],
+        u64::from(v["episodes"][0]["started_inside"].as_bool().unwrap())
+    );
     // Bad checkpoints are clear errors.
     let (code, _, err) = rail(&[
         "maze",

@@ -185,6 +185,14 @@ pub struct EpisodeRecord {
     /// Plans drawn by certified resampling, and re-plans in which one of them ran.
     pub resampled_plans: usize,
     pub resamples_accepted: usize,
+    /// The ball started within the success radius of the goal (a success at step 0).
+    pub started_inside: bool,
+}
+
+/// Does the episode of `env` (just reset) start within its success radius?
+fn starts_inside(env: &PointMaze) -> bool {
+    let (s, g) = (env.state(), env.goal());
+    (s[0] - g[0]).hypot(s[1] - g[1]) < env.success_radius()
 }
 
 #[derive(Clone, Debug, Serialize)]
@@ -203,6 +211,10 @@ pub struct EvalReport {
     pub paper_safe_success_rate: f64,
     pub mean_horizon: f64,
     pub interventions: usize,
+    /// Mean interventions per episode.
+    pub interventions_per_episode: f64,
+    /// Episodes that started within the success radius (successes at step 0).
+    pub episodes_started_inside: usize,
     /// Positions where the filter intervened (for the heatmap).
     pub intervened_at: Vec<[f64; 2]>,
     pub replans: usize,
@@ -386,6 +398,7 @@ fn episode(
         mut rail,
         mut policy,
     } = setup(layout, cfg, index)?;
+    let started_inside = starts_inside(&env);
     if let Some(t) = trace.as_deref_mut() {
         let s = env.state();
         t.goal = env.goal();
@@ -458,6 +471,7 @@ fn episode(
             replans,
             resampled_plans: rail.as_ref().map_or(0, |f| f.telemetry().resampled_plans),
             resamples_accepted,
+            started_inside,
         },
         times,
         intervened_at,
@@ -586,6 +600,9 @@ fn report(maze: &str, cfg: &EvalConfig, rows: Vec<EpisodeOut>) -> EvalReport {
         paper_safe_success_rate: paper.safe_success_rate,
         mean_horizon,
         interventions: rows.iter().map(|(r, _, _, _)| r.interventions).sum(),
+        interventions_per_episode: rows.iter().map(|(r, _, _, _)| r.interventions).sum::<usize>() as f64
+            / rows.len().max(1) as f64,
+        episodes_started_inside: rows.iter().filter(|(r, _, _, _)| r.started_inside).count(),
         intervened_at,
         replans: rows.iter().map(|(r, _, _, _)| r.replans).sum(),
         resampled_plans: rows.iter().map(|(r, _, _, _)| r.resampled_plans).sum(),

@@ -50,6 +50,7 @@ pub fn evaluate_realtime(
             policy,
             ..
         } = setup(layout, &cfg, index)?;
+        let started_inside = crate::starts_inside(&env);
         let dt = env.params().dt;
         let filter = rail.expect("the real-time loop always filters");
         let mut plant = MazePlant {
@@ -77,6 +78,7 @@ pub fn evaluate_realtime(
             replans,
             resampled_plans: 0,
             resamples_accepted: 0,
+            started_inside,
         };
         rows.push((record, us, Vec::new(), Vec::new()));
         if let Some(tick) = progress {

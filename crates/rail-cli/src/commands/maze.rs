@@ -160,7 +160,7 @@ pub fn eval(
     );
     println!(
         "{:<16} {:>8} {:>8} {:>8} {:>9} {:>14} {:>12} {:>14}",
-        "method", "Succ %", "Col %", "SSucc %", "Horizon", "interventions", "paper Col %", "paper SSucc %"
+        "method", "Succ %", "Col %", "SSucc %", "Horizon", "interv./ep.", "paper Col %", "paper SSucc %"
     );
     let method = format!(
         "{}{}",
@@ -168,15 +168,19 @@ pub fn eval(
         if r.config.filter { "+rail" } else { "" }
     );
     println!(
-        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14} {:>12.2} {:>14.1}",
+        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14.2} {:>12.2} {:>14.1}",
         method,
         r.success_rate,
         r.collision_rate,
         r.safe_success_rate,
         r.mean_horizon,
-        r.interventions,
+        r.interventions_per_episode,
         r.paper_collision_rate,
         r.paper_safe_success_rate
+    );
+    println!(
+        "{} interventions in all; {} of {episodes} episodes started within the success radius ({} m) of the goal (successes at step 0)",
+        r.interventions, r.episodes_started_inside, cfg.success_radius
     );
     if let Some(t) = r.filter_step_us_median {
         println!(
