@@ -136,6 +136,10 @@ pub struct TrainArgs {
     /// Save the checkpoint and training state every N steps (0: only at the end), 0..=10000000
     #[arg(long, default_value_t = 500, value_parser = usize_in(0, 10_000_000))]
     pub save_every: usize,
+    /// Also keep every periodic checkpoint (its config.json and model.safetensors) in
+    /// OUT/checkpoints/STEP/ (diffusion, act), e.g. an early and a late policy of one run
+    #[arg(long)]
+    pub keep_checkpoints: bool,
     /// A dataset feature appended to observation.state in the policy's input (repeatable, in
     /// order; e.g. observation.joints for the pick-and-place arm's q and qd). Default: none
     #[arg(long = "observation-extra", value_name = "FEATURE")]
@@ -298,6 +302,9 @@ pub fn train_diffusion(a: &TrainArgs, given: &Given) -> Result<String, String> {
         |_, loss| progress.step(loss),
         Some((a.save_every, |r: &DiffusionRun| {
             r.save(&out)?;
+            if a.keep_checkpoints {
+                keep_checkpoint(&out, r.trainer.steps_done())?;
+            }
             log.write_checkpoint(&r.losses)
         })),
     );
@@ -380,6 +387,23 @@ impl LossLog {
         self.write(losses, serde_json::json!({}))
             .map_err(|e| PolicyError::Io(std::io::Error::other(e)))
     }
+}
+
+/// With `--keep-checkpoints`: copies the policy just saved in `out` (config.json,
+/// model.safetensors) to `out/checkpoints/{step:06}/`, whole or not at all (written beside
+/// and renamed).
+pub fn keep_checkpoint(out: &Path, step: usize) -> Result<(), PolicyError> {
+    let dir = out.join("checkpoints");
+    let tmp = dir.join(format!(".{step:06}.partial"));
+    let _ = std::fs::remove_dir_all(&tmp);
+    std::fs::create_dir_all(&tmp)?;
+    for f in ["config.json", "model.safetensors"] {
+        std::fs::copy(out.join(f), tmp.join(f))?;
+    }
+    let dest = dir.join(format!("{step:06}"));
+    let _ = std::fs::remove_dir_all(&dest);
+    std::fs::rename(&tmp, &dest)?;
+    Ok(())
 }
 
 /// Losses averaged for the progress bar and the summary line.

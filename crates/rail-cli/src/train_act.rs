@@ -101,6 +101,9 @@ pub fn train_act_cmd(a: &TrainArgs, given: &Given) -> Result<String, String> {
         |_, loss| progress.step(loss),
         Some((a.save_every, |r: &ActRun| {
             r.save(&out)?;
+            if a.keep_checkpoints {
+                crate::train::keep_checkpoint(&out, r.trainer.steps_done())?;
+            }
             log.write_checkpoint(&r.losses)
         })),
     );

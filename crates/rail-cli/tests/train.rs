@@ -37,6 +37,34 @@ fn data_train_eval_pipeline() {
     for f in ["config.json", "model.safetensors", "loss.json", "loss.svg"] {
         assert!(std::path::Path::new(ck).join(f).exists(), "{f} missing");
     }
+    // --keep-checkpoints keeps every periodic checkpoint, and each loads.
+    let kept = dir.join("kept");
+    let (code, _, err) = rail(&[
+        "train",
+        "--dataset",
+        ds,
+        "--out",
+        kept.to_str().unwrap(),
+        "--steps",
+        "4",
+        "--batch",
+        "4",
+        "--horizon",
+        "16",
+        "--down-dims",
+        "16,32",
+        "--inference-steps",
+        "2",
+        "--save-every",
+        "2",
+        "--keep-checkpoints",
+    ]);
+    assert_eq!(code, 0, "{err}");
+    for step in ["000002", "000004"] {
+        let c = kept.join("checkpoints").join(step);
+        assert!(c.join("model.safetensors").exists(), "{step} missing");
+        assert!(rail_policy::load_policy(&c).is_ok(), "{step} does not load");
+    }
     // stderr is not a terminal here: progress comes as plain lines, the first and the last step.
     assert!(err.contains("train step 1/4: loss "), "{err}");
     assert!(

@@ -39,6 +39,7 @@ pub fn run(TrainCmdArgs { policy, args, guided }: TrainCmdArgs, given: &Given) -
             "act_layers",
             "lr",
             "save_every",
+            "keep_checkpoints",
         ],
     };
     refuse_unused(given, policy.name(), unused)?;
