@@ -248,7 +248,9 @@ impl RailExecutor {
                         // left of it from here (the way to stop is then certified with the
                         // can as it is now); only otherwise is the old backup run uncovered.
                         let model = self.model(facts, want, phase_support)?;
-                        let filter = self.filter.as_mut().expect("checked above");
+                        let Some(filter) = self.filter.as_mut() else {
+                            return Err(no_backup());
+                        };
                         match filter.replace_model(model, &self.s) {
                             Ok(old) => {
                                 self.report.nlp_backups += old.telemetry.nlp_backups;
