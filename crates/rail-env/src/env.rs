@@ -1,6 +1,6 @@
 //! The goal-conditioned PointMaze environment.
 
-use crate::{dynamics, MazeLayout, PointMassParams};
+use crate::{dynamics, MazeLayout, PointMassParams, Walls};
 use rand::Rng;
 use serde::{Deserialize, Serialize};
 
@@ -15,8 +15,9 @@ pub struct StepOutcome {
     pub done: bool,
 }
 
-/// D4RL maze2d as a kinematic simulation: the ball moves by [`dynamics::step`] and walls
-/// do not stop it (see the crate docs for why).
+/// D4RL maze2d: the ball moves by [`dynamics::step`]; walls stop it with
+/// [`Walls::Stop`] ([`crate::walls`], D4RL's frictionless contact made hard) and only count as
+/// contact with [`Walls::Pass`], the default (see the crate docs).
 #[derive(Clone, Debug)]
 pub struct PointMaze {
     layout: MazeLayout,
@@ -27,6 +28,7 @@ pub struct PointMaze {
     steps: usize,
     max_steps: usize,
     success_radius: f64,
+    walls: Walls,
 }
 
 impl PointMaze {
@@ -48,7 +50,19 @@ impl PointMaze {
             steps: 0,
             max_steps,
             success_radius,
+            walls: Walls::Pass,
         }
+    }
+
+    /// The same maze with `walls` ([`Walls::Stop`]: physical walls).
+    pub fn with_walls(mut self, walls: Walls) -> Self {
+        self.walls = walls;
+        self
+    }
+
+    /// How the walls act on the ball.
+    pub fn walls(&self) -> Walls {
+        self.walls
     }
 
     /// Starts an episode from a random free cell (see [`random_start`]) and returns the
@@ -62,6 +76,9 @@ impl PointMaze {
     /// Applies `u` for one time step.
     pub fn step(&mut self, u: [f64; 2]) -> StepOutcome {
         self.state = dynamics::step(&self.params, self.state, u);
+        if self.walls == Walls::Stop {
+            self.state = crate::walls::stop_at_walls(&self.layout, self.params.radius, self.state);
+        }
         self.steps += 1;
         let success = self.is_success();
         StepOutcome {

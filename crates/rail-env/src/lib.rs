@@ -26,6 +26,7 @@ pub mod expert;
 pub mod layout;
 pub mod metrics;
 pub mod safety;
+pub mod walls;
 
 pub use demos::{for_each_demonstration, generate_demonstrations, Episode};
 pub use dynamics::{step, PointMassParams, CTRL_LIMIT};
@@ -35,3 +36,4 @@ pub use expert::WaypointExpert;
 pub use layout::{Cell, MazeLayout, WallBox};
 pub use metrics::{summarize, EpisodeMetrics, Summary};
 pub use safety::{default_safety_spec, paper_safety_spec, Monitor, SafetySpec, Violation};
+pub use walls::{stop_at_walls, Walls};

@@ -19,6 +19,7 @@ pub mod mjcf;
 pub mod monitor;
 pub mod obstacles;
 pub mod picture;
+pub mod point_maze;
 #[cfg(feature = "mujoco")]
 pub mod script;
 #[cfg(feature = "mujoco")]
