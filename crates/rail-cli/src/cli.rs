@@ -330,6 +330,26 @@ pub struct MazeEvalArgs {
     /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
     #[arg(long, default_value_t = 1.0, value_parser = f64_above(0.0, 1000.0))]
     pub time_scale: f64,
+    /// The walls: `pass` (they only count as contact, the ball goes through) or `stop` (they
+    /// stop the ball, as D4RL's MuJoCo maze; rail_env::walls)
+    #[arg(long, value_enum, default_value_t = WallsArg::Pass)]
+    pub walls: WallsArg,
+}
+
+/// `--walls`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum WallsArg {
+    Pass,
+    Stop,
+}
+
+impl From<WallsArg> for rail_env::Walls {
+    fn from(w: WallsArg) -> Self {
+        match w {
+            WallsArg::Pass => rail_env::Walls::Pass,
+            WallsArg::Stop => rail_env::Walls::Stop,
+        }
+    }
 }
 
 #[derive(clap::Args)]

@@ -78,3 +78,40 @@ fn bad_maze_arguments_exit_2() {
         assert!(err.contains(needle), "{args:?}: {err}");
     }
 }
+
+/// With physical walls the unfiltered noisy expert is stopped by them (it touches them, but its
+/// ball never overlaps one), and the filter still certifies every filtered step.
+#[test]
+fn walls_that_stop_the_ball() {
+    let layout = MazeLayout::medium();
+    let stop = |filter| EvalConfig {
+        max_steps: Some(400),
+        walls: rail_env::Walls::Stop,
+        ..EvalConfig::new(MazePolicy::Expert, filter, 5)
+    };
+    let (r, t) = rail_cli::maze::trace_episode(&layout, &stop(false), 1).unwrap();
+    let boxes = layout.wall_boxes(0.0);
+    for p in &t.path {
+        let d = boxes
+            .iter()
+            .map(|b| b.sq_distance(*p).sqrt())
+            .fold(f64::INFINITY, f64::min);
+        assert!(d >= 0.1 - 1e-9, "the ball overlaps a wall at {p:?}");
+    }
+    assert!(r.steps > 0);
+    let filtered = evaluate("medium", &layout, &stop(true), 6, None).unwrap();
+    assert_eq!(filtered.collision_rate, 0.0);
+    // The CLI takes the option and names it.
+    let out = Command::new(env!("CARGO_BIN_EXE_rail"))
+        .args(["maze", "eval", "--maze", "u", "--episodes", "2", "--walls", "stop"])
+        .output()
+        .unwrap();
+    assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("walls stop the ball"));
+    let bad = Command::new(env!("CARGO_BIN_EXE_rail"))
+        .args(["maze", "eval", "--walls", "soft"])
+        .output()
+        .unwrap();
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--walls"));
+}

@@ -249,6 +249,10 @@ pub struct EvalConfig {
     /// Certified resampling: when the filter refuses a plan, draw up to this many more from
     /// the policy and run the first that certifies before the backup (0: the paper's RAIL).
     pub resample: usize,
+    /// Whether the walls stop the ball ([`rail_env::Walls::Stop`], as in D4RL's MuJoCo maze) or
+    /// only count as contact. The filter's model is the free point-mass step either way: a
+    /// certified motion keeps clear of the walls, where the two agree exactly.
+    pub walls: rail_env::Walls,
 }
 
 impl EvalConfig {
@@ -264,6 +268,7 @@ impl EvalConfig {
             spec: rail_env::default_safety_spec(),
             model: None,
             resample: 0,
+            walls: rail_env::Walls::Pass,
         }
     }
 }
@@ -324,7 +329,7 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
         ..
     } = *cfg;
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
-    let mut env = PointMaze::new(layout.clone(), max_steps, success_radius);
+    let mut env = PointMaze::new(layout.clone(), max_steps, success_radius).with_walls(cfg.walls);
     env.reset(&mut rng);
     let monitor = Monitor::new(layout, env.params(), spec);
     let paper_monitor = Monitor::new(layout, env.params(), &rail_env::paper_safety_spec());

@@ -81,6 +81,7 @@ pub fn eval(
         resample,
         realtime,
         time_scale,
+        walls,
     }: MazeEvalArgs,
     given: &Given,
 ) -> Result<ExitCode> {
@@ -126,6 +127,7 @@ pub fn eval(
         spec,
         model,
         resample,
+        walls: walls.into(),
         ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
     };
     let (r, rt) = if realtime {
@@ -151,10 +153,14 @@ pub fn eval(
         }
     }
     println!(
-        "maze {} | {} episodes, seed {} | spec: wall margin {} m, speed limit {} | paper Col/SSucc: the RAIL paper's spec (wall contact, 5 m/s)",
+        "maze {} | {} episodes, seed {} | walls {} | spec: wall margin {} m, speed limit {} | paper Col/SSucc: the RAIL paper's spec (wall contact, 5 m/s)",
         r.maze,
         episodes,
         seed,
+        match walls {
+            crate::cli::WallsArg::Pass => "pass (contact counted only)",
+            crate::cli::WallsArg::Stop => "stop the ball",
+        },
         spec.wall_margin,
         spec.speed_limit.map_or("none".to_string(), |v| format!("{v} m/s"))
     );
