@@ -370,6 +370,10 @@ pub struct DataMazeArgs {
     /// Output directory (must not exist, or be empty)
     #[arg(long)]
     pub out: PathBuf,
+    /// The walls during the demonstrations: `pass` (the ball goes through, contact counted
+    /// only) or `stop` (they stop it, as in D4RL's MuJoCo maze)
+    #[arg(long, value_enum, default_value_t = WallsArg::Pass)]
+    pub walls: WallsArg,
 }
 
 #[derive(clap::Args)]

@@ -5,7 +5,7 @@
 //! `[x, y, vx, vy, gx, gy]` back.
 
 use indicatif::{ProgressBar, ProgressStyle};
-use rail_env::{for_each_demonstration, MazeLayout};
+use rail_env::{for_each_demonstration_with, MazeLayout};
 use rail_policy::dataset::{DatasetError, DatasetMeta, DatasetWriter, EpisodeData, FRAMES_PER_FILE};
 use rand::SeedableRng;
 use rand_chacha::ChaCha8Rng;
@@ -30,6 +30,7 @@ pub fn disk_bytes(steps: usize) -> f64 {
 pub fn write_maze_dataset(
     layout: &MazeLayout,
     maze: &str,
+    walls: rail_env::Walls,
     steps: usize,
     noise: f64,
     seed: u64,
@@ -58,7 +59,7 @@ pub fn write_maze_dataset(
         )];
         let mut w = DatasetWriter::with_extra_features(&tmp, &meta, env_state)?;
         let mut failed = None;
-        for_each_demonstration(layout, steps, noise, &mut rng, |d| {
+        for_each_demonstration_with(layout, walls, steps, noise, &mut rng, |d| {
             if failed.is_some() || d.actions.is_empty() {
                 return;
             }

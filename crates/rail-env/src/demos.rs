@@ -52,6 +52,19 @@ pub fn for_each_demonstration<R: Rng + ?Sized>(
     steps: usize,
     noise_sigma: f64,
     rng: &mut R,
+    each: impl FnMut(Episode),
+) {
+    for_each_demonstration_with(layout, crate::Walls::Pass, steps, noise_sigma, rng, each)
+}
+
+/// [`for_each_demonstration`] with the given walls ([`crate::Walls::Stop`]: they stop the
+/// ball, as in D4RL's MuJoCo maze, where the expert's corner cuts end on the wall).
+pub fn for_each_demonstration_with<R: Rng + ?Sized>(
+    layout: &MazeLayout,
+    walls: crate::Walls,
+    steps: usize,
+    noise_sigma: f64,
+    rng: &mut R,
     mut each: impl FnMut(Episode),
 ) {
     let params = PointMassParams::default();
@@ -65,6 +78,9 @@ pub fn for_each_demonstration<R: Rng + ?Sized>(
     for _ in 0..steps {
         let u = expert.act(state, rng);
         state = dynamics::step(&params, state, u);
+        if walls == crate::Walls::Stop {
+            state = crate::walls::stop_at_walls(layout, params.radius, state);
+        }
         ep.actions.push(u);
         ep.states.push(state);
         let reached = (state[0] - ep.goal[0]).hypot(state[1] - ep.goal[1]) <= GOAL_SWITCH_RADIUS;

@@ -28,7 +28,7 @@ pub mod metrics;
 pub mod safety;
 pub mod walls;
 
-pub use demos::{for_each_demonstration, generate_demonstrations, Episode};
+pub use demos::{for_each_demonstration, for_each_demonstration_with, generate_demonstrations, Episode};
 pub use dynamics::{step, PointMassParams, CTRL_LIMIT};
 pub use env::{random_start, PointMaze, StepOutcome};
 pub use error::EnvError;

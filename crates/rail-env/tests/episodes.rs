@@ -221,3 +221,28 @@ fn demonstrations_show_the_approach_inside_the_success_radius() {
         );
     }
 }
+
+/// With walls that stop the ball, the demonstrations' corner cuts end on the walls: the ball
+/// never overlaps one, while without them it does (D4RL's data touches walls; rail's passed
+/// through them).
+#[test]
+fn demonstrations_with_stopping_walls_never_enter_a_wall() {
+    let layout = MazeLayout::medium();
+    let boxes = layout.wall_boxes(0.0);
+    let deepest = |walls| {
+        let mut worst = f64::INFINITY;
+        rail_env::for_each_demonstration_with(&layout, walls, 20_000, 0.5, &mut ChaCha8Rng::seed_from_u64(4), |ep| {
+            for s in &ep.states {
+                let d = boxes
+                    .iter()
+                    .map(|b| b.sq_distance([s[0], s[1]]).sqrt())
+                    .fold(f64::INFINITY, f64::min);
+                worst = worst.min(d);
+            }
+        });
+        worst
+    };
+    let (pass, stop) = (deepest(rail_env::Walls::Pass), deepest(rail_env::Walls::Stop));
+    assert!(pass < 0.1 - 1e-3, "without walls the noisy expert overlaps one: {pass}");
+    assert!(stop >= 0.1 - 1e-9, "{stop}");
+}

@@ -14,6 +14,7 @@ pub fn maze(
         seed,
         noise,
         out,
+        walls,
     }: DataMazeArgs,
 ) -> Result<ExitCode> {
     let layout = load_layout(&name).or_bad()?;
@@ -22,7 +23,7 @@ pub fn maze(
     crate::limits::check_disk(&format!("--steps {steps}"), &out, crate::data::disk_bytes(steps)).or_bad()?;
     check_empty_out(&out)?;
     output::check_out_dir("out", &out).or_bad()?;
-    match crate::data::write_maze_dataset(&layout, &name, steps, noise, seed, &out) {
+    match crate::data::write_maze_dataset(&layout, &name, walls.into(), steps, noise, seed, &out) {
         Ok((episodes, frames)) => {
             println!(
                 "wrote {episodes} episodes, {frames} frames to {} (LeRobotDataset v3.0)",
