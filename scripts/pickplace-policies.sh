@@ -11,10 +11,12 @@
 #                                                expert, LEARNED_EPISODES=10, SEEDS=5)
 #   CKPT=checkpoints/pickplace scripts/pickplace-policies.sh runs/pp   (evaluate the shipped ones)
 #
-# The shipped checkpoints were trained in interrupted runs (checkpoints/pickplace/README.md);
-# DP_STEPS=1600 and ACT_STEPS=1400 here train each in one cosine schedule of the same length.
+# Both policies see observation.state and observation.joints (q, qd: 90 numbers). The shipped
+# checkpoints (checkpoints/pickplace/README.md) are DP_STEPS=6000 and ACT_STEPS=8000 of these
+# runs. Beyond the table: RAIL + DP with certified resampling (K = RESAMPLE) and RAIL + expert
+# in real time (`--realtime`, 20 Hz).
 #
-# Long on 2 shared cores: training about 20 minutes per policy, and an episode of a learned
+# Long on 2 shared cores: training about an hour per policy, and an episode of a learned
 # policy that never succeeds runs its 1000 steps (about 2-4 s each).
 set -euo pipefail
 ROOT="$(cd "$(dirname "$0")/.." && pwd)"
@@ -24,8 +26,9 @@ CKPT=${CKPT:-$W}
 EPISODES=${EPISODES:-50}
 SEEDS=${SEEDS:-5}
 LEARNED_EPISODES=${LEARNED_EPISODES:-10}
-DP_STEPS=${DP_STEPS:-1600}
-ACT_STEPS=${ACT_STEPS:-1400}
+DP_STEPS=${DP_STEPS:-6000}
+ACT_STEPS=${ACT_STEPS:-8000}
+RESAMPLE=${RESAMPLE:-4}
 mkdir -p "$W" "$CKPT"
 scripts/setup-mujoco.sh
 export MUJOCO_DYNAMIC_LINK_DIR="$ROOT/.deps/mujoco/lib"
@@ -45,10 +48,10 @@ train() { # policy out steps args...
 # Diffusion Policy: horizon (T_p) 32, 2 observations, U-Net 64/128, batch 64, lr 3e-4 (cosine,
 # warm-up 10 %), 10 DDIM steps stored for inference.
 train diffusion "$CKPT/diffusion" "$DP_STEPS" --horizon 32 --n-obs-steps 2 --batch 64 --lr 3e-4 \
-  --inference-steps 10 --save-every 250 --seed 0
+  --inference-steps 10 --save-every 500 --observation-extra observation.joints --seed 0
 # ACT: chunk 32, width 96, 3 layers, batch 64, lr 3e-4.
 train act "$CKPT/act" "$ACT_STEPS" --horizon 32 --batch 64 --lr 3e-4 --dim-model 96 --act-layers 3 \
-  --save-every 250 --seed 0
+  --save-every 500 --observation-extra observation.joints --seed 0
 run() { # name episodes args...
   local name=$1 eps=$2; shift 2
   for s in $(seq 1 "$SEEDS"); do
@@ -63,13 +66,17 @@ for f in none rail rail-paper; do
   run "dp16$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16 --filter "$f"
   run "dp8$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 --filter "$f"
 done
-python3 - "$W" <<'EOF'
+run "dp8-rail-resample$RESAMPLE" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
+  --filter rail --resample "$RESAMPLE"
+run "expert-rail-realtime" "$LEARNED_EPISODES" --policy expert --filter rail --realtime --threads 4
+python3 - "$W" "$RESAMPLE" <<'EOF'
 import json, statistics, sys, os
 w = sys.argv[1]
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
 rows = [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]
-for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows]:
+extra = [(f"dp8-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8), certified resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
+for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows] + extra:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue
     rs = [json.load(open(f))["summary"] for f in files]
