@@ -344,14 +344,7 @@ fn eval(
             .iter()
             .filter_map(|e| e.executor.get("resampled_heads").and_then(|v| v.as_u64()))
             .sum();
-        let mut draws: Vec<u64> = report
-            .episodes
-            .iter()
-            .filter_map(|e| e.executor.get("draw_us").and_then(|v| v.as_array()))
-            .flatten()
-            .filter_map(|v| v.as_u64())
-            .collect();
-        draws.sort_unstable();
+        let draws = rail_pickplace::filtered::executor_values(&report, "draw_us");
         let median = draws.get(draws.len() / 2).map_or(0.0, |&v| v as f64 / 1e3);
         println!(
             "certified resampling (K = {}): {heads} heads ran from drawn plans; {} draws, median {median:.1} ms each",

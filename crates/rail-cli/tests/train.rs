@@ -385,38 +385,25 @@ fn a_trained_checkpoint_exports_to_lerobot_and_evaluates_the_same() {
         "2",
     ]);
     assert_eq!(code, 0, "{err}");
+    let export = |checkpoint: &str, dim: &str| {
+        rail(&[
+            "export",
+            "--checkpoint",
+            checkpoint,
+            "--environment-state-dim",
+            dim,
+            "--out",
+            lr,
+        ])
+    };
     // Bad input names the option.
-    let (code, _, err) = rail(&[
-        "export",
-        "--checkpoint",
-        ck,
-        "--environment-state-dim",
-        "6",
-        "--out",
-        lr,
-    ]);
+    let (code, _, err) = export(ck, "6");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--environment-state-dim 6"), "{err}");
-    let (code, _, err) = rail(&[
-        "export",
-        "--checkpoint",
-        ds,
-        "--environment-state-dim",
-        "2",
-        "--out",
-        lr,
-    ]);
+    let (code, _, err) = export(ds, "2");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("--checkpoint"), "{err}");
-    let (code, out, err) = rail(&[
-        "export",
-        "--checkpoint",
-        ck,
-        "--environment-state-dim",
-        "2",
-        "--out",
-        lr,
-    ]);
+    let (code, out, err) = export(ck, "2");
     assert_eq!(code, 0, "{err}");
     assert!(
         out.contains("observation.state 4, observation.environment_state 2"),
@@ -432,15 +419,7 @@ fn a_trained_checkpoint_exports_to_lerobot_and_evaluates_the_same() {
         assert!(std::path::Path::new(lr).join(f).exists(), "{f} missing");
     }
     // Not overwritten.
-    let (code, _, err) = rail(&[
-        "export",
-        "--checkpoint",
-        ck,
-        "--environment-state-dim",
-        "2",
-        "--out",
-        lr,
-    ]);
+    let (code, _, err) = export(ck, "2");
     assert_eq!(code, 2, "{err}");
     assert!(err.contains("not empty"), "{err}");
     // rail evaluates the exported checkpoint (read back as a LeRobot one).

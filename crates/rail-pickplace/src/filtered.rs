@@ -455,20 +455,27 @@ fn hold(s: &RefState, gripper: f64) -> Action {
     a
 }
 
-/// The filter's time per plan over the episodes of a RAIL evaluation (from each episode's
-/// `filter_us`), in ms: median, p99, max and the number of plans; `None` without a filter.
-pub fn latency_ms(report: &crate::eval::EvalReport) -> Option<(f64, f64, f64, usize)> {
-    let mut us: Vec<u64> = report
+/// The values of the executor reports' list `key` (e.g. `filter_us`, `draw_us`) over the
+/// episodes of an evaluation, sorted.
+pub fn executor_values(report: &crate::eval::EvalReport, key: &str) -> Vec<u64> {
+    let mut v: Vec<u64> = report
         .episodes
         .iter()
-        .filter_map(|e| e.executor.get("filter_us").and_then(|v| v.as_array()))
+        .filter_map(|e| e.executor.get(key).and_then(|v| v.as_array()))
         .flatten()
         .filter_map(|v| v.as_u64())
         .collect();
+    v.sort_unstable();
+    v
+}
+
+/// The filter's time per plan over the episodes of a RAIL evaluation (from each episode's
+/// `filter_us`), in ms: median, p99, max and the number of plans; `None` without a filter.
+pub fn latency_ms(report: &crate::eval::EvalReport) -> Option<(f64, f64, f64, usize)> {
+    let us = executor_values(report, "filter_us");
     if us.is_empty() {
         return None;
     }
-    us.sort_unstable();
     let q = |f: f64| us[((us.len() - 1) as f64 * f).round() as usize] as f64 / 1e3;
     Some((q(0.5), q(0.99), q(1.0), us.len()))
 }
