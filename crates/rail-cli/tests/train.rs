@@ -4,6 +4,30 @@
 mod common;
 use common::rail;
 
+/// `rail train` of a tiny Diffusion Policy (U-Net 16/32, batch 4, 2 DDIM steps) on `ds` into
+/// `out`, `steps` steps with chunks of `horizon`, and any `extra` options.
+fn train_tiny(ds: &str, out: &str, steps: &str, horizon: &str, extra: &[&str]) -> (i32, String, String) {
+    let mut args = vec![
+        "train",
+        "--dataset",
+        ds,
+        "--out",
+        out,
+        "--steps",
+        steps,
+        "--batch",
+        "4",
+        "--horizon",
+        horizon,
+        "--down-dims",
+        "16,32",
+        "--inference-steps",
+        "2",
+    ];
+    args.extend_from_slice(extra);
+    rail(&args)
+}
+
 #[test]
 fn data_train_eval_pipeline() {
     let dir =
@@ -39,26 +63,13 @@ fn data_train_eval_pipeline() {
     }
     // --keep-checkpoints keeps every periodic checkpoint, and each loads.
     let kept = dir.join("kept");
-    let (code, _, err) = rail(&[
-        "train",
-        "--dataset",
+    let (code, _, err) = train_tiny(
         ds,
-        "--out",
         kept.to_str().unwrap(),
-        "--steps",
         "4",
-        "--batch",
-        "4",
-        "--horizon",
         "16",
-        "--down-dims",
-        "16,32",
-        "--inference-steps",
-        "2",
-        "--save-every",
-        "2",
-        "--keep-checkpoints",
-    ]);
+        &["--save-every", "2", "--keep-checkpoints"],
+    );
     assert_eq!(code, 0, "{err}");
     for step in ["000002", "000004"] {
         let c = kept.join("checkpoints").join(step);
@@ -367,23 +378,7 @@ fn a_trained_checkpoint_exports_to_lerobot_and_evaluates_the_same() {
         "data", "maze", "--maze", "u", "--steps", "2000", "--seed", "3", "--out", ds,
     ]);
     assert_eq!(code, 0, "{err}");
-    let (code, _, err) = rail(&[
-        "train",
-        "--dataset",
-        ds,
-        "--out",
-        ck,
-        "--steps",
-        "3",
-        "--batch",
-        "4",
-        "--horizon",
-        "32",
-        "--down-dims",
-        "16,32",
-        "--inference-steps",
-        "2",
-    ]);
+    let (code, _, err) = train_tiny(ds, ck, "3", "32", &[]);
     assert_eq!(code, 0, "{err}");
     let export = |checkpoint: &str, dim: &str| {
         rail(&[
