@@ -103,6 +103,12 @@ pub enum PickplaceCmd {
         /// (--policy diffusion with --filter rail or rail-paper), 0..=256
         #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
         resample: usize,
+        /// Bring every proposal of a learned policy onto the controller's target over its first
+        /// N actions (the offset fading out), unfiltered and filtered alike: a chunk that jumps
+        /// from where the arm is asks for accelerations the arm filter refuses. 0 (the default)
+        /// runs the chunks as the policy made them; 0..=256, at most the chunk length
+        #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
+        blend: usize,
     },
 }
 
@@ -132,7 +138,14 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
             realtime,
             time_scale,
             resample,
+            blend,
         } => {
+            if blend > 0 && policy == PickplacePolicy::Expert {
+                return Err(
+                    "--blend applies to --policy diffusion or act (the expert re-joins its demonstration itself)"
+                        .into(),
+                );
+            }
             if resample > 0 && filter == PickplaceFilter::NoFilter {
                 return Err(
                     "--resample needs --filter rail or rail-paper (it draws plans when the filter refuses one)".into(),
@@ -194,11 +207,18 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                     policy.chunk_len()
                 ));
             }
+            if blend > policy.chunk_len() {
+                return Err(format!(
+                    "--blend {blend}: more than the policy's chunk of {}",
+                    policy.chunk_len()
+                ));
+            }
             let cfg = rail_pickplace::eval::EpisodeConfig {
                 action_steps: t_a,
                 max_steps,
                 record_frames: false,
                 resample,
+                blend_steps: blend,
             };
             eval(
                 policy.as_ref(),

@@ -73,6 +73,13 @@ fn pickplace_realtime_and_resampling_options_are_checked_and_run() {
         "--resample applies to --policy diffusion",
     );
     bad(&["--resample", "257", "--filter", "rail"], "--resample");
+    bad(&["--blend", "8"], "--blend applies to --policy diffusion or act");
+    bad(&["--blend", "257", "--policy", "act"], "--blend");
+    let act = concat!(env!("CARGO_MANIFEST_DIR"), "/../../checkpoints/pickplace/act");
+    bad(
+        &["--blend", "33", "--policy", "act", "--checkpoint", act],
+        "--blend 33: more than the policy's chunk of 32",
+    );
     // One short episode of the expert in real time, twenty times faster than real time.
     let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("rail-cli-pickplace-rt-{}", std::process::id()));

@@ -76,6 +76,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
         max_steps: 1000,
         record_frames: false,
         resample: 0,
+        blend_steps: 0,
     };
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let rail = |w: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(RailExecutor::new(w))) };

@@ -23,6 +23,8 @@ use std::time::Instant;
 /// One 20 Hz action: desired q1..q7 and the opening of each finger (m).
 pub type Action = [f64; 8];
 
+pub use crate::blend::{blend_onto, HeldTarget, BLEND_ACCEL_SHARE};
+
 /// The can's centre beyond this y (between bin 1's far wall at y = 0.0 and bin 2's near wall at
 /// 0.03) puts the episode in [`Phase::Place`], where the can may rest on bin 2's floor; before,
 /// [`Phase::Pick`], on bin 1's. Judged from where the can is, not from what a policy intends,
@@ -172,6 +174,9 @@ pub struct EpisodeConfig {
     /// Certified resampling: plans drawn from the policy when a head is refused, tried before
     /// the backup (0: plain RAIL).
     pub resample: usize,
+    /// Bring every proposal onto the controller's target over this many actions before
+    /// anything decides on it ([`blend_onto`]; 0: proposals as the policy made them).
+    pub blend_steps: usize,
 }
 
 /// One episode's result.
@@ -228,12 +233,15 @@ pub(crate) struct EpisodeLog {
     success: bool,
     error: Option<String>,
     pub(crate) step: usize,
+    /// The joint target the controller holds (the last executed action's; at the start the
+    /// arm's configuration, at rest).
+    pub(crate) held: HeldTarget,
     record_frames: bool,
     t0: Instant,
 }
 
 impl EpisodeLog {
-    pub(crate) fn new(cfg: &EpisodeConfig) -> Result<EpisodeLog, EvalError> {
+    pub(crate) fn new(cfg: &EpisodeConfig, world: &World) -> Result<EpisodeLog, EvalError> {
         if cfg.action_steps == 0 {
             return Err(EvalError::Input {
                 field: "action_steps".into(),
@@ -248,6 +256,10 @@ impl EpisodeLog {
             success: false,
             error: None,
             step: 0,
+            held: HeldTarget {
+                q: world.q(),
+                motion: [0.0; 7],
+            },
             record_frames: cfg.record_frames,
             t0: Instant::now(),
         })
@@ -278,6 +290,10 @@ impl EpisodeLog {
             return true;
         }
         self.step_violations.push(self.monitor.violating_steps() > v0);
+        self.held = HeldTarget {
+            q,
+            motion: std::array::from_fn(|j| q[j] - self.held.q[j]),
+        };
         self.step += 1;
         self.success = world.success();
         self.success
@@ -319,7 +335,7 @@ pub fn run_episode(
     cfg: &EpisodeConfig,
     index: usize,
 ) -> Result<EpisodeRecord, EvalError> {
-    let mut log = EpisodeLog::new(cfg)?;
+    let mut log = EpisodeLog::new(cfg, world)?;
     let seed = world.layout().seed;
     let mut ep = policy.begin(world, seed)?;
     let mut queue: std::collections::VecDeque<Action> = Default::default();
@@ -328,7 +344,8 @@ pub fn run_episode(
         log.observe(world);
         if queue.is_empty() {
             let step = log.step;
-            let proposal = ep.propose(step, &log.history)?;
+            let mut proposal = ep.propose(step, &log.history)?;
+            blend_onto(&mut proposal, &log.held, cfg.blend_steps);
             proposals += 1;
             if proposal.is_empty() {
                 return Err(EvalError::Policy(format!("an empty proposal at step {step}")));
@@ -340,8 +357,14 @@ pub fn run_episode(
                 history: &log.history,
             };
             let run = if cfg.resample > 0 {
-                let history = &log.history;
-                let mut more = || ep.propose_more(step, history, cfg.resample);
+                let (history, held) = (&log.history, log.held);
+                let mut more = || {
+                    let mut drawn = ep.propose_more(step, history, cfg.resample)?;
+                    for d in &mut drawn {
+                        blend_onto(d, &held, cfg.blend_steps);
+                    }
+                    Ok(drawn)
+                };
                 executor.select_resampling(&ctx, proposal, cfg.action_steps, &mut more)?
             } else {
                 executor.select(&ctx, proposal, cfg.action_steps)?

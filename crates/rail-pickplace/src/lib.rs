@@ -7,6 +7,7 @@
 //! evaluation with or without the filter. Parts that step the simulator need the cargo
 //! feature `mujoco` (see `rail-mujoco`).
 
+pub mod blend;
 #[cfg(feature = "mujoco")]
 pub mod data;
 #[cfg(feature = "mujoco")]

@@ -20,8 +20,8 @@
 //!   in the model of the world at its start.
 
 use crate::eval::{
-    phase_of, Action, EpisodeConfig, EpisodeLog, EpisodeRecord, EvalError, Executor, Policy, RealtimeEpisode,
-    StepContext, WorldFacts,
+    blend_onto, phase_of, Action, EpisodeConfig, EpisodeLog, EpisodeRecord, EvalError, Executor, HeldTarget, Policy,
+    RealtimeEpisode, StepContext, WorldFacts,
 };
 use crate::filtered::RailExecutor;
 use rail_mujoco::monitor::Phase;
@@ -71,7 +71,7 @@ pub fn run_episode_realtime(
     index: usize,
     period: Duration,
 ) -> Result<EpisodeRecord, EvalError> {
-    let mut log = EpisodeLog::new(cfg)?;
+    let mut log = EpisodeLog::new(cfg, world)?;
     let ta = cfg.action_steps;
     let seed = world.layout().seed;
     let mut ep = policy.begin(world, seed)?;
@@ -87,7 +87,15 @@ pub fn run_episode_realtime(
             for req in req_rx {
                 let t0 = Instant::now();
                 let result = (|| {
-                    let plan = ep.propose(req.next_step, &req.history)?;
+                    let mut plan = ep.propose(req.next_step, &req.history)?;
+                    // The target the controller holds when this head starts: the reference's
+                    // at the running head's end.
+                    let r = req.exec.reference();
+                    let held = HeldTarget {
+                        q: r.q,
+                        motion: std::array::from_fn(|j| r.qd[j] * crate::safety::DT),
+                    };
+                    blend_onto(&mut plan, &held, cfg.blend_steps);
                     proposals += 1;
                     if plan.is_empty() {
                         return Err(EvalError::Policy(format!(
@@ -104,7 +112,13 @@ pub fn run_episode_realtime(
                     let mut ex = req.exec;
                     let actions = if cfg.resample > 0 {
                         let (step, history) = (req.next_step, &req.history);
-                        let mut more = || ep.propose_more(step, history, cfg.resample);
+                        let mut more = || {
+                            let mut drawn = ep.propose_more(step, history, cfg.resample)?;
+                            for d in &mut drawn {
+                                blend_onto(d, &held, cfg.blend_steps);
+                            }
+                            Ok(drawn)
+                        };
                         ex.select_resampling(&ctx, plan.clone(), ta, &mut more)?
                     } else {
                         ex.select(&ctx, plan.clone(), ta)?

@@ -100,6 +100,7 @@ fn the_expert_replays_the_demonstration_safely_through_the_runner() {
         max_steps: 1000,
         record_frames: true,
         resample: 0,
+        blend_steps: 0,
     };
     for k in 0..2 {
         let seed = episode_seed(3, k);
@@ -151,6 +152,7 @@ fn the_executor_hook_decides_what_runs() {
         max_steps: 20,
         record_frames: false,
         resample: 0,
+        blend_steps: 0,
     };
     let mut w = World::new(episode_seed(0, 0)).unwrap();
     let mut ex = OneAtATime {
@@ -199,6 +201,7 @@ fn evaluations_do_not_depend_on_the_thread_count() {
         max_steps: 1000,
         record_frames: false,
         resample: 0,
+        blend_steps: 0,
     };
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let run = |threads: usize, policy: &dyn rail_pickplace::eval::Policy, cfg: &EpisodeConfig| {
@@ -279,6 +282,7 @@ fn a_filtered_episode_s_picture_shows_backups_and_the_certified_gripper() {
         max_steps: 1000,
         record_frames: true,
         resample: 0,
+        blend_steps: 0,
     };
     let mut w = World::new(episode_seed(3, 0)).unwrap();
     let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
@@ -360,6 +364,7 @@ fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
             max_steps: 1000,
             record_frames: false,
             resample,
+            blend_steps: 0,
         };
         let mut w = World::new(episode_seed(3, 0)).unwrap();
         let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
@@ -382,4 +387,89 @@ fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
         x(&resampled, "resampled_heads") as usize + x(&resampled, "interventions") as usize
     );
     assert!(resampled.steps < plain.steps, "{} vs {}", resampled.steps, plain.steps);
+}
+
+/// A policy whose every chunk holds the arm 20 mrad off where it started (each joint): smooth,
+/// but never starting where the controller's target is, as a learned chunk seldom does.
+pub struct OffsetHold;
+
+struct OffsetHoldEpisode([f64; 7]);
+
+impl rail_pickplace::eval::Policy for OffsetHold {
+    fn name(&self) -> String {
+        "offset-hold".into()
+    }
+    fn chunk_len(&self) -> usize {
+        32
+    }
+    fn default_action_steps(&self) -> usize {
+        8
+    }
+    fn begin(&self, world: &World, _: u64) -> Result<Box<dyn rail_pickplace::eval::EpisodePolicy + '_>, EvalError> {
+        Ok(Box::new(OffsetHoldEpisode(world.q())))
+    }
+}
+
+impl rail_pickplace::eval::EpisodePolicy for OffsetHoldEpisode {
+    fn propose(&mut self, _: usize, _: &[rail_mujoco::sim::Frame]) -> Result<Vec<Action>, EvalError> {
+        Ok(vec![
+            std::array::from_fn(|j| if j < 7 { self.0[j] + 0.02 } else { 0.04 });
+            32
+        ])
+    }
+}
+
+#[test]
+fn blended_chunks_are_certified_where_jumping_ones_are_refused() {
+    let run = |blend_steps: usize| {
+        let cfg = EpisodeConfig {
+            action_steps: 8,
+            max_steps: 96,
+            record_frames: true,
+            resample: 0,
+            blend_steps,
+        };
+        let mut w = World::new(episode_seed(4, 0)).unwrap();
+        let q0 = w.q();
+        let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
+        let r = run_episode(&mut w, &OffsetHold, &mut ex, &cfg, 0).unwrap();
+        (r, q0, w.q())
+    };
+    let x = |r: &rail_pickplace::eval::EpisodeRecord, k: &str| r.executor[k].as_u64().unwrap();
+    // As the policy made them: a 20 mrad jump in one step asks for ~30 rad/s^2, refused.
+    let (plain, q0, _) = run(0);
+    assert_eq!(plain.violating_steps, 0);
+    assert_eq!(x(&plain, "heads_certified"), 0, "{}", plain.executor);
+    assert_eq!(x(&plain, "refusals_limit"), x(&plain, "proposals"));
+    // Blended: every head certified, the arm at the policy's hold within the tracking error.
+    let (blended, _, q_blend) = run(8);
+    assert_eq!(blended.violating_steps, 0, "{:?}", blended.events.first());
+    assert_eq!(
+        x(&blended, "heads_certified"),
+        x(&blended, "proposals"),
+        "{}",
+        blended.executor
+    );
+    assert!(
+        (0..7).all(|j| (q_blend[j] - (q0[j] + 0.02)).abs() < 2e-3),
+        "{q_blend:?} vs {q0:?}"
+    );
+    // The first executed target is a small step from where the arm was, not the jump.
+    let first = &blended.frames[0].action;
+    assert!((0..7).all(|j| (first[j] - q0[j]).abs() < 2e-3), "{first:?}");
+    // Unfiltered, the same blend runs (only the filter differs).
+    let cfg = EpisodeConfig {
+        action_steps: 8,
+        max_steps: 96,
+        record_frames: true,
+        resample: 0,
+        blend_steps: 8,
+    };
+    let mut w = World::new(episode_seed(4, 0)).unwrap();
+    let free = run_episode(&mut w, &OffsetHold, &mut Unfiltered, &cfg, 0).unwrap();
+    assert!(free
+        .frames
+        .iter()
+        .zip(&blended.frames)
+        .all(|(a, b)| a.action == b.action));
 }

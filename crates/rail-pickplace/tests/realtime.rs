@@ -17,6 +17,7 @@ fn cfg(max_steps: usize) -> EpisodeConfig {
         max_steps,
         record_frames: false,
         resample: 0,
+        blend_steps: 0,
     }
 }
 
@@ -109,4 +110,52 @@ fn late_answers_run_the_backup_and_stay_safe() {
     .unwrap();
     assert_eq!((s.on_time, s.late), (rt.on_time, rt.late));
     assert!(s.answer_median_ms <= s.answer_max_ms);
+}
+
+/// A policy whose chunks hold the arm 20 mrad off where it started: refused as a jump unless
+/// blended onto the reference predicted at the running head's end.
+struct OffsetHold;
+
+struct OffsetHoldEpisode([f64; 7]);
+
+impl Policy for OffsetHold {
+    fn name(&self) -> String {
+        "offset-hold".into()
+    }
+    fn chunk_len(&self) -> usize {
+        32
+    }
+    fn default_action_steps(&self) -> usize {
+        8
+    }
+    fn begin(&self, world: &World, _: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError> {
+        Ok(Box::new(OffsetHoldEpisode(world.q())))
+    }
+}
+
+impl EpisodePolicy for OffsetHoldEpisode {
+    fn propose(&mut self, _: usize, _: &[Frame]) -> Result<Vec<Action>, EvalError> {
+        Ok(vec![
+            std::array::from_fn(|j| if j < 7 { self.0[j] + 0.02 } else { 0.04 });
+            32
+        ])
+    }
+}
+
+#[test]
+fn blended_chunks_are_certified_in_real_time() {
+    for (blend_steps, certified) in [(0, false), (8, true)] {
+        let mut w = World::new(episode_seed(4, 0)).unwrap();
+        let q0 = w.q();
+        let ex = RailExecutor::new(&w);
+        let c = EpisodeConfig { blend_steps, ..cfg(64) };
+        let r = run_episode_realtime(&mut w, &OffsetHold, ex, &c, 0, Duration::from_millis(2)).unwrap();
+        assert_eq!(r.violating_steps, 0);
+        let heads = r.executor["heads_certified"].as_u64().unwrap();
+        assert_eq!(heads > 0, certified, "blend {blend_steps}: {}", r.executor);
+        if certified {
+            let there = (0..7).all(|j| (w.q()[j] - (q0[j] + 0.02)).abs() < 2e-3);
+            assert!(there, "{:?} vs {q0:?}", w.q());
+        }
+    }
 }
