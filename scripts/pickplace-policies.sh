@@ -29,6 +29,10 @@ LEARNED_EPISODES=${LEARNED_EPISODES:-10}
 DP_STEPS=${DP_STEPS:-6000}
 ACT_STEPS=${ACT_STEPS:-8000}
 RESAMPLE=${RESAMPLE:-4}
+# Learned chunks brought onto the controller's target over BLEND actions (`--blend`; 0: as the
+# policy made them, the rows marked "unblended" in the README).
+BLEND=${BLEND:-8}
+B=""; [ "$BLEND" = 0 ] || B="-blend$BLEND"
 mkdir -p "$W" "$CKPT"
 scripts/setup-mujoco.sh
 export MUJOCO_DYNAMIC_LINK_DIR="$ROOT/.deps/mujoco/lib"
@@ -40,7 +44,7 @@ train() { # policy out steps args...
   local done=0
   [ -f "$out/train_state/state.json" ] && done=$(jq '.steps_done // .step // 0' "$out/train_state/state.json" 2>/dev/null || echo 0)
   if [ -f "$out/config.json" ] && [ -d "$out/train_state" ]; then
-    [ "$done" -ge "$steps" ] || nice -n 10 $R train --policy "$p" --dataset "$W/data" --out "$out" --steps "$steps" --resume
+    [ "$done" -ge "$steps" ] || nice -n 10 $R train --policy "$p" --dataset "$W/data" --out "$out" --steps "$steps" --resume "$@"
   elif [ ! -f "$out/config.json" ]; then
     nice -n 10 $R train --policy "$p" --dataset "$W/data" --out "$out" --steps "$steps" "$@"
   fi
@@ -62,20 +66,23 @@ run() { # name episodes args...
 for f in none rail rail-paper; do
   sfx=""; [ "$f" = none ] || sfx="-$f"
   run "expert$sfx" "$EPISODES" --policy expert --filter "$f"
-  run "act$sfx" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 --filter "$f"
-  run "dp16$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16 --filter "$f"
-  run "dp8$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 --filter "$f"
+  run "act$B$sfx" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 --filter "$f" --blend "$BLEND"
+  run "dp16$B$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 16 --filter "$f" \
+    --blend "$BLEND"
+  run "dp8$B$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 --filter "$f" \
+    --blend "$BLEND"
 done
-run "dp8-rail-resample$RESAMPLE" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
-  --filter rail --resample "$RESAMPLE"
+run "dp8$B-rail-resample$RESAMPLE" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
+  --filter rail --resample "$RESAMPLE" --blend "$BLEND"
 run "expert-rail-realtime" "$LEARNED_EPISODES" --policy expert --filter rail --realtime --threads 4
-python3 - "$W" "$RESAMPLE" <<'EOF'
+python3 - "$W" "$RESAMPLE" "$B" "$BLEND" <<'EOF'
 import json, statistics, sys, os
-w = sys.argv[1]
+w, b = sys.argv[1], sys.argv[3]
+bl = f", blend {sys.argv[4]}" if b else ""
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
-rows = [("expert", "Expert (scripted)"), ("dp8", "DP (T_a 8, DDIM 10)"), ("dp16", "DP (T_a 16, DDIM 10)"), ("act", "ACT (T_a 8)")]
-extra = [(f"dp8-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8), certified resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
+rows = [("expert", "Expert (scripted)"), ("dp8" + b, f"DP (T_a 8, DDIM 10{bl})"), ("dp16" + b, f"DP (T_a 16, DDIM 10{bl})"), ("act" + b, f"ACT (T_a 8{bl})")]
+extra = [(f"dp8{b}-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8{bl}), certified resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
 for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows] + extra:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue

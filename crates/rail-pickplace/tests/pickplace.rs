@@ -12,6 +12,9 @@ use rail_policy::dataset::read_dataset;
 use rail_policy::diffusion::{DiffusionConfig, DiffusionPolicy, MinMaxNormalizer};
 use std::path::{Path, PathBuf};
 
+mod common;
+use common::OffsetHold;
+
 fn tmp(name: &str) -> PathBuf {
     let d = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
         .join(format!("rail-pickplace-{name}-{}", std::process::id()));
@@ -387,36 +390,6 @@ fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
         x(&resampled, "resampled_heads") as usize + x(&resampled, "interventions") as usize
     );
     assert!(resampled.steps < plain.steps, "{} vs {}", resampled.steps, plain.steps);
-}
-
-/// A policy whose every chunk holds the arm 20 mrad off where it started (each joint): smooth,
-/// but never starting where the controller's target is, as a learned chunk seldom does.
-pub struct OffsetHold;
-
-struct OffsetHoldEpisode([f64; 7]);
-
-impl rail_pickplace::eval::Policy for OffsetHold {
-    fn name(&self) -> String {
-        "offset-hold".into()
-    }
-    fn chunk_len(&self) -> usize {
-        32
-    }
-    fn default_action_steps(&self) -> usize {
-        8
-    }
-    fn begin(&self, world: &World, _: u64) -> Result<Box<dyn rail_pickplace::eval::EpisodePolicy + '_>, EvalError> {
-        Ok(Box::new(OffsetHoldEpisode(world.q())))
-    }
-}
-
-impl rail_pickplace::eval::EpisodePolicy for OffsetHoldEpisode {
-    fn propose(&mut self, _: usize, _: &[rail_mujoco::sim::Frame]) -> Result<Vec<Action>, EvalError> {
-        Ok(vec![
-            std::array::from_fn(|j| if j < 7 { self.0[j] + 0.02 } else { 0.04 });
-            32
-        ])
-    }
 }
 
 #[test]

@@ -11,6 +11,9 @@ use rail_pickplace::policies::ExpertPolicy;
 use rail_pickplace::realtime::{realtime_summary, run_episode_realtime};
 use std::time::Duration;
 
+mod common;
+use common::OffsetHold;
+
 fn cfg(max_steps: usize) -> EpisodeConfig {
     EpisodeConfig {
         action_steps: 8,
@@ -110,36 +113,6 @@ fn late_answers_run_the_backup_and_stay_safe() {
     .unwrap();
     assert_eq!((s.on_time, s.late), (rt.on_time, rt.late));
     assert!(s.answer_median_ms <= s.answer_max_ms);
-}
-
-/// A policy whose chunks hold the arm 20 mrad off where it started: refused as a jump unless
-/// blended onto the reference predicted at the running head's end.
-struct OffsetHold;
-
-struct OffsetHoldEpisode([f64; 7]);
-
-impl Policy for OffsetHold {
-    fn name(&self) -> String {
-        "offset-hold".into()
-    }
-    fn chunk_len(&self) -> usize {
-        32
-    }
-    fn default_action_steps(&self) -> usize {
-        8
-    }
-    fn begin(&self, world: &World, _: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError> {
-        Ok(Box::new(OffsetHoldEpisode(world.q())))
-    }
-}
-
-impl EpisodePolicy for OffsetHoldEpisode {
-    fn propose(&mut self, _: usize, _: &[Frame]) -> Result<Vec<Action>, EvalError> {
-        Ok(vec![
-            std::array::from_fn(|j| if j < 7 { self.0[j] + 0.02 } else { 0.04 });
-            32
-        ])
-    }
 }
 
 #[test]
