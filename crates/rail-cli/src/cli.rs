@@ -319,7 +319,8 @@ pub struct MazeEvalArgs {
     #[arg(long, value_parser = f64_in(0.0, 1000.0))]
     pub guidance_scale: Option<f64>,
     /// Certified resampling: when the filter refuses a plan, draw up to K more from the policy
-    /// and run the first that certifies before the backup (diffusion and guided only), 0..=256
+    /// and run the first that certifies before the backup (diffusion and guided sample them;
+    /// ACT decodes latents drawn from its CVAE prior), 0..=256
     #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
     pub resample: usize,
     /// Run the filter on its own thread beside the ball, paced in real time (paper Sec. VII):

@@ -99,8 +99,9 @@ pub enum PickplaceCmd {
         #[arg(long, default_value_t = 1.0, value_parser = crate::limits::f64_above(0.0, 1000.0))]
         time_scale: f64,
         /// Certified resampling: when the filter refuses a plan, draw up to K more from the policy
-        /// (one batched sampling run) and run the first that certifies before the backup
-        /// (--policy diffusion with --filter rail or rail-paper), 0..=256
+        /// (one batched run: diffusion samples, or ACT's decoder at latents drawn from its CVAE
+        /// prior) and run the first that certifies before the backup (--filter rail or
+        /// rail-paper), 0..=256
         #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
         resample: usize,
         /// Bring every proposal of a learned policy onto the controller's target over its first
@@ -151,11 +152,8 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                     "--resample needs --filter rail or rail-paper (it draws plans when the filter refuses one)".into(),
                 );
             }
-            if resample > 0 && policy != PickplacePolicy::Diffusion {
-                return Err(format!(
-                    "--resample applies to --policy diffusion (a {} policy draws the same plan again)",
-                    format!("{policy:?}").to_lowercase()
-                ));
+            if resample > 0 && policy == PickplacePolicy::Expert {
+                return Err("--resample applies to --policy diffusion or act (the expert has one plan)".into());
             }
             if realtime && filter == PickplaceFilter::NoFilter {
                 return Err(
@@ -195,6 +193,12 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
                             "--checkpoint {}: a {} policy, not {want}",
                             dir.display(),
                             rail_policy::ChunkPolicy::kind(lp.inner())
+                        ));
+                    }
+                    if resample > 0 && !rail_policy::ChunkPolicy::can_draw(lp.inner()) {
+                        return Err(format!(
+                            "--resample: the policy in {} cannot draw other plans (an ACT trained without its VAE)",
+                            dir.display()
                         ));
                     }
                     Box::new(lp)

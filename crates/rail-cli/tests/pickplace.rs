@@ -70,7 +70,7 @@ fn pickplace_realtime_and_resampling_options_are_checked_and_run() {
     bad(&["--resample", "4"], "--resample needs --filter");
     bad(
         &["--resample", "4", "--filter", "rail"],
-        "--resample applies to --policy diffusion",
+        "--resample applies to --policy diffusion or act",
     );
     bad(&["--resample", "257", "--filter", "rail"], "--resample");
     bad(&["--blend", "8"], "--blend applies to --policy diffusion or act");

@@ -118,7 +118,7 @@ impl Policy<[f64; 4]> for LearnedMazePolicy {
     }
 
     fn propose_more(&mut self, s: &[f64; 4], k: usize) -> Vec<Vec<[f64; 2]>> {
-        if !self.model.is_stochastic() {
+        if !self.model.can_draw() {
             return Vec::new();
         }
         let mut h = self.history.clone();
@@ -131,7 +131,7 @@ impl Policy<[f64; 4]> for LearnedMazePolicy {
             .collect();
         let chunks = self
             .model
-            .predict_chunks(h, &seeds)
+            .draw_chunks(h, &seeds)
             .expect("observation shape checked when loading");
         chunks
             .iter()

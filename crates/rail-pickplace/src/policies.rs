@@ -316,7 +316,7 @@ impl EpisodePolicy for LearnedEpisode<'_> {
     }
 
     fn propose_more(&mut self, step: usize, history: &[Frame], k: usize) -> Result<Vec<Vec<Action>>, EvalError> {
-        if !self.p.policy.is_stochastic() || k == 0 {
+        if !self.p.policy.can_draw() || k == 0 {
             return Ok(Vec::new());
         }
         let obs = self.observations(history);
@@ -328,7 +328,7 @@ impl EpisodePolicy for LearnedEpisode<'_> {
         let chunks = self
             .p
             .policy
-            .predict_chunks(&obs, &seeds)
+            .draw_chunks(&obs, &seeds)
             .map_err(|e| EvalError::Policy(format!("step {step}: {e}")))?;
         chunks.iter().map(|c| chunk_actions(step, c)).collect()
     }

@@ -40,6 +40,18 @@ pub trait ChunkPolicy: Send + Sync + std::fmt::Debug {
     fn is_stochastic(&self) -> bool {
         self.num_inference_steps().is_some()
     }
+    /// Whether [`draw_chunks`](Self::draw_chunks) gives plans other than the proposal's: a
+    /// sampling policy, or ACT with its CVAE (latents from the prior).
+    fn can_draw(&self) -> bool {
+        self.is_stochastic()
+    }
+    /// `seeds.len()` more plans from the same history for certified resampling, deterministic
+    /// for the seeds: a sampling policy's [`predict_chunks`](Self::predict_chunks) (the
+    /// default), ACT's decoder at latents drawn from its prior. Only meaningful where
+    /// [`can_draw`](Self::can_draw).
+    fn draw_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        self.predict_chunks(obs_history, seeds)
+    }
     /// Sampling steps of a diffusion policy at inference; `None` for policies that do not
     /// sample.
     fn num_inference_steps(&self) -> Option<usize> {

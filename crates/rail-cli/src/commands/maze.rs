@@ -314,8 +314,8 @@ fn refuse_unused_maze(given: &Given, policy: PolicyArg) -> Result<()> {
         ),
         PolicyArg::Diffusion => ("diffusion", &["noise", "guidance_scale"]),
         PolicyArg::Guided => ("guided", &["noise"]),
-        // ACT does not sample at inference: every resample would be the same plan.
-        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale", "resample"]),
+        // ACT resamples by drawing latents from its CVAE prior.
+        PolicyArg::Act => ("act", &["noise", "inference_steps", "guidance_scale"]),
     };
     refuse_unused(given, name, unused)
 }

@@ -68,7 +68,6 @@ impl ActModel {
         let [b, _] = state.dims();
         let d = self.decoder.norm.weight.dims()[0];
         let latent_dim = self.encoder_latent_input_proj.weight.dims()[1];
-        let chunk = self.decoder_pos_embed.weight.dims()[0];
         let (z, stats) = match (vae, &self.vae_encoder) {
             (Some(v), Some(enc)) => {
                 let (cls, sp, ap, op) = (
@@ -99,6 +98,16 @@ impl ActModel {
             }
             _ => (Tensor::zeros([b, latent_dim], &device), None),
         };
+        (self.decode(state, z, drop), stats)
+    }
+
+    /// Predicted normalised chunks `[b, chunk, action_dim]` for normalised states `[b, obs_dim]`
+    /// at the style latents `z` `[b, latent_dim]` (the CVAE's decoder side).
+    pub fn decode(&self, state: Tensor<2>, z: Tensor<2>, drop: &mut Dropout) -> Tensor<3> {
+        let device = state.device();
+        let [b, _] = state.dims();
+        let d = self.decoder.norm.weight.dims()[0];
+        let chunk = self.decoder_pos_embed.weight.dims()[0];
         let tokens = Tensor::cat(
             vec![
                 self.encoder_latent_input_proj.forward(z).unsqueeze_dim(1),
@@ -111,7 +120,7 @@ impl ActModel {
         let query_pos = self.decoder_pos_embed.batched(b);
         let x = Tensor::zeros([b, chunk, d], &device);
         let out = self.decoder.forward(x, memory, query_pos, pos, drop);
-        (self.action_head.forward(out), stats)
+        self.action_head.forward(out)
     }
 }
 

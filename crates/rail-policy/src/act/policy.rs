@@ -101,6 +101,46 @@ impl ActPolicy {
             .collect())
     }
 
+    /// `seeds.len()` chunks for the last observation of a history, each decoded at a style
+    /// latent drawn from the CVAE's prior `N(0, I)` with its seed (the proposal's `z = 0` is
+    /// the prior's mean): other plans the policy deems likely, for certified resampling.
+    /// Needs a model trained with the VAE.
+    pub fn draw_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        let c = &self.config;
+        if !c.use_vae {
+            return Err(PolicyError::Config(
+                "an ACT trained without the VAE has no latent to draw (use_vae = false)".into(),
+            ));
+        }
+        let last = obs_history
+            .last()
+            .ok_or_else(|| PolicyError::Input("empty observation history".into()))?;
+        if last.len() != c.obs_dim {
+            return Err(PolicyError::Input(format!(
+                "observation of length {} where {} expected",
+                last.len(),
+                c.obs_dim
+            )));
+        }
+        if seeds.is_empty() {
+            return Ok(Vec::new());
+        }
+        let b = seeds.len();
+        let mut flat = last.clone();
+        self.norms.state.normalize(&mut flat);
+        let state = Tensor::<2>::from_data(TensorData::new(flat, [1, c.obs_dim]), &self.device).repeat_dim(0, b);
+        let z: Vec<f32> = seeds
+            .iter()
+            .flat_map(|&s| gaussian(&mut ChaCha8Rng::seed_from_u64(s), c.latent_dim))
+            .collect();
+        let z = Tensor::from_data(TensorData::new(z, [b, c.latent_dim]), &self.device);
+        let mut x = to_vec(self.module.model.decode(state, z, &mut Dropout::off()));
+        self.norms.action.unnormalize(&mut x);
+        Ok(x.chunks(c.chunk_size * c.action_dim)
+            .map(|chunk| chunk.chunks(c.action_dim).map(<[f32]>::to_vec).collect())
+            .collect())
+    }
+
     /// Writes `config.json` (`"type": "act"`, config, normalisers) and `model.safetensors`.
     pub fn save(&self, dir: &Path) -> Result<(), PolicyError> {
         let saved = SavedConfig {
@@ -157,6 +197,13 @@ impl crate::policy::ChunkPolicy for ActPolicy {
     /// ACT does not sample at inference (`z = 0`): `seed` is ignored.
     fn predict_chunk(&self, obs_history: &[Vec<f32>], _seed: u64) -> Result<Vec<Vec<f32>>, PolicyError> {
         ActPolicy::predict_chunk(self, obs_history)
+    }
+    fn can_draw(&self) -> bool {
+        self.config.use_vae
+    }
+    /// Latents drawn from the CVAE prior ([`ActPolicy::draw_chunks`]).
+    fn draw_chunks(&self, obs_history: &[Vec<f32>], seeds: &[u64]) -> Result<Vec<Vec<Vec<f32>>>, PolicyError> {
+        ActPolicy::draw_chunks(self, obs_history, seeds)
     }
 }
 

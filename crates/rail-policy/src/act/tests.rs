@@ -707,3 +707,51 @@ fn act_train_entry_point_runs() {
     assert!(p.predict_chunk(&[vec![1.0]]).is_err());
     assert!(p.predict_chunk(&[]).is_err());
 }
+
+#[test]
+fn act_draws_decode_latents_from_the_prior() {
+    use crate::policy::ChunkPolicy;
+    let c = tiny();
+    let p = ActPolicy::new(c.clone(), unit_norms(&c), 3).unwrap();
+    let obs = vec![vec![0.3, -0.7]];
+    let proposal = p.predict_chunk(&obs).unwrap();
+    // The proposal is the decoder at the prior's mean.
+    let mut s = obs[0].clone();
+    p.normalizers().state.normalize(&mut s);
+    let z0 = Tensor::<2>::zeros([1, c.latent_dim], &p.device);
+    let state = Tensor::<2>::from_data(TensorData::new(s, [1, c.obs_dim]), &p.device);
+    let mut at_mean = to_vec(p.module().model.decode(state, z0, &mut Dropout::off()));
+    p.normalizers().action.unnormalize(&mut at_mean);
+    assert_eq!(proposal.concat(), at_mean);
+    assert!(p.can_draw() && !p.is_stochastic());
+    let drawn = ChunkPolicy::draw_chunks(&p, &obs, &[1, 2, 3]).unwrap();
+    assert_eq!(drawn.len(), 3);
+    assert!(drawn
+        .iter()
+        .all(|d| d.len() == c.chunk_size && d.iter().all(|a| a.len() == c.action_dim)));
+    // Deterministic for the seeds, independent of the batch, different per seed and from the mean.
+    assert_eq!(drawn, p.draw_chunks(&obs, &[1, 2, 3]).unwrap());
+    // (A batch of one rounds its products differently: equal to float precision.)
+    let alone = p.draw_chunks(&obs, &[2]).unwrap().remove(0);
+    assert!(drawn[1]
+        .concat()
+        .iter()
+        .zip(alone.concat())
+        .all(|(a, b)| (a - b).abs() < 1e-5));
+    assert_ne!(drawn[0], drawn[1]);
+    assert!(drawn.iter().all(|d| *d != proposal));
+    assert!(p.draw_chunks(&obs, &[]).unwrap().is_empty());
+    assert!(matches!(p.draw_chunks(&[], &[1]), Err(PolicyError::Input(_))));
+    assert!(matches!(
+        p.draw_chunks(&[vec![0.0; 3]], &[1]),
+        Err(PolicyError::Input(_))
+    ));
+    // Without the VAE there is no latent to draw.
+    let flat = ActConfig {
+        use_vae: false,
+        ..c.clone()
+    };
+    let q = ActPolicy::new(flat.clone(), unit_norms(&flat), 3).unwrap();
+    assert!(!q.can_draw());
+    assert!(matches!(q.draw_chunks(&obs, &[1]), Err(PolicyError::Config(_))));
+}
