@@ -74,6 +74,11 @@ for f in none rail rail-paper; do
 done
 run "dp8$B-rail-resample$RESAMPLE" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
   --filter rail --resample "$RESAMPLE" --blend "$BLEND"
+# ACT resamples with latents drawn from its CVAE prior.
+for f in rail rail-paper; do
+  run "act$B-$f-resample$RESAMPLE" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 \
+    --filter "$f" --resample "$RESAMPLE" --blend "$BLEND"
+done
 run "expert-rail-realtime" "$LEARNED_EPISODES" --policy expert --filter rail --realtime --threads 4
 python3 - "$W" "$RESAMPLE" "$B" "$BLEND" <<'EOF'
 import json, statistics, sys, os
@@ -82,7 +87,9 @@ bl = f", blend {sys.argv[4]}" if b else ""
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
 rows = [("expert", "Expert (scripted)"), ("dp8" + b, f"DP (T_a 8, DDIM 10{bl})"), ("dp16" + b, f"DP (T_a 16, DDIM 10{bl})"), ("act" + b, f"ACT (T_a 8{bl})")]
-extra = [(f"dp8{b}-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8{bl}), certified resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
+extra = [(f"dp8{b}-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8{bl}), certified resampling K = {sys.argv[2]}"),
+         (f"act{b}-rail-resample{sys.argv[2]}", f"RAIL + ACT (T_a 8{bl}), certified resampling K = {sys.argv[2]}"),
+         (f"act{b}-rail-paper-resample{sys.argv[2]}", f"RAIL (paper's can rule) + ACT (T_a 8{bl}), resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
 for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows] + extra:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue
