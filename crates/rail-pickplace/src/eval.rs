@@ -327,6 +327,22 @@ impl EpisodeLog {
     }
 }
 
+/// The `cfg.resample` more plans certified resampling asks `ep` for, each blended onto `held`
+/// as the proposal was.
+pub(crate) fn draw_more(
+    ep: &mut dyn EpisodePolicy,
+    step: usize,
+    history: &[Frame],
+    held: &HeldTarget,
+    cfg: &EpisodeConfig,
+) -> Result<Vec<Vec<Action>>, EvalError> {
+    let mut drawn = ep.propose_more(step, history, cfg.resample)?;
+    for d in &mut drawn {
+        blend_onto(d, held, cfg.blend_steps);
+    }
+    Ok(drawn)
+}
+
 /// Runs one episode of `policy` in `world` (at its initial state) with `executor`.
 pub fn run_episode(
     world: &mut World,
@@ -358,13 +374,7 @@ pub fn run_episode(
             };
             let run = if cfg.resample > 0 {
                 let (history, held) = (&log.history, log.held);
-                let mut more = || {
-                    let mut drawn = ep.propose_more(step, history, cfg.resample)?;
-                    for d in &mut drawn {
-                        blend_onto(d, &held, cfg.blend_steps);
-                    }
-                    Ok(drawn)
-                };
+                let mut more = || draw_more(ep.as_mut(), step, history, &held, cfg);
                 executor.select_resampling(&ctx, proposal, cfg.action_steps, &mut more)?
             } else {
                 executor.select(&ctx, proposal, cfg.action_steps)?

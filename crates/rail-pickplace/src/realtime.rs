@@ -20,8 +20,8 @@
 //!   in the model of the world at its start.
 
 use crate::eval::{
-    blend_onto, phase_of, Action, EpisodeConfig, EpisodeLog, EpisodeRecord, EvalError, Executor, HeldTarget, Policy,
-    RealtimeEpisode, StepContext, WorldFacts,
+    blend_onto, draw_more, phase_of, Action, EpisodeConfig, EpisodeLog, EpisodeRecord, EvalError, Executor, HeldTarget,
+    Policy, RealtimeEpisode, StepContext, WorldFacts,
 };
 use crate::filtered::RailExecutor;
 use rail_mujoco::monitor::Phase;
@@ -112,13 +112,7 @@ pub fn run_episode_realtime(
                     let mut ex = req.exec;
                     let actions = if cfg.resample > 0 {
                         let (step, history) = (req.next_step, &req.history);
-                        let mut more = || {
-                            let mut drawn = ep.propose_more(step, history, cfg.resample)?;
-                            for d in &mut drawn {
-                                blend_onto(d, &held, cfg.blend_steps);
-                            }
-                            Ok(drawn)
-                        };
+                        let mut more = || draw_more(ep.as_mut(), step, history, &held, cfg);
                         ex.select_resampling(&ctx, plan.clone(), ta, &mut more)?
                     } else {
                         ex.select(&ctx, plan.clone(), ta)?
