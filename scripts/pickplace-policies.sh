@@ -13,7 +13,7 @@
 #
 # Both policies see observation.state and observation.joints (q, qd: 90 numbers). The shipped
 # checkpoints (checkpoints/pickplace/README.md) are DP_STEPS=6000 and ACT_STEPS=8000 of these
-# runs. Beyond the table: RAIL + DP with certified resampling (K = RESAMPLE) and RAIL + expert
+# runs. Beyond the table: RAIL + DP and ACT with certified resampling (K in RESAMPLE) and RAIL + expert
 # in real time (`--realtime`, 20 Hz).
 #
 # Long on 2 shared cores: training about an hour per policy, and an episode of a learned
@@ -28,7 +28,7 @@ SEEDS=${SEEDS:-5}
 LEARNED_EPISODES=${LEARNED_EPISODES:-10}
 DP_STEPS=${DP_STEPS:-6000}
 ACT_STEPS=${ACT_STEPS:-8000}
-RESAMPLE=${RESAMPLE:-4}
+RESAMPLE=${RESAMPLE:-1 4 16}
 # Learned chunks brought onto the controller's target over BLEND actions (`--blend`; 0: as the
 # policy made them, the rows marked "unblended" in the README).
 BLEND=${BLEND:-8}
@@ -72,12 +72,14 @@ for f in none rail rail-paper; do
   run "dp8$B$sfx" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 --filter "$f" \
     --blend "$BLEND"
 done
-run "dp8$B-rail-resample$RESAMPLE" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
-  --filter rail --resample "$RESAMPLE" --blend "$BLEND"
-# ACT resamples with latents drawn from its CVAE prior.
-for f in rail rail-paper; do
-  run "act$B-$f-resample$RESAMPLE" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 \
-    --filter "$f" --resample "$RESAMPLE" --blend "$BLEND"
+for K in $RESAMPLE; do
+  run "dp8$B-rail-resample$K" "$LEARNED_EPISODES" --policy diffusion --checkpoint "$CKPT/diffusion" --action-steps 8 \
+    --filter rail --resample "$K" --blend "$BLEND"
+  # ACT resamples with latents drawn from its CVAE prior.
+  for f in rail rail-paper; do
+    run "act$B-$f-resample$K" "$LEARNED_EPISODES" --policy act --checkpoint "$CKPT/act" --action-steps 8 \
+      --filter "$f" --resample "$K" --blend "$BLEND"
+  done
 done
 run "expert-rail-realtime" "$LEARNED_EPISODES" --policy expert --filter rail --realtime --threads 4
 python3 - "$W" "$RESAMPLE" "$B" "$BLEND" <<'EOF'
@@ -87,9 +89,11 @@ bl = f", blend {sys.argv[4]}" if b else ""
 print("| Method | episodes x seeds | Succ. (%) | Col. (%) | SSucc. (%) | Horizon | s / episode |")
 print("|---|---|---|---|---|---|---|")
 rows = [("expert", "Expert (scripted)"), ("dp8" + b, f"DP (T_a 8, DDIM 10{bl})"), ("dp16" + b, f"DP (T_a 16, DDIM 10{bl})"), ("act" + b, f"ACT (T_a 8{bl})")]
-extra = [(f"dp8{b}-rail-resample{sys.argv[2]}", f"RAIL + DP (T_a 8{bl}), certified resampling K = {sys.argv[2]}"),
-         (f"act{b}-rail-resample{sys.argv[2]}", f"RAIL + ACT (T_a 8{bl}), certified resampling K = {sys.argv[2]}"),
-         (f"act{b}-rail-paper-resample{sys.argv[2]}", f"RAIL (paper's can rule) + ACT (T_a 8{bl}), resampling K = {sys.argv[2]}"), ("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)")]
+extra = [row for k in sys.argv[2].split() for row in [
+             (f"dp8{b}-rail-resample{k}", f"RAIL + DP (T_a 8{bl}), certified resampling K = {k}"),
+             (f"act{b}-rail-resample{k}", f"RAIL + ACT (T_a 8{bl}), certified resampling K = {k}"),
+             (f"act{b}-rail-paper-resample{k}", f"RAIL (paper's can rule) + ACT (T_a 8{bl}), resampling K = {k}")]]
+extra.append(("expert-rail-realtime", "RAIL + Expert, real time (20 Hz)"))
 for name, label in rows + [(n + "-rail", "RAIL + " + l) for n, l in rows] + [(n + "-rail-paper", "RAIL (paper's can rule) + " + l) for n, l in rows] + extra:
     files = [f"{w}/eval-{name}-{s}.json" for s in range(1, 6) if os.path.exists(f"{w}/eval-{name}-{s}.json")]
     if not files: continue
