@@ -106,12 +106,17 @@ pub enum PickplaceCmd {
         resample: usize,
         /// Bring every proposal of a learned policy onto the controller's target over its first
         /// N actions (the offset fading out), unfiltered and filtered alike: a chunk that jumps
-        /// from where the arm is asks for accelerations the arm filter refuses. 0 (the default)
-        /// runs the chunks as the policy made them; 0..=256, at most the chunk length
-        #[arg(long, default_value_t = 0, value_parser = usize_in(0, 256))]
-        blend: usize,
+        /// from where the arm is asks for accelerations the arm filter refuses. 0 runs the chunks
+        /// as the policy made them (the paper's way); 0..=256, at most the chunk length
+        /// [default: 8 for diffusion and act, 0 for the expert]
+        #[arg(long, value_parser = usize_in(0, 256))]
+        blend: Option<usize>,
     },
 }
+
+/// `--blend` of a learned policy when not given (the rows of the README's tables with "blend 8").
+#[cfg(feature = "mujoco")]
+const DEFAULT_BLEND: usize = 8;
 
 /// Runs one command; an `Err` is bad input (exit code 2).
 #[cfg(not(feature = "mujoco"))]
@@ -141,12 +146,17 @@ pub fn run(cmd: PickplaceCmd) -> Result<ExitCode, String> {
             resample,
             blend,
         } => {
-            if blend > 0 && policy == PickplacePolicy::Expert {
+            if blend.is_some_and(|b| b > 0) && policy == PickplacePolicy::Expert {
                 return Err(
                     "--blend applies to --policy diffusion or act (the expert re-joins its demonstration itself)"
                         .into(),
                 );
             }
+            let blend = blend.unwrap_or(if policy == PickplacePolicy::Expert {
+                0
+            } else {
+                DEFAULT_BLEND
+            });
             if resample > 0 && filter == PickplaceFilter::NoFilter {
                 return Err(
                     "--resample needs --filter rail or rail-paper (it draws plans when the filter refuses one)".into(),

@@ -109,5 +109,29 @@ fn pickplace_realtime_and_resampling_options_are_checked_and_run() {
         rt["on_time"].as_u64().unwrap() + rt["late"].as_u64().unwrap() >= 8,
         "{rt}"
     );
+    assert_eq!(v["config"]["blend_steps"], 0, "the expert is not blended");
+    // A learned policy is blended over 8 actions unless told otherwise.
+    for (args, want) in [(&[][..], 8), (&["--blend", "0"][..], 0), (&["--blend", "3"][..], 3)] {
+        let out = dir.join(format!("act-{want}.json"));
+        let mut a = vec![
+            "pickplace",
+            "eval",
+            "--policy",
+            "act",
+            "--checkpoint",
+            act,
+            "--episodes",
+            "1",
+            "--max-steps",
+            "8",
+            "--out",
+            out.to_str().unwrap(),
+        ];
+        a.extend_from_slice(args);
+        let (code, _, err) = rail(&a);
+        assert_eq!(code, 0, "{args:?}: {err}");
+        let v: serde_json::Value = serde_json::from_str(&std::fs::read_to_string(&out).unwrap()).unwrap();
+        assert_eq!(v["config"]["blend_steps"], want, "{args:?}");
+    }
     let _ = std::fs::remove_dir_all(&dir);
 }
