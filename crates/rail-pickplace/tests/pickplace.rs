@@ -394,18 +394,18 @@ fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
 
 #[test]
 fn blended_chunks_are_certified_where_jumping_ones_are_refused() {
+    let cfg = |blend_steps: usize| EpisodeConfig {
+        action_steps: 8,
+        max_steps: 96,
+        record_frames: true,
+        resample: 0,
+        blend_steps,
+    };
     let run = |blend_steps: usize| {
-        let cfg = EpisodeConfig {
-            action_steps: 8,
-            max_steps: 96,
-            record_frames: true,
-            resample: 0,
-            blend_steps,
-        };
         let mut w = World::new(episode_seed(4, 0)).unwrap();
         let q0 = w.q();
         let mut ex = rail_pickplace::filtered::RailExecutor::new(&w);
-        let r = run_episode(&mut w, &OffsetHold, &mut ex, &cfg, 0).unwrap();
+        let r = run_episode(&mut w, &OffsetHold, &mut ex, &cfg(blend_steps), 0).unwrap();
         (r, q0, w.q())
     };
     let x = |r: &rail_pickplace::eval::EpisodeRecord, k: &str| r.executor[k].as_u64().unwrap();
@@ -431,15 +431,8 @@ fn blended_chunks_are_certified_where_jumping_ones_are_refused() {
     let first = &blended.frames[0].action;
     assert!((0..7).all(|j| (first[j] - q0[j]).abs() < 2e-3), "{first:?}");
     // Unfiltered, the same blend runs (only the filter differs).
-    let cfg = EpisodeConfig {
-        action_steps: 8,
-        max_steps: 96,
-        record_frames: true,
-        resample: 0,
-        blend_steps: 8,
-    };
     let mut w = World::new(episode_seed(4, 0)).unwrap();
-    let free = run_episode(&mut w, &OffsetHold, &mut Unfiltered, &cfg, 0).unwrap();
+    let free = run_episode(&mut w, &OffsetHold, &mut Unfiltered, &cfg(8), 0).unwrap();
     assert!(free
         .frames
         .iter()
