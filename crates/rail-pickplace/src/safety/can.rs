@@ -9,7 +9,7 @@ use rail_mujoco::ObstacleBox;
 use rail_plan::arm::ArmPlanner;
 use rail_robot::fk::link_poses;
 use rail_robot::robosuite_panda::robosuite_panda;
-use rail_robot::{HeadPlan, HeadPlanVerifier, LinkBox, Pose, Scene, VerifierConfig};
+use rail_robot::{HeadPlan, HeadPlanVerifier, LinkBox, Pose, Scene, VerifierConfig, ViolationKind};
 
 /// The can as the hand holds it: its axis and centre in the hand frame.
 #[derive(Clone, Debug, PartialEq)]
@@ -82,6 +82,18 @@ pub(super) struct FreeCan {
     pub(super) can: LinkBox,
     /// Every obstacle but the can's support.
     pub(super) others: Vec<(String, LinkBox)>,
+    /// The "beside the pusher" bound ([`push::beside_prisms`]), where it applies.
+    pub(super) beside: Option<Beside>,
+}
+
+/// The gripper (closed; open) against the prisms of [`push::beside_prisms`], every conflict.
+#[derive(Clone)]
+pub(super) struct Beside {
+    pub(super) gripper: HeadPlanVerifier,
+    pub(super) gripper_open: HeadPlanVerifier,
+    /// For each of `others`, its prism's index among the verifiers' obstacles (`None`: out of
+    /// the can's reach).
+    pub(super) prism_of: Vec<Option<usize>>,
 }
 
 impl ArmSafety {
@@ -125,10 +137,11 @@ impl ArmSafety {
     /// now on links 1-7 must clear its box (the cylinder's bounding box grown by
     /// [`buffer::EXTRA`]; the links carry their tracking buffer). The gripper-can pair stays
     /// allowed (paper Sec. VI-B), but a plan whose gripper may touch the can must leave room for
-    /// the push: the can's box grown by [`push::MARGIN`] times the gripper's path length bound
-    /// over the plan, plus [`push::SLIDE`], must clear every obstacle but `support` (a pushed
-    /// can moves no farther than what pushes it; see [`push`] for what that assumes). The caller
-    /// sets it again whenever the can moves.
+    /// the push: every obstacle but `support` must be out of the pushed can's reach by one of
+    /// [`push`]'s two bounds (the can's box grown by [`push::MARGIN`] times the gripper's path
+    /// length bound plus [`push::SLIDE`]; or the gripper clearing the obstacle's footprint
+    /// grown by the can's width over the can's height band). See [`push`] for what they assume.
+    /// The caller sets it again whenever the can moves.
     ///
     /// With [`PushRule::Ignored`] (the paper's rule taken literally) the push is not checked:
     /// only links 1-7 must clear the can.
@@ -149,7 +162,7 @@ impl ArmSafety {
             stop_at_first: false,
             ..self.verifier
         };
-        let only = |keep: &dyn Fn(&str) -> bool, open: bool, cfg: VerifierConfig| {
+        let only = |keep: &dyn Fn(&str) -> bool, open: bool, cfg: VerifierConfig, obstacles: Vec<LinkBox>| {
             let mut robot = if open { buffered_open_robot() } else { buffered_robot() };
             for l in robot.links.iter_mut() {
                 if !keep(&l.name) {
@@ -160,13 +173,13 @@ impl ArmSafety {
                 Scene {
                     robot,
                     base: self.robot.scene().base,
-                    obstacles: vec![can],
+                    obstacles,
                 },
                 cfg,
             )
         };
         let gripper = |n: &str| n == "hand" || n == "fingers";
-        self.arm_vs_free_can = Some(only(&|n| !gripper(n), false, self.verifier)?);
+        self.arm_vs_free_can = Some(only(&|n| !gripper(n), false, self.verifier, vec![can])?);
         let others = self
             .obstacles
             .iter()
@@ -174,12 +187,33 @@ impl ArmSafety {
             .map(|o| Ok((o.name.clone(), boxes(std::slice::from_ref(o))?.remove(0))))
             .collect::<Result<Vec<_>, SafetyError>>()?;
         self.free_can = match rule {
-            PushRule::Certified => Some(FreeCan {
-                gripper: only(&gripper, false, all)?,
-                gripper_open: only(&gripper, true, all)?,
-                can,
-                others,
-            }),
+            PushRule::Certified => {
+                let beside = match push::beside_prisms(&can, &others) {
+                    Some(prisms) => {
+                        let mut prism_of = Vec::with_capacity(prisms.len());
+                        let mut kept = Vec::new();
+                        for p in prisms {
+                            prism_of.push(p.map(|b| {
+                                kept.push(b);
+                                kept.len() - 1
+                            }));
+                        }
+                        Some(Beside {
+                            gripper: only(&gripper, false, all, kept.clone())?,
+                            gripper_open: only(&gripper, true, all, kept)?,
+                            prism_of,
+                        })
+                    }
+                    None => None,
+                };
+                Some(FreeCan {
+                    gripper: only(&gripper, false, all, vec![can])?,
+                    gripper_open: only(&gripper, true, all, vec![can])?,
+                    can,
+                    others,
+                    beside,
+                })
+            }
             PushRule::Ignored => None,
         };
         Ok(())
@@ -210,8 +244,8 @@ impl ArmSafety {
         LinkBox::from_rotation_matrix(pos.into(), [r, r, h].into(), rot).or(Ok(upright))
     }
 
-    /// Refuses `plan` if its gripper may touch the free can and the can, pushed as far as the
-    /// gripper travels, may reach an obstacle.
+    /// Refuses `plan` if its gripper may touch the free can and the pushed can may reach an
+    /// obstacle by both of [`push`]'s bounds.
     pub(super) fn check_push(&self, plan: &HeadPlan) -> Result<(), Refusal> {
         let Some(fc) = &self.free_can else {
             return Ok(());
@@ -233,17 +267,53 @@ impl ArmSafety {
             return Err(Refusal::invalid("the gripper's path bound is not finite"));
         }
         let pushed = inflate(&fc.can, grow);
-        for (name, o) in &fc.others {
-            if !boxes_apart(&pushed, o) {
-                return Err(Refusal::collision(
-                    step,
-                    format!(
-                        "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}",
-                        grow * 1e3,
-                        travel * 1e3
-                    ),
-                ));
+        // The beside-the-pusher bound, verified once when the travel bound does not clear
+        // an obstacle: its conflicts over the whole plan (not only from the first step of
+        // contact with the can's box: an earlier plan's push may have moved the can before
+        // the model is set again). A verdict whose sets are not enclosures (an invalid plan,
+        // knots no trajectory joins) clears nothing.
+        let mut beside: Option<Option<rail_robot::Verdict>> = None;
+        let mut beside_why = String::new();
+        for (i, (name, o)) in fc.others.iter().enumerate() {
+            if boxes_apart(&pushed, o) {
+                continue;
             }
+            if let Some(b) = &fc.beside {
+                let v = beside.get_or_insert_with(|| {
+                    let v = if self.fingers_open { &b.gripper_open } else { &b.gripper }.verify(plan);
+                    let enclosed = v
+                        .violations
+                        .iter()
+                        .all(|x| !matches!(x.kind, ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots));
+                    enclosed.then_some(v)
+                });
+                let near = match (v, b.prism_of[i]) {
+                    (Some(_), None) => None,
+                    (Some(v), Some(k)) => v
+                        .conflicts
+                        .iter()
+                        .find(|c| c.obstacle == k)
+                        .map(|c| format!("{} at step {}", c.link, c.step)),
+                    (None, _) => Some("an invalid plan".into()),
+                };
+                match near {
+                    None => continue,
+                    Some(n) => beside_why = n,
+                }
+            }
+            return Err(Refusal::collision(
+                step,
+                format!(
+                    "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}{}",
+                    grow * 1e3,
+                    travel * 1e3,
+                    if fc.beside.is_some() {
+                        format!(", and comes within the can's width of it ({beside_why})")
+                    } else {
+                        " (the can leans too far for the bound beside the gripper)".into()
+                    }
+                ),
+            ));
         }
         Ok(())
     }

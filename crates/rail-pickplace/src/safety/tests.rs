@@ -187,11 +187,8 @@ fn the_can_box_has_the_grasp_s_pose_and_the_buffer() {
     let can = &m.links[m.link_index("can").unwrap()];
     assert!(m.links.iter().filter(|l| l.name != "can").all(|l| l.volumes.is_empty()));
     let bx = &can.volumes[0];
-    for k in 0..9 {
-        assert!(
-            (bx.rotation()[(k / 3, k % 3)] - r[k]).abs() < 1e-12,
-            "rotation entry {k}"
-        );
+    for (k, rk) in r.iter().enumerate() {
+        assert!((bx.rotation()[(k / 3, k % 3)] - rk).abs() < 1e-12, "rotation entry {k}");
     }
     for k in 0..3 {
         assert!((bx.center()[k] - g.center[k]).abs() < 1e-15);
@@ -205,4 +202,74 @@ fn the_can_box_has_the_grasp_s_pose_and_the_buffer() {
 fn cubic_peak_matches_the_simulator_s_formula() {
     // Same numbers as rail-mujoco's tracking test: from rest to 0.01 rad in 50 ms.
     assert!((cubic_peak_acc(0.0, 0.0, 0.01) - 16.0).abs() < 1e-12);
+}
+
+#[test]
+fn a_push_away_from_a_box_is_certified_beside_the_gripper_though_its_travel_is_long() {
+    use crate::push::{boxes_apart, gripper_path_bound, MARGIN, SLIDE};
+    // The hand pointing straight down (q6 = q2 - q4), as over a can in the bin, its fingers
+    // spread across the motion.
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.7, -0.77];
+    let m0 = robosuite_panda();
+    let base = Pose::identity();
+    let grip_at = |q: &[f64; 7]| {
+        let h = link_poses(&m0, &base, q)[m0.link_index("hand").unwrap()];
+        (h, h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into()))
+    };
+    let (_, g) = grip_at(&q0);
+    // Joint 1 turns 0.14 rad from rest: the gripper, closed on the can, travels about 7 cm.
+    let targets: Vec<Target> = (1..=8)
+        .map(|k| {
+            let mut p = q0;
+            p[0] += 0.14 * (k * k) as f64 / 64.0;
+            p
+        })
+        .collect();
+    let (_, g_end) = grip_at(targets.last().unwrap());
+    let d = nalgebra::Vector3::new(g_end.x - g.x, g_end.y - g.y, 0.0).normalize();
+    // The can held low between the fingers (its top below the hand's box), and a box level
+    // with its lower half, 13 cm from it behind the motion or ahead.
+    let can = g - nalgebra::Vector3::new(0.0, 0.0, 0.03);
+    let cube = |sign: f64| {
+        let c = can + d * (0.13 * sign) - nalgebra::Vector3::new(0.0, 0.0, 0.02);
+        ObstacleBox {
+            name: "clutter:1".into(),
+            center: [c.x, c.y, c.z],
+            half_extents: [0.01, 0.01, 0.01],
+            rotation: [1.0, 0.0, 0.0, 0.0],
+        }
+    };
+    let floor = ObstacleBox {
+        name: "bin1:floor".into(),
+        center: [g.x, g.y, g.z - 0.3],
+        half_extents: [0.3, 0.3, 0.01],
+        rotation: [1.0, 0.0, 0.0, 0.0],
+    };
+    let s = RefState::at_rest(q0);
+    let with = |sign: f64| {
+        let mut m = ArmSafety::new([0.0; 3], vec![cube(sign), floor.clone()], 8).unwrap();
+        m.set_free_can(
+            [can.x, can.y, can.z],
+            [1.0, 0.0, 0.0, 0.0],
+            Support::Bin1Floor,
+            PushRule::Certified,
+            &q0,
+        )
+        .unwrap();
+        m
+    };
+    // Behind the motion: the travel bound alone refuses (the can's room reaches the box)...
+    let behind = with(-1.0);
+    let plan = behind.executed_plan(&s, &targets).unwrap();
+    let travel = gripper_path_bound(&base, &plan, 0);
+    assert!(travel > 0.05, "{travel}");
+    let fc = behind.free_can.as_ref().unwrap();
+    assert!(!fc.gripper.verify(&plan).safe, "the closed gripper touches the can");
+    let room = super::buffer::inflate(&fc.can, MARGIN * travel + SLIDE);
+    assert!(!boxes_apart(&room, &fc.others[0].1));
+    // ...but the gripper never comes within the can's width of it: certified.
+    behind.verify_head(&s, &targets).unwrap();
+    // Ahead of the motion the gripper sweeps past it: refused.
+    let r = with(1.0).verify_head(&s, &targets).unwrap_err();
+    assert!(r.to_string().contains("within the can's width"), "{r}");
 }
