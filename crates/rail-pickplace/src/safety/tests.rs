@@ -76,6 +76,16 @@ fn the_free_can_is_an_obstacle_to_the_arm_links_not_to_the_gripper() {
         .is_err());
 }
 
+/// Bin 1's floor 30 cm below `g`.
+fn floor_below(g: &nalgebra::Vector3<f64>) -> ObstacleBox {
+    ObstacleBox {
+        name: "bin1:floor".into(),
+        center: [g.x, g.y, g.z - 0.3],
+        half_extents: [0.3, 0.3, 0.01],
+        rotation: [1.0, 0.0, 0.0, 0.0],
+    }
+}
+
 #[test]
 fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
     let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
@@ -96,12 +106,7 @@ fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
             rotation: hq,
         }
     };
-    let floor = ObstacleBox {
-        name: "bin1:floor".into(),
-        center: [g.x, g.y, g.z - 0.3],
-        half_extents: [0.3, 0.3, 0.01],
-        rotation: [1.0, 0.0, 0.0, 0.0],
-    };
+    let floor = floor_below(&g);
     let s = RefState::at_rest(q0);
     let mut m = ArmSafety::new([0.0; 3], vec![cube(0.05), floor.clone()], 8).unwrap();
     m.set_free_can([g.x, g.y, g.z], hq, Support::Bin1Floor, PushRule::Certified, &q0)
@@ -239,12 +244,7 @@ fn a_push_away_from_a_box_is_certified_beside_the_gripper_though_its_travel_is_l
             rotation: [1.0, 0.0, 0.0, 0.0],
         }
     };
-    let floor = ObstacleBox {
-        name: "bin1:floor".into(),
-        center: [g.x, g.y, g.z - 0.3],
-        half_extents: [0.3, 0.3, 0.01],
-        rotation: [1.0, 0.0, 0.0, 0.0],
-    };
+    let floor = floor_below(&g);
     let s = RefState::at_rest(q0);
     let with = |sign: f64| {
         let mut m = ArmSafety::new([0.0; 3], vec![cube(sign), floor.clone()], 8).unwrap();
