@@ -97,9 +97,10 @@ pub(crate) fn cubic_variation(p0: f64, v0: f64, p1: f64, v1: f64, dt: f64) -> f6
 /// so its path over a step is at most `sum_j V_j R_j`: `V_j` the joint's exact variation on
 /// the controller's cubic ([`cubic_variation`]), `R_j` a bound on the distance from joint
 /// `j`'s origin to a corner of those boxes during the step. That distance changes only as the
-/// joints after `j` turn, so `R_j` is its value at the step's start plus `sum_{i > j} V_i L_i`,
-/// with `L_i` the longest the chain from joint `i` to the boxes can reach (its link offsets
-/// and the boxes' corners, whatever the joints).
+/// joints after `j` turn, at most at `sum_{i > j} |qd_i| R_i`, so from the last joint back `R_j`
+/// is its value at the step's start plus `sum_{i > j} V_i R_i`, and never more than `L_j`, the
+/// longest the chain from joint `j` to the boxes can reach (its link offsets and the boxes'
+/// corners, whatever the joints).
 pub(crate) fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f64 {
     let m = robosuite_panda();
     let links: Vec<usize> = (1..=7)
@@ -155,9 +156,12 @@ pub(crate) fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f
                 plan.dt(),
             )
         });
-        for j in 0..7 {
-            let distal: f64 = (j + 1..7).map(|i| var[i] * chain_reach[i]).sum();
-            total += var[j] * (start[j] + distal).min(chain_reach[j]);
+        // From the last joint back: joint i's distance stays within reach[i] during the step.
+        let mut reach = [0.0f64; 7];
+        for j in (0..7).rev() {
+            let distal: f64 = (j + 1..7).map(|i| var[i] * reach[i]).sum();
+            reach[j] = ((start[j] + distal) * (1.0 + 1e-9)).min(chain_reach[j]);
+            total += var[j] * reach[j];
         }
     }
     total * (1.0 + 1e-9)
