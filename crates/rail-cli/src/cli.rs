@@ -331,9 +331,10 @@ pub struct MazeEvalArgs {
     /// With --realtime: this many times faster than real time (a tighter deadline), in (0, 1000]
     #[arg(long, default_value_t = 1.0, value_parser = f64_above(0.0, 1000.0))]
     pub time_scale: f64,
-    /// The walls: `pass` (they only count as contact, the ball goes through) or `stop` (they
-    /// stop the ball, as D4RL's MuJoCo maze; rail_env::walls)
-    #[arg(long, value_enum, default_value_t = WallsArg::Pass)]
+    /// The walls: `stop` (they stop the ball, as D4RL's MuJoCo maze; rail_env::walls) or
+    /// `pass` (they only count as contact, the ball goes through: the kinematic maze of rail
+    /// before 2026-12)
+    #[arg(long, value_enum, default_value_t = WallsArg::Stop)]
     pub walls: WallsArg,
 }
 
@@ -371,9 +372,9 @@ pub struct DataMazeArgs {
     /// Output directory (must not exist, or be empty)
     #[arg(long)]
     pub out: PathBuf,
-    /// The walls during the demonstrations: `pass` (the ball goes through, contact counted
-    /// only) or `stop` (they stop it, as in D4RL's MuJoCo maze)
-    #[arg(long, value_enum, default_value_t = WallsArg::Pass)]
+    /// The walls during the demonstrations: `stop` (they stop the ball, as in D4RL's MuJoCo
+    /// maze) or `pass` (the ball goes through, contact counted only)
+    #[arg(long, value_enum, default_value_t = WallsArg::Stop)]
     pub walls: WallsArg,
 }
 

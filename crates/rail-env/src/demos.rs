@@ -46,7 +46,7 @@ pub fn generate_demonstrations<R: Rng + ?Sized>(
 
 /// [`generate_demonstrations`], handing each segment to `each` as soon as it ends instead of
 /// collecting them (the same segments from the same draws), so a run longer than memory can
-/// be written as it goes.
+/// be written as it goes. The walls stop the ball ([`crate::Walls::Stop`], the default).
 pub fn for_each_demonstration<R: Rng + ?Sized>(
     layout: &MazeLayout,
     steps: usize,
@@ -54,11 +54,12 @@ pub fn for_each_demonstration<R: Rng + ?Sized>(
     rng: &mut R,
     each: impl FnMut(Episode),
 ) {
-    for_each_demonstration_with(layout, crate::Walls::Pass, steps, noise_sigma, rng, each)
+    for_each_demonstration_with(layout, crate::Walls::Stop, steps, noise_sigma, rng, each)
 }
 
 /// [`for_each_demonstration`] with the given walls ([`crate::Walls::Stop`]: they stop the
-/// ball, as in D4RL's MuJoCo maze, where the expert's corner cuts end on the wall).
+/// ball, as in D4RL's MuJoCo maze, where the expert's corner cuts end on the wall;
+/// [`crate::Walls::Pass`]: it goes through them).
 pub fn for_each_demonstration_with<R: Rng + ?Sized>(
     layout: &MazeLayout,
     walls: crate::Walls,

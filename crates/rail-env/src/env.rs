@@ -16,8 +16,8 @@ pub struct StepOutcome {
 }
 
 /// D4RL maze2d: the ball moves by [`dynamics::step`]; walls stop it with
-/// [`Walls::Stop`] ([`crate::walls`], D4RL's frictionless contact made hard) and only count as
-/// contact with [`Walls::Pass`], the default (see the crate docs).
+/// [`Walls::Stop`], the default ([`crate::walls`], D4RL's frictionless contact made hard), and
+/// only count as contact with [`Walls::Pass`] (see the crate docs).
 #[derive(Clone, Debug)]
 pub struct PointMaze {
     layout: MazeLayout,
@@ -50,11 +50,11 @@ impl PointMaze {
             steps: 0,
             max_steps,
             success_radius,
-            walls: Walls::Pass,
+            walls: Walls::Stop,
         }
     }
 
-    /// The same maze with `walls` ([`Walls::Stop`]: physical walls).
+    /// The same maze with `walls` ([`Walls::Pass`]: the ball goes through them).
     pub fn with_walls(mut self, walls: Walls) -> Self {
         self.walls = walls;
         self

@@ -11,10 +11,12 @@
 //!   as in some D4RL code paths), and a wall cell is the square `[i-0.5, i+0.5] x [j-0.5, j+0.5]`.
 //! * Observations are `[x, y, vx, vy]`, goal-conditioned ones `[x, y, vx, vy, gx, gy]`;
 //!   actions are forces `[fx, fy]` in `[-1, 1]^2`.
-//! * The simulation is kinematic: walls do **not** stop the ball, which may pass through
-//!   them. Contact is judged by the [`Monitor`], and every transition that ends in contact
-//!   (or over the speed limit) counts as unsafe, which is how the paper counts collision %.
-//!   This keeps the dynamics a single smooth map that a reachability filter can bound.
+//! * Walls stop the ball by default ([`Walls::Stop`], D4RL's frictionless contact made hard,
+//!   checked against MuJoCo's model of the same layout); with [`Walls::Pass`] the ball passes
+//!   through them, as in rail before 2026-12. Either way contact is judged by the
+//!   [`Monitor`], and every transition that ends in contact (or over the speed limit) counts
+//!   as unsafe, which is how the paper counts collision %. The filter's model is the free
+//!   step: a certified motion keeps clear of the walls, where the two agree exactly.
 //! * All randomness is drawn from the caller's [`rand::Rng`], so a seeded generator
 //!   reproduces every episode and dataset.
 

@@ -15,10 +15,11 @@ use crate::layout::MazeLayout;
 /// How the environment treats the walls.
 #[derive(Clone, Copy, Debug, Default, PartialEq, Eq, serde::Serialize, serde::Deserialize)]
 pub enum Walls {
-    /// Walls do not stop the ball (contact is only counted, by the monitor).
-    #[default]
+    /// Walls do not stop the ball (contact is only counted, by the monitor): the kinematic
+    /// maze of earlier versions, kept for comparison.
     Pass,
-    /// Walls stop the ball ([`stop_at_walls`]).
+    /// Walls stop the ball ([`stop_at_walls`]), as D4RL's MuJoCo maze does: the default.
+    #[default]
     Stop,
 }
 

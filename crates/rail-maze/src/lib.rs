@@ -268,7 +268,7 @@ impl EvalConfig {
             spec: rail_env::default_safety_spec(),
             model: None,
             resample: 0,
-            walls: rail_env::Walls::Pass,
+            walls: rail_env::Walls::Stop,
         }
     }
 }
