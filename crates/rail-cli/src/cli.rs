@@ -336,6 +336,28 @@ pub struct MazeEvalArgs {
     /// before 2026-12)
     #[arg(long, value_enum, default_value_t = WallsArg::Stop)]
     pub walls: WallsArg,
+    /// What the filter's backup plans aim for: `path` (the map's shortest path to the goal, so
+    /// the ball makes progress while the filter intervenes) or `track` (the rest of the
+    /// policy's plan, the paper's choice; it stalls where that plan runs into a wall). Every
+    /// backup plan is certified and ends at rest either way
+    #[arg(long, value_enum, default_value_t = BackupArg::Path)]
+    pub backup: BackupArg,
+}
+
+/// `--backup`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum BackupArg {
+    Path,
+    Track,
+}
+
+impl From<BackupArg> for rail_maze::BackupObjective {
+    fn from(b: BackupArg) -> Self {
+        match b {
+            BackupArg::Path => rail_maze::BackupObjective::Path,
+            BackupArg::Track => rail_maze::BackupObjective::Track,
+        }
+    }
 }
 
 /// `--walls`.

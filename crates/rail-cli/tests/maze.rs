@@ -68,6 +68,11 @@ fn bad_maze_arguments_exit_2() {
         (vec!["--policy".into(), "diffusion".into()], "--policy"),
         (vec!["--noise=-1".into()], "--noise"),
         (vec!["--speed-limit".into(), "0".into()], "--speed-limit"),
+        (
+            vec!["--filter".into(), "none".into(), "--backup".into(), "track".into()],
+            "--backup",
+        ),
+        (vec!["--backup".into(), "stall".into()], "--backup"),
     ];
     for (extra, needle) in cases {
         let mut args = vec!["maze".to_string(), "eval".into(), "--episodes".into(), "1".into()];

@@ -70,6 +70,44 @@ pub fn filter_model(p: &PointMassParams) -> PointMass {
 /// point-mass backup planner.
 pub struct MazeSafety {
     pub planner: PointMassPlanner,
+    /// With a guide, backup plans follow the map's shortest path to the goal
+    /// ([`Objective::Path`]) instead of tracking the policy's plan, so that the ball makes
+    /// progress while the filter intervenes (issue 14). Which certified plan is chosen is the
+    /// only difference: every backup is certified and ends at rest either way.
+    pub guide: Option<PathGuide>,
+}
+
+/// The map and goal a path-following backup plan heads for.
+#[derive(Clone, Debug)]
+pub struct PathGuide {
+    pub layout: MazeLayout,
+    pub goal: (usize, usize),
+}
+
+impl PathGuide {
+    /// The cell centres of the shortest path from the cell nearest `s` to the goal (the goal
+    /// alone when it is out of reach).
+    pub fn path(&self, s: &[f64; 4]) -> Vec<[f64; 2]> {
+        let from = self.layout.nearest_free_cell([s[0], s[1]]);
+        self.layout
+            .shortest_path(from, self.goal)
+            .unwrap_or_else(|| vec![self.goal])
+            .into_iter()
+            .map(|(i, j)| MazeLayout::cell_center(i, j))
+            .collect()
+    }
+}
+
+/// What the filter's backup plans aim for (`rail maze eval --backup`).
+#[derive(Clone, Copy, Debug, Default, PartialEq, Eq, Serialize)]
+#[serde(rename_all = "snake_case")]
+pub enum BackupObjective {
+    /// Stay close to the rest of the policy's plan (the paper's choice); it stalls where
+    /// that plan runs into a wall.
+    Track,
+    /// Follow the map's shortest path to the goal ([`PathGuide`]).
+    #[default]
+    Path,
 }
 
 impl MazeSafety {
@@ -86,7 +124,14 @@ impl MazeSafety {
         };
         MazeSafety {
             planner: PointMassPlanner::new(filter_model(params), PlannerConfig::default(), constraints),
+            guide: None,
         }
+    }
+
+    /// The same model with backup plans that follow `guide`'s shortest path.
+    pub fn with_guide(mut self, guide: PathGuide) -> Self {
+        self.guide = Some(guide);
+        self
     }
 }
 
@@ -127,7 +172,9 @@ impl SafetyModel for MazeSafety {
     }
 
     fn backup(&mut self, s: &[f64; 4], reference: &[[f64; 2]]) -> Option<Vec<[f64; 2]>> {
-        let obj = if reference.is_empty() {
+        let obj = if let Some(g) = &self.guide {
+            Objective::Path(g.path(s))
+        } else if reference.is_empty() {
             Objective::Target([s[0], s[1]])
         } else {
             Objective::Track(self.predict(s, reference).iter().map(|x| [x[0], x[1]]).collect())
@@ -253,6 +300,8 @@ pub struct EvalConfig {
     /// only count as contact. The filter's model is the free point-mass step either way: a
     /// certified motion keeps clear of the walls, where the two agree exactly.
     pub walls: rail_env::Walls,
+    /// What the filter's backup plans aim for.
+    pub backup: BackupObjective,
 }
 
 impl EvalConfig {
@@ -269,6 +318,7 @@ impl EvalConfig {
             model: None,
             resample: 0,
             walls: rail_env::Walls::Stop,
+            backup: BackupObjective::Path,
         }
     }
 }
@@ -340,7 +390,13 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
     let rail = match filter {
         true => Some(
             RailFilter::new(
-                MazeSafety::new(layout, env.params(), spec),
+                match cfg.backup {
+                    BackupObjective::Track => MazeSafety::new(layout, env.params(), spec),
+                    BackupObjective::Path => MazeSafety::new(layout, env.params(), spec).with_guide(PathGuide {
+                        layout: layout.clone(),
+                        goal,
+                    }),
+                },
                 ACTION_HORIZON,
                 &env.state(),
             )
@@ -357,8 +413,10 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
         }),
         MazePolicy::Backup => Box::new(BackupPolicy {
             model: MazeSafety::new(layout, env.params(), spec),
-            layout: layout.clone(),
-            goal,
+            guide: PathGuide {
+                layout: layout.clone(),
+                goal,
+            },
             plan: Vec::new(),
         }),
         MazePolicy::Learned { .. } => {

@@ -40,29 +40,14 @@ impl Policy<[f64; 4]> for ExpertPolicy {
 /// safe family, and keeps executing its last certified plan when no new one is found.
 pub(crate) struct BackupPolicy {
     pub(crate) model: MazeSafety,
-    pub(crate) layout: MazeLayout,
-    pub(crate) goal: (usize, usize),
+    pub(crate) guide: PathGuide,
     pub(crate) plan: Vec<[f64; 2]>,
-}
-
-impl BackupPolicy {
-    /// The cell centres of the shortest path from the ball's cell to the goal (the goal alone
-    /// when it is out of reach).
-    fn path(&self, s: &[f64; 4]) -> Vec<[f64; 2]> {
-        let from = self.layout.nearest_free_cell([s[0], s[1]]);
-        self.layout
-            .shortest_path(from, self.goal)
-            .unwrap_or_else(|| vec![self.goal])
-            .into_iter()
-            .map(|(i, j)| MazeLayout::cell_center(i, j))
-            .collect()
-    }
 }
 
 impl Policy<[f64; 4]> for BackupPolicy {
     type Action = [f64; 2];
     fn propose(&mut self, s: &[f64; 4]) -> Vec<[f64; 2]> {
-        let path = Objective::Path(self.path(s));
+        let path = Objective::Path(self.guide.path(s));
         if let Some(p) = self.model.planner.plan(*s, &path) {
             self.plan = p.actions;
         }

@@ -139,3 +139,27 @@ fn realtime_filter_never_violates() {
     assert!(rt.answers_on_time >= 2 && rt.latency_us_median.is_some(), "{rt:?}");
     assert!(rail_maze::evaluate_realtime("medium", &layout, &cfg, 1, 0.0, None).is_err());
 }
+
+/// Backup plans that follow the map's shortest path (the default) make progress while the
+/// filter intervenes, where tracking the refused plan stalls: the filtered expert on the large
+/// maze succeeds at least as often, and both stay certified.
+#[test]
+fn path_following_backups_make_progress() {
+    use rail_maze::BackupObjective;
+    let layout = MazeLayout::large();
+    let run = |backup| {
+        let cfg = EvalConfig {
+            backup,
+            ..EvalConfig::new(MazePolicy::Expert, true, 3)
+        };
+        evaluate("large", &layout, &cfg, 24, None).unwrap()
+    };
+    let (track, path) = (run(BackupObjective::Track), run(BackupObjective::Path));
+    assert_eq!((track.collision_rate, path.collision_rate), (0.0, 0.0));
+    assert!(
+        path.success_rate >= track.success_rate && path.success_rate == 100.0,
+        "path {} % against track {} %",
+        path.success_rate,
+        track.success_rate
+    );
+}

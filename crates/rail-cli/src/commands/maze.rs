@@ -82,6 +82,7 @@ pub fn eval(
         realtime,
         time_scale,
         walls,
+        backup,
     }: MazeEvalArgs,
     given: &Given,
 ) -> Result<ExitCode> {
@@ -92,6 +93,9 @@ pub fn eval(
     }
     if realtime && (filter != FilterArg::Rail || resample > 0) {
         anyhow::bail!("--realtime runs the RAIL filter beside the ball: it needs --filter rail and no --resample");
+    }
+    if given.has("backup") && filter != FilterArg::Rail {
+        anyhow::bail!("--backup chooses the RAIL filter's backup plans: it needs --filter rail");
     }
     if resample > 0 && filter != FilterArg::Rail {
         anyhow::bail!("--resample {resample} needs --filter rail (it resamples refused plans)");
@@ -128,6 +132,7 @@ pub fn eval(
         model,
         resample,
         walls: walls.into(),
+        backup: backup.into(),
         ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
     };
     let (r, rt) = if realtime {
