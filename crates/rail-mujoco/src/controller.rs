@@ -141,8 +141,8 @@ mod tests {
         let v0 = [0.3; 7];
         let (q0, qd0, _) = hermite(&a, &v0, &b, 0);
         assert_eq!(q0, a);
-        for j in 0..7 {
-            assert!((qd0[j] - 0.3).abs() < 1e-12, "starts with the previous velocity");
+        for v in qd0 {
+            assert!((v - 0.3).abs() < 1e-12, "starts with the previous velocity");
         }
         let (q, qd, v1) = hermite(&a, &v0, &b, SUBSTEPS);
         for j in 0..7 {
@@ -186,8 +186,8 @@ mod tests {
     fn torque_is_pd_plus_bias_and_clipped() {
         let g = Gains::default();
         let t = torque(&g, &[0.0; 7], &[0.0; 7], &[0.01; 7], &[0.0; 7], &[0.5; 7], &[1.0; 7]);
-        for j in 0..7 {
-            assert!((t[j] - (g.kp[j] * 0.01 + 1.5)).abs() < 1e-12);
+        for (tj, kp) in t.iter().zip(g.kp) {
+            assert!((tj - (kp * 0.01 + 1.5)).abs() < 1e-12);
         }
         let t = torque(&g, &[0.0; 7], &[0.0; 7], &[10.0; 7], &[0.0; 7], &[0.0; 7], &[0.0; 7]);
         assert_eq!(t, TAU_MAX);
