@@ -3,8 +3,15 @@
 //! The rules assume quasi-static pushing of a can standing on its support: the can moves only
 //! while the gripper touches it, no point of it moves farther than the pushing point does,
 //! once free it slides little ([`SLIDE`]), and it stays upright at its height. They do not
-//! cover a can that tips over (its top sweeps up to twice its height) or is thrown by an
-//! impact; those are not certified, and the ground-truth monitor still counts them.
+//! cover a can that tips over (its top sweeps up to twice its height, and a can on its side
+//! rolls) or is thrown by an impact. So the model admits a push only where tipping is least
+//! likely: by the closing fingers (the closed gripper's box) or the palm, of a can that
+//! stands upright ([`BESIDE_MAX_TILT`]). A plan whose open fingers may touch the can is
+//! refused (a finger on the rim tips it: measured in the real-time runs, where a still
+//! gripper resting on the rim tipped the can and the can rolled into clutter), and so is any
+//! touch of a leaning can. What remains assumed (a closing pad, or the palm's flat face over
+//! the can's top, does not tip an upright can) is not proven; the ground-truth monitor
+//! counts whatever the can does.
 //!
 //! Two bounds, each enough on its own, so an obstacle is cleared if either clears it:
 //!

@@ -376,7 +376,7 @@ fn certified_resampling_runs_a_drawn_plan_instead_of_the_backup() {
     let (plain, resampled) = (run(0), run(2));
     for r in [&plain, &resampled] {
         assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
-        assert!(r.success);
+        assert!(r.success, "steps {}: {}", r.steps, r.executor["first_refusals"]);
     }
     let x = |r: &rail_pickplace::eval::EpisodeRecord, k: &str| r.executor[k].as_u64().unwrap();
     // Plain RAIL ran backups for the three jumps; with resampling the drawn (clean) plans

@@ -8,7 +8,7 @@ use rail_pickplace::data::episode_seed;
 use rail_pickplace::eval::{Action, EpisodeConfig, EpisodePolicy, EvalError, Policy};
 use rail_pickplace::filtered::RailExecutor;
 use rail_pickplace::policies::ExpertPolicy;
-use rail_pickplace::realtime::{realtime_summary, run_episode_realtime};
+use rail_pickplace::realtime::{realtime_summary, run_episode_realtime, REAL_PERIOD};
 use std::time::Duration;
 
 mod common;
@@ -28,8 +28,11 @@ fn cfg(max_steps: usize) -> EpisodeConfig {
 fn the_expert_in_real_time_succeeds_certified() {
     let mut w = World::new(episode_seed(1, 0)).unwrap();
     let ex = RailExecutor::new(&w);
-    // Ten times faster than real time: 5 ms per control step, 40 ms per head.
-    let r = run_episode_realtime(&mut w, &ExpertPolicy, ex, &cfg(1000), 0, Duration::from_millis(5)).unwrap();
+    // At the policy's own 20 Hz (400 ms per head of 8), as on hardware: the expert is open
+    // loop (its plan is the demonstration's, by step), so heads that come late leave the arm
+    // behind its schedule and the episode may stall; in real time the answers come in
+    // tens of milliseconds, far inside the period.
+    let r = run_episode_realtime(&mut w, &ExpertPolicy, ex, &cfg(1000), 0, REAL_PERIOD).unwrap();
     assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
     assert!(r.success, "steps {}, {:?}", r.steps, r.executor["first_refusals"]);
     let rt = r.realtime.as_ref().unwrap();
@@ -45,15 +48,48 @@ fn the_expert_in_real_time_succeeds_certified() {
     assert!(r.executor["grasps"].as_u64().unwrap() >= 1);
     assert_eq!(rt.resync_us.len(), rt.resynced);
     assert!(rt.answer_us.len() + 1 >= heads - rt.resynced);
-    assert_eq!(rt.period_ms, 5.0);
+    assert_eq!(rt.period_ms, 50.0);
 }
 
-/// The expert, answering `delay` late after its first proposal.
-struct SlowExpert(Duration);
+#[test]
+fn answers_late_at_random_never_cause_a_violation() {
+    // The layout and the first 320 steps in which, before the fix of the open fingers'
+    // contact rule (push.rs), late answers let backups bring the open fingers down on the
+    // can's rim: the can tipped and rolled into clutter. Answers late by a seeded pattern
+    // (one proposal in three 150 ms late, at 5 ms per control step), the rest as fast as the
+    // machine allows: whatever comes late, no step may be in violation.
+    for pattern in 0..6u64 {
+        let mut w = World::new(episode_seed(1, 0)).unwrap();
+        let ex = RailExecutor::new(&w);
+        let slow = SlowExpert {
+            delay: Duration::from_millis(150),
+            pattern: Some(pattern),
+        };
+        let r = run_episode_realtime(&mut w, &slow, ex, &cfg(320), 0, Duration::from_millis(5)).unwrap();
+        assert_eq!(r.violating_steps, 0, "pattern {pattern}: {:?}", r.events.first());
+        let rt = r.realtime.as_ref().unwrap();
+        assert!(rt.late >= 1, "pattern {pattern}: {rt:?}");
+        // The can still stands (a tipped can may roll into clutter long after).
+        let (_, q) = w.can_pose();
+        let tilt = (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])).clamp(-1.0, 1.0).acos();
+        assert!(
+            tilt < rail_pickplace::push::BESIDE_MAX_TILT,
+            "pattern {pattern}: the can leans {tilt} rad"
+        );
+    }
+}
+
+/// The expert, answering `delay` late: after its first proposal every time (`pattern`
+/// `None`), or at one proposal in three chosen by the seed `pattern`.
+struct SlowExpert {
+    delay: Duration,
+    pattern: Option<u64>,
+}
 
 struct SlowExpertEpisode<'a> {
     expert: Box<dyn EpisodePolicy + 'a>,
     delay: Duration,
+    pattern: Option<u64>,
     calls: usize,
 }
 
@@ -70,7 +106,8 @@ impl Policy for SlowExpert {
     fn begin(&self, world: &World, seed: u64) -> Result<Box<dyn EpisodePolicy + '_>, EvalError> {
         Ok(Box::new(SlowExpertEpisode {
             expert: ExpertPolicy.begin(world, seed)?,
-            delay: self.0,
+            delay: self.delay,
+            pattern: self.pattern,
             calls: 0,
         }))
     }
@@ -78,7 +115,11 @@ impl Policy for SlowExpert {
 
 impl EpisodePolicy for SlowExpertEpisode<'_> {
     fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
-        if self.calls > 0 {
+        let late = match self.pattern {
+            None => self.calls > 0,
+            Some(p) => self.calls > 0 && episode_seed(p, self.calls as u64) % 3 == 0,
+        };
+        if late {
             std::thread::sleep(self.delay);
         }
         self.calls += 1;
@@ -91,7 +132,10 @@ fn late_answers_run_the_backup_and_stay_safe() {
     let mut w = World::new(episode_seed(1, 0)).unwrap();
     let ex = RailExecutor::new(&w);
     // 1 ms per control step, answers after 150 ms: every head after the first is late.
-    let slow = SlowExpert(Duration::from_millis(150));
+    let slow = SlowExpert {
+        delay: Duration::from_millis(150),
+        pattern: None,
+    };
     let r = run_episode_realtime(&mut w, &slow, ex, &cfg(96), 0, Duration::from_millis(1)).unwrap();
     assert_eq!(r.violating_steps, 0, "{:?}", r.events.first());
     let rt = r.realtime.as_ref().unwrap();

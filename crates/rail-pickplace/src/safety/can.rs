@@ -79,6 +79,8 @@ pub(super) struct FreeCan {
     /// Every conflict, not the first (the push starts at the earliest step of contact).
     pub(super) gripper: HeadPlanVerifier,
     pub(super) gripper_open: HeadPlanVerifier,
+    /// The open fingers alone (buffered) against the can's box: they may not touch it.
+    pub(super) open_fingers: HeadPlanVerifier,
     pub(super) can: LinkBox,
     /// Every obstacle but the can's support.
     pub(super) others: Vec<(String, LinkBox)>,
@@ -86,11 +88,11 @@ pub(super) struct FreeCan {
     pub(super) beside: Option<Beside>,
 }
 
-/// The gripper (closed; open) against the prisms of [`push::beside_prisms`], every conflict.
+/// The closed gripper (the only one that may push: [`ArmSafety::check_push`]) against the
+/// prisms of [`push::beside_prisms`], every conflict.
 #[derive(Clone)]
 pub(super) struct Beside {
     pub(super) gripper: HeadPlanVerifier,
-    pub(super) gripper_open: HeadPlanVerifier,
     /// For each of `others`, its prism's index among the verifiers' obstacles (`None`: out of
     /// the can's reach).
     pub(super) prism_of: Vec<Option<usize>>,
@@ -140,7 +142,8 @@ impl ArmSafety {
     /// the push: every obstacle but `support` must be out of the pushed can's reach by one of
     /// [`push`]'s two bounds (the can's box grown by [`push::MARGIN`] times the gripper's path
     /// length bound plus [`push::SLIDE`]; or the gripper clearing the obstacle's footprint
-    /// grown by the can's width over the can's height band). See [`push`] for what they assume.
+    /// grown by the can's width over the can's height band). Open fingers may not touch it,
+    /// nor may any part of the gripper while it leans. See [`push`] for what they assume.
     /// The caller sets it again whenever the can moves.
     ///
     /// With [`PushRule::Ignored`] (the paper's rule taken literally) the push is not checked:
@@ -199,8 +202,7 @@ impl ArmSafety {
                             }));
                         }
                         Some(Beside {
-                            gripper: only(&gripper, false, all, kept.clone())?,
-                            gripper_open: only(&gripper, true, all, kept)?,
+                            gripper: only(&gripper, false, all, kept)?,
                             prism_of,
                         })
                     }
@@ -209,6 +211,7 @@ impl ArmSafety {
                 Some(FreeCan {
                     gripper: only(&gripper, false, all, vec![can])?,
                     gripper_open: only(&gripper, true, all, vec![can])?,
+                    open_fingers: only(&|n| n == "fingers", true, self.verifier, vec![can])?,
                     can,
                     others,
                     beside,
@@ -260,6 +263,32 @@ impl ArmSafety {
             return Ok(());
         }
         let step = touch.conflicts.iter().map(|c| c.step).min().unwrap_or(0);
+        // Open fingers may not touch the can (see [`push`]): one that does lands on its rim
+        // or side with nothing on the far side, which tips it over (measured: a finger
+        // resting on the rim tipped the can under a still gripper, and the can rolled into
+        // clutter hundreds of steps later), and neither bound covers a can that tips. The
+        // palm may (the push bounds below): its flat face over the can presses it into its
+        // support.
+        if self.fingers_open {
+            let v = fc.open_fingers.verify(plan);
+            if !v.safe {
+                let at = v.conflicts.iter().map(|c| c.step).min().unwrap_or(step);
+                return Err(Refusal::collision(
+                    at,
+                    "the open fingers may touch the free can (only closing fingers may push it)",
+                ));
+            }
+        }
+        // A can already leaning may be tipping: no push of it is certified.
+        let Some(b) = &fc.beside else {
+            return Err(Refusal::collision(
+                step,
+                format!(
+                    "the gripper may touch the free can, which leans more than {} rad (it may be tipping: no push is certified)",
+                    push::BESIDE_MAX_TILT
+                ),
+            ));
+        };
         let travel = gripper_path_bound(&self.robot.scene().base, plan, step);
         let grow = push::MARGIN * travel + push::SLIDE;
         // Rule 5: a NaN or infinite travel is a refusal.
@@ -273,45 +302,32 @@ impl ArmSafety {
         // the model is set again). A verdict whose sets are not enclosures (an invalid plan,
         // knots no trajectory joins) clears nothing.
         let mut beside: Option<Option<rail_robot::Verdict>> = None;
-        let mut beside_why = String::new();
         for (i, (name, o)) in fc.others.iter().enumerate() {
             if boxes_apart(&pushed, o) {
                 continue;
             }
-            if let Some(b) = &fc.beside {
-                let v = beside.get_or_insert_with(|| {
-                    let v = if self.fingers_open { &b.gripper_open } else { &b.gripper }.verify(plan);
-                    let enclosed = v
-                        .violations
-                        .iter()
-                        .all(|x| !matches!(x.kind, ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots));
-                    enclosed.then_some(v)
-                });
-                let near = match (v, b.prism_of[i]) {
-                    (Some(_), None) => None,
-                    (Some(v), Some(k)) => v
-                        .conflicts
-                        .iter()
-                        .find(|c| c.obstacle == k)
-                        .map(|c| format!("{} at step {}", c.link, c.step)),
-                    (None, _) => Some("an invalid plan".into()),
-                };
-                match near {
+            let v = beside.get_or_insert_with(|| {
+                let v = b.gripper.verify(plan);
+                let enclosed = v
+                    .violations
+                    .iter()
+                    .all(|x| !matches!(x.kind, ViolationKind::InvalidPlan | ViolationKind::InfeasibleKnots));
+                enclosed.then_some(v)
+            });
+            let near = match (v, b.prism_of[i]) {
+                (Some(_), None) => continue,
+                (Some(v), Some(k)) => match v.conflicts.iter().find(|c| c.obstacle == k) {
+                    Some(c) => format!("{} at step {}", c.link, c.step),
                     None => continue,
-                    Some(n) => beside_why = n,
-                }
-            }
+                },
+                (None, _) => "an invalid plan".into(),
+            };
             return Err(Refusal::collision(
                 step,
                 format!(
-                    "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}{}",
+                    "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name}, and comes within the can's width of it ({near})",
                     grow * 1e3,
                     travel * 1e3,
-                    if fc.beside.is_some() {
-                        format!(", and comes within the can's width of it ({beside_why})")
-                    } else {
-                        " (the can leans too far for the bound beside the gripper)".into()
-                    }
                 ),
             ));
         }

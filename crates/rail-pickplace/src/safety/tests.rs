@@ -88,7 +88,9 @@ fn floor_below(g: &nalgebra::Vector3<f64>) -> ObstacleBox {
 
 #[test]
 fn a_push_toward_a_near_wall_is_refused_a_still_grasp_is_not() {
-    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+    // The hand pointing straight down (q6 = q2 - q4), so that a can in the hand's frame
+    // stands upright (a leaning can may not be touched at all).
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.7, -0.77];
     let m0 = robosuite_panda();
     let base = Pose::identity();
     let h = link_poses(&m0, &base, &q0)[m0.link_index("hand").unwrap()];
@@ -272,4 +274,50 @@ fn a_push_away_from_a_box_is_certified_beside_the_gripper_though_its_travel_is_l
     // Ahead of the motion the gripper sweeps past it: refused.
     let r = with(1.0).verify_head(&s, &targets).unwrap_err();
     assert!(r.to_string().contains("within the can's width"), "{r}");
+}
+
+#[test]
+fn open_fingers_on_the_can_and_any_touch_of_a_leaning_can_are_refused() {
+    // Measured in the real-time runs: open fingers brought down on the can's rim tipped it
+    // under a still gripper, and the can rolled into clutter long after. Nothing but the
+    // floor is near, so only the touch itself can refuse these plans.
+    // The hand pointing straight down: a can in its frame stands upright.
+    let q0 = [0.0, -0.3, 0.0, -2.0, 0.0, 1.7, -0.77];
+    let m0 = robosuite_panda();
+    let h = link_poses(&m0, &Pose::identity(), &q0)[m0.link_index("hand").unwrap()];
+    let rot: [f64; 9] = std::array::from_fn(|k| h.rotation()[(k / 3, k % 3)]);
+    let hq = rail_mujoco::obstacles::mat_to_quat(&rot);
+    let g = h.apply(&rail_robot::robosuite_panda::GRIP_SITE.into());
+    let s = RefState::at_rest(q0);
+    let still = [q0, q0];
+    let with_can = |local: nalgebra::Vector3<f64>, quat: [f64; 4], open: bool| {
+        let c = h.apply(&local);
+        let mut m = ArmSafety::new([0.0; 3], vec![floor_below(&g)], 8).unwrap();
+        m.set_free_can([c.x, c.y, c.z], quat, Support::Bin1Floor, PushRule::Certified, &q0)
+            .unwrap();
+        m.fingers_open = open;
+        m
+    };
+    // The can low between the open fingers, its top below the hand: untouched, certified.
+    with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), hq, true)
+        .verify_head(&s, &still)
+        .unwrap();
+    // Under one open finger (the fingers close along the hand's y axis), its rim at the
+    // fingertip: refused, though the gripper does not move.
+    let rim = with_can(nalgebra::Vector3::new(0.0, 0.05, 0.145), hq, true);
+    let r = rim.verify_head(&s, &still).unwrap_err();
+    assert!(r.to_string().contains("open fingers may touch the free can"), "{r}");
+    // The same can with the closing fingers' box over it, upright: the closing push is
+    // certified (nothing within its reach).
+    with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), hq, false)
+        .verify_head(&s, &still)
+        .unwrap();
+    // Leaning 0.3 rad (about the hand's x axis), between the closed fingers: refused.
+    let lean = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(hq[0], hq[1], hq[2], hq[3]))
+        * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.3);
+    let lq = [lean.w, lean.i, lean.j, lean.k];
+    let r = with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), lq, false)
+        .verify_head(&s, &still)
+        .unwrap_err();
+    assert!(r.to_string().contains("leans more than"), "{r}");
 }
