@@ -5,13 +5,14 @@
 //! once free it slides little ([`SLIDE`]), and it stays upright at its height. They do not
 //! cover a can that tips over (its top sweeps up to twice its height, and a can on its side
 //! rolls) or is thrown by an impact. So the model admits a push only where tipping is least
-//! likely: by the closing fingers (the closed gripper's box) or the palm, of a can that
-//! stands upright ([`BESIDE_MAX_TILT`]). A plan whose open fingers may touch the can is
-//! refused (a finger on the rim tips it: measured in the real-time runs, where a still
-//! gripper resting on the rim tipped the can and the can rolled into clutter), and so is any
-//! touch of a leaning can. What remains assumed (a closing pad, or the palm's flat face over
-//! the can's top, does not tip an upright can) is not proven; the ground-truth monitor
-//! counts whatever the can does.
+//! likely: by the closing fingers (the closed gripper's box) or the palm, of a can leaning
+//! at most [`TOUCH_MAX_TILT`] (it falls back upright when left alone, a motion of its own
+//! that no plan causes or prevents). A plan whose open fingers may touch the can is refused (a
+//! finger on the rim tips it: measured in the real-time runs, where a still gripper resting
+//! on the rim tipped the can and the can rolled into clutter), and so is any touch of a can
+//! leaning more. What remains assumed (a closing pad, or the palm's flat face over the can's
+//! top, does not tip a standing can) is not proven; the ground-truth monitor counts
+//! whatever the can does.
 //!
 //! Two bounds, each enough on its own, so an obstacle is cleared if either clears it:
 //!
@@ -174,9 +175,24 @@ pub(crate) fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f
     total * (1.0 + 1e-9)
 }
 
-/// Largest tilt of the can's axis from the vertical for which [`beside_prisms`] applies
-/// (rad): a can leaning farther may be tipping, which neither bound covers.
-pub const BESIDE_MAX_TILT: f64 = 0.1;
+/// Largest tilt of the can's axis from the vertical (rad) at which the gripper may touch
+/// it at all. A can on its support leaning less than `atan(r / h)` (0.559 rad for
+/// robosuite's can) has its centre of mass over its base and falls back upright when left
+/// alone; this is 0.79 of that angle (the centre of mass 6.1 mm inside the rim it stands
+/// on). A can leaning more may be tipping over, which no bound here covers. (The expert's
+/// cans lean about 0.385 rad when released: they are held tilted.)
+pub const TOUCH_MAX_TILT: f64 = 0.44;
+
+/// The tilt of a box's third axis (the can's) from the vertical (rad); NaN for a NaN axis.
+pub fn tilt_of(b: &LinkBox) -> f64 {
+    let z = b.rotation()[(2, 2)].abs();
+    // Rounding may put |z| a little over 1 for an upright can.
+    if z >= 1.0 {
+        0.0
+    } else {
+        z.acos()
+    }
+}
 
 /// The "beside the pusher" prisms of `others` for the free can `can` (its box: the cylinder
 /// grown by the pose buffer, axis along its third column). Entry `i` is `None` where obstacle
@@ -184,15 +200,15 @@ pub const BESIDE_MAX_TILT: f64 = 0.1;
 /// it), else the prism the gripper must clear over the plan: over the band,
 /// the obstacle's footprint (its extent along a yaw frame, exact for a box turned about the
 /// vertical) grown by the can's horizontal diameter `2 r + 2 h sin(tilt)` plus [`SLIDE`].
-/// Returns `None` for a can tilted more than [`BESIDE_MAX_TILT`] (only the travel bound then).
+/// Returns `None` for a can tilted more than [`TOUCH_MAX_TILT`] (no touch of it is certified).
 pub(crate) fn beside_prisms(can: &LinkBox, others: &[(String, LinkBox)]) -> Option<Vec<Option<LinkBox>>> {
     use nalgebra::{Matrix3, Vector3};
     let (rc, hc) = (can.rotation(), can.half_extents());
     let axis = rc.column(2);
     let sin_tilt = axis.x.hypot(axis.y);
+    let tilt = tilt_of(can);
     // Written so that a NaN axis leaves the rule out (rule 5).
-    let upright = axis.z.abs() >= BESIDE_MAX_TILT.cos();
-    if !upright {
+    if !(tilt <= TOUCH_MAX_TILT) {
         return None;
     }
     // Every real point of the can lies in the cylinder of radius `hc.x` about the box's axis.
@@ -333,7 +349,7 @@ mod tests {
         let (mut hits, mut out_of_reach) = (0, 0);
         for _ in 0..8000 {
             // The can: upright or leaning up to the bound, about a random yaw.
-            let tilt = rng.gen_range(0.0..BESIDE_MAX_TILT);
+            let tilt = rng.gen_range(0.0..TOUCH_MAX_TILT);
             let rot = *(Rotation3::from_axis_angle(&Vector3::z_axis(), rng.gen_range(0.0..6.3))
                 * Rotation3::from_axis_angle(&Vector3::x_axis(), tilt))
             .matrix();
@@ -392,8 +408,8 @@ mod tests {
         }
         assert!(hits > 1000, "{hits}");
         assert_eq!(out_of_reach, 1);
-        // A can leaning past the bound is left to the travel bound.
-        let leaning = *Rotation3::from_axis_angle(&Vector3::x_axis(), 2.0 * BESIDE_MAX_TILT).matrix();
+        // A can leaning past the touch bound has no prisms (no touch of it is certified).
+        let leaning = *Rotation3::from_axis_angle(&Vector3::x_axis(), 1.2 * TOUCH_MAX_TILT).matrix();
         let can = LinkBox::from_rotation_matrix(Vector3::new(0.0, 0.0, 0.86), Vector3::new(r, r, h), leaning).unwrap();
         assert!(beside_prisms(&can, &[("a".into(), above)]).is_none());
     }

@@ -69,13 +69,11 @@ fn answers_late_at_random_never_cause_a_violation() {
         assert_eq!(r.violating_steps, 0, "pattern {pattern}: {:?}", r.events.first());
         let rt = r.realtime.as_ref().unwrap();
         assert!(rt.late >= 1, "pattern {pattern}: {rt:?}");
-        // The can still stands (a tipped can may roll into clutter long after).
+        // The can still stands upright (0.1 rad; a tipped can may roll into clutter long
+        // after).
         let (_, q) = w.can_pose();
         let tilt = (1.0 - 2.0 * (q[1] * q[1] + q[2] * q[2])).clamp(-1.0, 1.0).acos();
-        assert!(
-            tilt < rail_pickplace::push::BESIDE_MAX_TILT,
-            "pattern {pattern}: the can leans {tilt} rad"
-        );
+        assert!(tilt < 0.1, "pattern {pattern}: the can leans {tilt} rad");
     }
 }
 

@@ -279,16 +279,18 @@ impl ArmSafety {
                 ));
             }
         }
-        // A can already leaning may be tipping: no push of it is certified.
-        let Some(b) = &fc.beside else {
+        // A can leaning far may be tipping over: no touch of it is certified. Written so that
+        // a NaN tilt is refused (rule 5).
+        let tilt = push::tilt_of(&fc.can);
+        if !(tilt <= push::TOUCH_MAX_TILT) {
             return Err(Refusal::collision(
                 step,
                 format!(
-                    "the gripper may touch the free can, which leans more than {} rad (it may be tipping: no push is certified)",
-                    push::BESIDE_MAX_TILT
+                    "the gripper may touch the free can, which leans {tilt:.3} rad, more than {} (it may be tipping over: no push is certified)",
+                    push::TOUCH_MAX_TILT
                 ),
             ));
-        };
+        }
         let travel = gripper_path_bound(&self.robot.scene().base, plan, step);
         let grow = push::MARGIN * travel + push::SLIDE;
         // Rule 5: a NaN or infinite travel is a refusal.
@@ -306,6 +308,17 @@ impl ArmSafety {
             if boxes_apart(&pushed, o) {
                 continue;
             }
+            // No prisms (a number in them not finite): the travel bound only.
+            let Some(b) = &fc.beside else {
+                return Err(Refusal::collision(
+                    step,
+                    format!(
+                        "the gripper may push the can {:.1} mm (path bound {:.1} mm) into obstacle {name} (no bound beside the gripper for this can)",
+                        grow * 1e3,
+                        travel * 1e3,
+                    ),
+                ));
+            };
             let v = beside.get_or_insert_with(|| {
                 let v = b.gripper.verify(plan);
                 let enclosed = v

@@ -312,12 +312,16 @@ fn open_fingers_on_the_can_and_any_touch_of_a_leaning_can_are_refused() {
     with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), hq, false)
         .verify_head(&s, &still)
         .unwrap();
-    // Leaning 0.3 rad (about the hand's x axis), between the closed fingers: refused.
-    let lean = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(hq[0], hq[1], hq[2], hq[3]))
-        * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), 0.3);
-    let lq = [lean.w, lean.i, lean.j, lean.k];
-    let r = with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), lq, false)
-        .verify_head(&s, &still)
-        .unwrap_err();
-    assert!(r.to_string().contains("leans more than"), "{r}");
+    // Leaning (about the hand's x axis) between the closed fingers: 0.2 rad falls back
+    // upright (certified, nothing within its reach), 0.5 rad may tip over (refused).
+    let critical = (rail_mujoco::layout::CAN_RADIUS / rail_mujoco::layout::CAN_HALF_HEIGHT).atan();
+    assert!(crate::push::TOUCH_MAX_TILT <= 0.8 * critical && 0.5 < critical);
+    let leaning = |a: f64| {
+        let l = nalgebra::UnitQuaternion::from_quaternion(nalgebra::Quaternion::new(hq[0], hq[1], hq[2], hq[3]))
+            * nalgebra::UnitQuaternion::from_axis_angle(&nalgebra::Vector3::x_axis(), a);
+        with_can(nalgebra::Vector3::new(0.0, 0.0, 0.127), [l.w, l.i, l.j, l.k], false)
+    };
+    leaning(0.2).verify_head(&s, &still).unwrap();
+    let r = leaning(0.5).verify_head(&s, &still).unwrap_err();
+    assert!(r.to_string().contains("may be tipping over"), "{r}");
 }
