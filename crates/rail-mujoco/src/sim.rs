@@ -607,8 +607,7 @@ impl World {
             let (jp, jr) = self.scratch.jac_site(true, true, self.grip_site);
             // J (6 x 7) on the arm's dofs.
             let mut jm = [[0.0; 7]; 6];
-            for j in 0..7 {
-                let d = self.arm_dof[j];
+            for (j, &d) in self.arm_dof.iter().enumerate() {
                 for i in 0..3 {
                     jm[i][j] = jp[i * nv + d];
                     jm[3 + i][j] = jr[i * nv + d];
@@ -653,10 +652,11 @@ fn solve6(mut a: [[f64; 6]; 6], mut b: [f64; 6]) -> Option<[f64; 6]> {
         }
         a.swap(col, piv);
         b.swap(col, piv);
+        let pivot_row = a[col];
         for r in col + 1..6 {
-            let f = a[r][col] / a[col][col];
-            for k in col..6 {
-                a[r][k] -= f * a[col][k];
+            let f = a[r][col] / pivot_row[col];
+            for (x, p) in a[r][col..].iter_mut().zip(&pivot_row[col..]) {
+                *x -= f * p;
             }
             b[r] -= f * b[col];
         }

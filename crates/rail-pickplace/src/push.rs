@@ -183,6 +183,12 @@ pub(crate) fn gripper_path_bound(base: &Pose, plan: &HeadPlan, from: usize) -> f
 /// cans lean about 0.385 rad when released: they are held tilted.)
 pub const TOUCH_MAX_TILT: f64 = 0.44;
 
+/// May the gripper touch a can leaning `tilt` (rad)? False for NaN (rule 5: never a
+/// clearance by default).
+pub fn touchable(tilt: f64) -> bool {
+    tilt <= TOUCH_MAX_TILT
+}
+
 /// The tilt of a box's third axis (the can's) from the vertical (rad); NaN for a NaN axis.
 pub fn tilt_of(b: &LinkBox) -> f64 {
     let z = b.rotation()[(2, 2)].abs();
@@ -206,9 +212,8 @@ pub(crate) fn beside_prisms(can: &LinkBox, others: &[(String, LinkBox)]) -> Opti
     let (rc, hc) = (can.rotation(), can.half_extents());
     let axis = rc.column(2);
     let sin_tilt = axis.x.hypot(axis.y);
-    let tilt = tilt_of(can);
-    // Written so that a NaN axis leaves the rule out (rule 5).
-    if !(tilt <= TOUCH_MAX_TILT) {
+    // A NaN axis leaves the rule out (rule 5).
+    if !touchable(tilt_of(can)) {
         return None;
     }
     // Every real point of the can lies in the cylinder of radius `hc.x` about the box's axis.

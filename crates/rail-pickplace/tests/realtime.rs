@@ -115,7 +115,7 @@ impl EpisodePolicy for SlowExpertEpisode<'_> {
     fn propose(&mut self, step: usize, history: &[Frame]) -> Result<Vec<Action>, EvalError> {
         let late = match self.pattern {
             None => self.calls > 0,
-            Some(p) => self.calls > 0 && episode_seed(p, self.calls as u64) % 3 == 0,
+            Some(p) => self.calls > 0 && episode_seed(p, self.calls as u64).is_multiple_of(3),
         };
         if late {
             std::thread::sleep(self.delay);

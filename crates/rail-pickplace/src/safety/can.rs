@@ -279,10 +279,10 @@ impl ArmSafety {
                 ));
             }
         }
-        // A can leaning far may be tipping over: no touch of it is certified. Written so that
-        // a NaN tilt is refused (rule 5).
+        // A can leaning far may be tipping over: no touch of it is certified (nor of a NaN
+        // lean, rule 5).
         let tilt = push::tilt_of(&fc.can);
-        if !(tilt <= push::TOUCH_MAX_TILT) {
+        if !push::touchable(tilt) {
             return Err(Refusal::collision(
                 step,
                 format!(
