@@ -277,7 +277,7 @@ fn a_push_away_from_a_box_is_certified_beside_the_gripper_though_its_travel_is_l
 }
 
 #[test]
-fn open_fingers_on_the_can_and_any_touch_of_a_leaning_can_are_refused() {
+fn open_fingers_on_the_can_and_touches_of_a_toppling_can_are_refused() {
     // Measured in the real-time runs: open fingers brought down on the can's rim tipped it
     // under a still gripper, and the can rolled into clutter long after. Nothing but the
     // floor is near, so only the touch itself can refuse these plans.
