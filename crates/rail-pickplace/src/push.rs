@@ -417,6 +417,12 @@ mod tests {
         let leaning = *Rotation3::from_axis_angle(&Vector3::x_axis(), 1.2 * TOUCH_MAX_TILT).matrix();
         let can = LinkBox::from_rotation_matrix(Vector3::new(0.0, 0.0, 0.86), Vector3::new(r, r, h), leaning).unwrap();
         assert!(beside_prisms(&can, &[("a".into(), above)]).is_none());
+        // The lean as measured, and what may be touched: never a NaN lean.
+        assert!((tilt_of(&can) - 1.2 * TOUCH_MAX_TILT).abs() < 1e-12);
+        let upside_down = *Rotation3::from_axis_angle(&Vector3::x_axis(), std::f64::consts::PI).matrix();
+        let flipped = LinkBox::from_rotation_matrix(Vector3::zeros(), Vector3::new(r, r, h), upside_down).unwrap();
+        assert!(tilt_of(&flipped) < 1e-12, "a can's box upside down stands as well");
+        assert!(touchable(0.0) && touchable(TOUCH_MAX_TILT) && !touchable(f64::NAN) && !touchable(1e308));
     }
 
     #[test]
