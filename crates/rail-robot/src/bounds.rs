@@ -142,38 +142,43 @@ impl KnotInterval {
     /// Sound bounds of `q(t)` for `t in [ta, tb]` (times from the start of the interval).
     /// When the knots' magnitudes overflow binary64 nothing is known: the whole line (rule 5).
     pub fn position_bounds(&self, ta: f64, tb: f64) -> Interval {
-        if !self.magnitude().is_finite() || !(ta <= tb) {
+        let magnitude = self.magnitude();
+        if !magnitude.is_finite() || !(ta <= tb) {
             return Interval::ENTIRE;
         }
         let t = self.duration;
         let vmax = self.vmax();
         let vmin = self.vmin();
-        let eval_max = |f: &dyn Fn(f64) -> f64, c: &Candidates| {
+        // Generic, not `&dyn Fn`: this runs for every joint of every window and sub-window,
+        // and the four closures inline into it.
+        fn eval_max(f: impl Fn(f64) -> f64, c: &Candidates) -> f64 {
             c.as_slice().iter().map(|&s| f(s)).fold(f64::NEG_INFINITY, f64::max)
-        };
-        let eval_min =
-            |f: &dyn Fn(f64) -> f64, c: &Candidates| c.as_slice().iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min);
+        }
+        fn eval_min(f: impl Fn(f64) -> f64, c: &Candidates) -> f64 {
+            c.as_slice().iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min)
+        }
+        let (vmin_t, vmax_t) = (vmin.integral(t), vmax.integral(t));
         let fwd_hi = |s: f64| self.q0 + vmax.integral(s);
-        let bwd_hi = |s: f64| self.q1 - (vmin.integral(t) - vmin.integral(s));
+        let bwd_hi = |s: f64| self.q1 - (vmin_t - vmin.integral(s));
         let fwd_lo = |s: f64| self.q0 + vmin.integral(s);
-        let bwd_lo = |s: f64| self.q1 - (vmax.integral(t) - vmax.integral(s));
+        let bwd_lo = |s: f64| self.q1 - (vmax_t - vmax.integral(s));
         // Maxima of fwd_hi where vmax goes + -> - (its decreasing piece), of bwd_hi where
         // vmin does; minima of fwd_lo where vmin goes - -> +, of bwd_lo where vmax does.
         let mut cand = Candidates::ends(ta, tb);
         vmax.sign_changes(ta, tb, -1.0, &mut cand);
-        let u1 = eval_max(&fwd_hi, &cand);
+        let u1 = eval_max(fwd_hi, &cand);
         let mut cand = Candidates::ends(ta, tb);
         vmin.sign_changes(ta, tb, -1.0, &mut cand);
-        let u2 = eval_max(&bwd_hi, &cand);
+        let u2 = eval_max(bwd_hi, &cand);
         let mut cand = Candidates::ends(ta, tb);
         vmin.sign_changes(ta, tb, 1.0, &mut cand);
-        let l1 = eval_min(&fwd_lo, &cand);
+        let l1 = eval_min(fwd_lo, &cand);
         let mut cand = Candidates::ends(ta, tb);
         vmax.sign_changes(ta, tb, 1.0, &mut cand);
-        let l2 = eval_min(&bwd_lo, &cand);
+        let l2 = eval_min(bwd_lo, &cand);
         let (hi, lo) = (u1.min(u2), l1.max(l2));
         // Nearly infeasible knots can cross the bounds by rounding: keep their hull.
-        let slack = 64.0 * EPS * self.magnitude();
+        let slack = 64.0 * EPS * magnitude;
         Interval::hull_of(lo, hi).inflate(slack)
     }
 

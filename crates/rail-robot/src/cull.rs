@@ -149,6 +149,7 @@ impl Cull {
         if !self.enabled || mid_half.iter().any(|(m, h)| !(m.is_finite() && h.is_finite())) {
             return all(out);
         }
+        let hull_mag = Vector3::from_fn(|k, _| obstacle_hulls.iter().fold(0.0f64, |m, h| m.max(h[k].mag())));
         // Point forward kinematics at the mid configuration, with the axes in the world.
         scratch.axis_world.clear();
         scratch
@@ -175,7 +176,9 @@ impl Cull {
                 for &j in &info.joints {
                     let (o, w) = &scratch.axis_world[j];
                     let d = c - o;
-                    let len = d.norm() + half_diag;
+                    // |d|_1 >= |d|_2: an upper bound without a square root (it only scales
+                    // the error term).
+                    let len = d.abs().sum() + half_diag;
                     // Distance of the box to the axis (|w| = 1 up to the frame error), and
                     // the error of computing it.
                     let err = 2.0 * (info.eps + slack) + (info.delta + NORM_GROWTH + 16.0 * EPS) * len;
@@ -188,15 +191,19 @@ impl Cull {
                     continue;
                 }
                 let ext = axes.abs() * h + Vector3::repeat(grow);
+                // One slack per axis for every obstacle: the rule-4 slack of the largest
+                // magnitude among them (the slack grows with the magnitude, so it covers each).
+                let ca = c.abs() + ext;
+                let s = Vector3::from_fn(|k, _| decision_slack(4, ca[k] + hull_mag[k]));
+                let (lo, hi) = (c - ext - s, c + ext + s);
                 for (oi, (obs, hull)) in obstacles.iter().zip(obstacle_hulls).enumerate() {
-                    if !wanted(li, oi) {
-                        continue;
+                    // All three axes without branches (`|`, not `||`): most pairs are apart,
+                    // and this loop runs for every link volume and obstacle of every window.
+                    let mut apart_aabb = false;
+                    for k in 0..3 {
+                        apart_aabb |= (lo[k] > hull[k].hi()) | (hi[k] < hull[k].lo());
                     }
-                    let apart_aabb = (0..3).any(|k| {
-                        let s = decision_slack(4, c[k].abs() + ext[k] + hull[k].mag());
-                        c[k] - ext[k] - s > hull[k].hi() || c[k] + ext[k] + s < hull[k].lo()
-                    });
-                    if apart_aabb || separated(&c, &axes, h, grow, obs) {
+                    if apart_aabb || !wanted(li, oi) || separated(&c, &axes, h, grow, obs) {
                         continue;
                     }
                     out.push((li, oi, !separated(&c, &axes, h, 0.0, obs)));

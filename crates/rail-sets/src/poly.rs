@@ -6,6 +6,7 @@
 //! constant term lives outside, in the owning set's centre.
 
 use nalgebra::SMatrix;
+use smallvec::SmallVec;
 
 /// Coefficient of a polynomial term: a vector or a matrix of `f64`.
 pub trait Coef: Copy + std::fmt::Debug {
@@ -81,11 +82,14 @@ impl<T: Coef> Default for Poly<T> {
     }
 }
 
+/// Positions of one operand's ids in a union (on the stack for the verifier's sizes).
+type IdMap = SmallVec<[usize; 32]>;
+
 /// Union of two sorted id lists, with the position of each operand's ids in the union.
-fn merge_ids(a: &[u32], b: &[u32]) -> (Vec<u32>, Vec<usize>, Vec<usize>) {
+fn merge_ids(a: &[u32], b: &[u32]) -> (Vec<u32>, IdMap, IdMap) {
     let mut u = Vec::with_capacity(a.len() + b.len());
     let (mut i, mut j) = (0, 0);
-    let (mut ma, mut mb) = (Vec::with_capacity(a.len()), Vec::with_capacity(b.len()));
+    let (mut ma, mut mb) = (IdMap::with_capacity(a.len()), IdMap::with_capacity(b.len()));
     while i < a.len() || j < b.len() {
         if j == b.len() || (i < a.len() && a[i] < b[j]) {
             ma.push(u.len());
@@ -104,6 +108,18 @@ fn merge_ids(a: &[u32], b: &[u32]) -> (Vec<u32>, Vec<usize>, Vec<usize>) {
         }
     }
     (u, ma, mb)
+}
+
+/// An exponent row packed into one integer, 4 bits per factor, the first factor highest
+/// (so integer order is the rows' lexicographic order); `None` when it does not fit
+/// (more than 32 factors or an exponent above 15).
+#[inline]
+fn packed_key(row: &[u8]) -> Option<u128> {
+    if row.len() > 32 {
+        return None;
+    }
+    row.iter()
+        .try_fold(0u128, |k, &e| if e < 16 { Some((k << 4) | e as u128) } else { None })
 }
 
 impl<T: Coef> Poly<T> {
@@ -204,16 +220,17 @@ impl<T: Coef> Poly<T> {
             .product()
     }
 
-    /// Re-express in a larger id list `ids` (a superset, sorted), given where ours go.
-    fn remapped_exps(&self, n_union: usize, map: &[usize]) -> Vec<u8> {
+    /// Append our exponent rows re-expressed in a larger id list of `n_union` ids (a sorted
+    /// superset), given where ours go.
+    fn remap_exps_into(&self, n_union: usize, map: &[usize], out: &mut Vec<u8>) {
         let p = self.ids.len();
-        let mut out = vec![0u8; self.len() * n_union];
+        let start = out.len();
+        out.resize(start + self.len() * n_union, 0);
         for t in 0..self.len() {
             for k in 0..p {
-                out[t * n_union + map[k]] = self.exps[t * p + k];
+                out[start + t * n_union + map[k]] = self.exps[t * p + k];
             }
         }
-        out
     }
 
     /// Append the terms of `o` (same factors mean the same variable: this is the exact sum
@@ -228,8 +245,9 @@ impl<T: Coef> Poly<T> {
             return;
         }
         let (u, ma, mb) = merge_ids(&self.ids, &o.ids);
-        let mut e = self.remapped_exps(u.len(), &ma);
-        e.extend(o.remapped_exps(u.len(), &mb));
+        let mut e = Vec::with_capacity((self.len() + o.len()) * u.len());
+        self.remap_exps_into(u.len(), &ma, &mut e);
+        o.remap_exps_into(u.len(), &mb, &mut e);
         self.ids = u;
         self.exps = e;
         self.coeffs.extend_from_slice(&o.coeffs);
@@ -251,7 +269,17 @@ impl<T: Coef> Poly<T> {
         if n > 32 {
             return false;
         }
-        (0..n).all(|i| ((i + 1)..n).all(|j| self.exps_of(i) != self.exps_of(j)))
+        let p = self.ids.len();
+        // Packed rows compare as integers (no slice comparison per pair).
+        let mut keys = [0u128; 32];
+        for (t, key) in keys.iter_mut().enumerate().take(n) {
+            match packed_key(&self.exps[t * p..(t + 1) * p]) {
+                Some(k) => *key = k,
+                None => return (0..n).all(|i| ((i + 1)..n).all(|j| self.exps_of(i) != self.exps_of(j))),
+            }
+        }
+        let keys = &keys[..n];
+        (0..n).all(|i| keys[i + 1..].iter().all(|&k| k != keys[i]))
     }
 
     /// Remove terms whose coefficient is exactly zero.
@@ -282,28 +310,36 @@ impl<T: Coef> Poly<T> {
             let exps = &self.exps;
             // Hot path of the verifier: up to 32 factors with exponents below 16 pack into a
             // u128 key (lexicographic order preserved), far cheaper to sort than slices.
-            let order: Vec<usize> = if p <= 32 && exps.iter().all(|&e| e < 16) {
-                let mut keyed: Vec<(u128, u32)> = (0..n)
-                    .map(|t| {
-                        let key = exps[t * p..(t + 1) * p]
-                            .iter()
-                            .fold(0u128, |k, &e| (k << 4) | e as u128);
-                        (key, t as u32)
-                    })
-                    .collect();
-                keyed.sort_unstable();
-                keyed.into_iter().map(|(_, t)| t as usize).collect()
+            let mut order: SmallVec<[(u128, u32); 64]> = SmallVec::with_capacity(n);
+            let packed = p <= 32 && exps.iter().all(|&e| e < 16);
+            if packed {
+                order.extend((0..n).map(|t| {
+                    let key = exps[t * p..(t + 1) * p]
+                        .iter()
+                        .fold(0u128, |k, &e| (k << 4) | e as u128);
+                    (key, t as u32)
+                }));
+                order.sort_unstable();
             } else {
-                let mut order: Vec<usize> = (0..n).collect();
-                order.sort_unstable_by(|&a, &b| exps[a * p..(a + 1) * p].cmp(&exps[b * p..(b + 1) * p]));
-                order
-            };
+                order.extend((0..n).map(|t| (0, t as u32)));
+                order.sort_unstable_by(|&(_, a), &(_, b)| {
+                    let (a, b) = (a as usize, b as usize);
+                    exps[a * p..(a + 1) * p].cmp(&exps[b * p..(b + 1) * p])
+                });
+            }
             let mut new_e = Vec::with_capacity(self.exps.len());
             let mut new_c: Vec<T> = Vec::with_capacity(n);
             let mut run = 0;
-            for (k, &t) in order.iter().enumerate() {
+            for (k, &(key, t)) in order.iter().enumerate() {
+                let t = t as usize;
                 let row = &exps[t * p..(t + 1) * p];
-                if k > 0 && row == &new_e[new_e.len() - p..] {
+                let same = k > 0
+                    && if packed {
+                        key == order[k - 1].0
+                    } else {
+                        row == &new_e[new_e.len() - p..]
+                    };
+                if same {
                     let last = new_c.len() - 1;
                     new_c[last] = new_c[last].add(&self.coeffs[t]);
                     run += 1;
@@ -320,9 +356,8 @@ impl<T: Coef> Poly<T> {
         self.drop_zeros();
         let w = self.len();
         // Drop ids with exponent 0 in every term.
-        let used: Vec<bool> = (0..p).map(|k| (0..w).any(|t| self.exps[t * p + k] != 0)).collect();
-        if used.iter().any(|u| !u) {
-            let keep: Vec<usize> = (0..p).filter(|&k| used[k]).collect();
+        let keep: SmallVec<[usize; 32]> = (0..p).filter(|&k| (0..w).any(|t| self.exps[t * p + k] != 0)).collect();
+        if keep.len() < p {
             let mut e = Vec::with_capacity(w * keep.len());
             for t in 0..w {
                 for &k in &keep {
@@ -348,28 +383,26 @@ impl<T: Coef> Poly<T> {
         let (u, ma, mb) = merge_ids(&a.ids, &b.ids);
         let p = u.len();
         let disjoint = p == a.ids.len() + b.ids.len();
-        let ea = a.remapped_exps(p, &ma);
-        let eb = b.remapped_exps(p, &mb);
         let n = a.len() + b.len() + a.len() * b.len();
+        // Rows: b's terms, a's terms, then every product (exponents add).
         let mut exps = Vec::with_capacity(n * p);
+        b.remap_exps_into(p, &mb, &mut exps);
+        a.remap_exps_into(p, &ma, &mut exps);
         let mut coeffs = Vec::with_capacity(n);
-        for j in 0..b.len() {
-            exps.extend_from_slice(&eb[j * p..(j + 1) * p]);
-            coeffs.push(f(ca, &b.coeffs[j]));
-        }
-        for i in 0..a.len() {
-            exps.extend_from_slice(&ea[i * p..(i + 1) * p]);
-            coeffs.push(f(&a.coeffs[i], cb));
-        }
+        coeffs.extend(b.coeffs.iter().map(|c| f(ca, c)));
+        coeffs.extend(a.coeffs.iter().map(|c| f(c, cb)));
+        let rows = exps.len();
         for i in 0..a.len() {
             for j in 0..b.len() {
+                let (ri, rj) = ((b.len() + i) * p, j * p);
                 for k in 0..p {
-                    let s = ea[i * p + k] as u16 + eb[j * p + k] as u16;
+                    let s = exps[ri + k] as u16 + exps[rj + k] as u16;
                     exps.push(u8::try_from(s).expect("exponent overflow (> 255)"));
                 }
                 coeffs.push(f(&a.coeffs[i], &b.coeffs[j]));
             }
         }
+        debug_assert_eq!(exps.len(), rows + a.len() * b.len() * p);
         let mut out = Poly { ids: u, exps, coeffs };
         // With disjoint factor sets (a new joint times the chain so far) and compact
         // operands, all products are distinct monomials: nothing to merge.
@@ -393,8 +426,8 @@ impl<T: Coef> Poly<T> {
             };
         }
         let p = self.ids.len();
-        let mut order: Vec<usize> = (0..n).collect();
-        let norms: Vec<f64> = self.coeffs.iter().map(|c| c.norm()).collect();
+        let mut order: SmallVec<[usize; 64]> = (0..n).collect();
+        let norms: SmallVec<[f64; 64]> = self.coeffs.iter().map(|c| c.norm()).collect();
         // Only the partition matters: O(n) selection instead of a sort.
         order.select_nth_unstable_by(keep, |&a, &b| norms[b].total_cmp(&norms[a]));
         let mut kept = Poly {
@@ -443,8 +476,8 @@ mod tests {
     fn merge_ids_union() {
         let (u, a, b) = merge_ids(&[1, 4, 7], &[2, 4, 9]);
         assert_eq!(u, vec![1, 2, 4, 7, 9]);
-        assert_eq!(a, vec![0, 2, 3]);
-        assert_eq!(b, vec![1, 2, 4]);
+        assert_eq!(a.as_slice(), &[0, 2, 3]);
+        assert_eq!(b.as_slice(), &[1, 2, 4]);
     }
 
     #[test]
@@ -456,6 +489,26 @@ mod tests {
         assert_eq!(m, 2);
         assert_eq!(p.len(), 2);
         assert_eq!(p.ids, vec![3, 5]);
+    }
+
+    #[test]
+    fn packed_and_unpacked_rows_merge_alike() {
+        // Exponent 16 does not fit a 4-bit key: the slice-compared path must merge the same
+        // monomials, in the same lexicographic order, as the packed one.
+        for e in [3u8, 16] {
+            let rows = [[e, 1], [0, 2], [e, 1], [0, 2], [1, 0]];
+            let coeffs: Vec<Vector2<f64>> = (0..5).map(|i| Vector2::new(i as f64 + 1.0, 0.0)).collect();
+            let mut p = Poly::try_new(vec![2, 7], rows.concat(), coeffs).unwrap();
+            assert!(!p.is_compact_hint());
+            assert_eq!(p.compact(), 2);
+            assert_eq!(p.exps, vec![0, 2, 1, 0, e, 1]);
+            let x: Vec<f64> = p.coeffs.iter().map(|c| c.x).collect();
+            assert_eq!(x, vec![2.0 + 4.0, 5.0, 1.0 + 3.0]);
+            assert!(p.is_compact_hint());
+        }
+        assert_eq!(packed_key(&[1, 15, 0]), Some(0x1f0));
+        assert_eq!(packed_key(&[16]), None);
+        assert_eq!(packed_key(&[0; 33]), None);
     }
 
     #[test]
