@@ -271,12 +271,12 @@ struct Scratch {
     /// Frames at the two knots of `knots_of` (computed when a step first needs them).
     knots_of: Option<usize>,
     knot_frames: [KnotFrames; 2],
-    /// The step in which a certain conflict was last found.
-    certain_at: Option<usize>,
+    /// The pairs each depth's cull flagged: a window's halves are culled among them only.
+    flagged_at: Vec<Vec<(usize, usize, bool)>>,
 }
 
-/// Sub-windows the cull alone re-examines before a zonotope is built: a cull costs about a
-/// microsecond, a link's polynomial zonotope tens of them.
+/// Sub-windows the cull alone re-examines in a leaf before a zonotope is built: a cull costs a
+/// few microseconds, a link chain's polynomial zonotopes about a hundred.
 const SUB_CULLS: usize = 4;
 
 impl HeadPlanVerifier {
@@ -343,9 +343,17 @@ impl HeadPlanVerifier {
     }
 
     /// Check the window `[ta, tb]` of `step`: limits, then every link volume against every
-    /// obstacle. A window with a possible conflict is bisected while `depth < refine`
-    /// (each half is checked soundly and the halves cover the window, so the leaves' verdict
-    /// stands for it). Findings go to `conf` (link, obstacle) and `viol` (joint, kind).
+    /// obstacle (`among`: only those pairs, the ones the parent window's cull flagged; a pair
+    /// it cleared is clear on every part of it). A window with a possible conflict is
+    /// bisected while `depth < refine` (each half is checked soundly and the halves cover the
+    /// window, so the leaves' verdict stands for it). Findings go to `conf` (link, obstacle)
+    /// and `viol` (joint, kind).
+    ///
+    /// Above the leaves only the cull runs: a pair it cannot clear is bisected, not given
+    /// polynomial zonotopes, since the leaves build them anyway wherever the pair is still
+    /// flagged and a cull costs a few microseconds against about a hundred for a link chain's
+    /// zonotopes (issue 10: 0.69 as many chain links and 0.4 as many sub-window culls on the
+    /// random batch, the same findings).
     ///
     /// Above the leaves, a finding that is certain at one of the step's knots ([`Self::certain_violation`], [`Self::certain_conflict`]) is
     /// kept as a known finding of the step instead of triggering a bisection: every leaf
@@ -358,13 +366,15 @@ impl HeadPlanVerifier {
         step: usize,
         window: (f64, f64),
         depth: usize,
+        among: Option<&[(usize, usize, bool)]>,
         scratch: &mut Scratch,
         conf: &mut Vec<(usize, usize)>,
         viol: &mut Vec<(usize, ViolationKind)>,
     ) {
         let leaf = depth >= self.cfg.refine;
         let (mut n_conf, mut n_viol) = (conf.len(), viol.len());
-        let mut pz_deferred = false;
+        let entry = (n_conf, n_viol);
+        let (mut bisect_pairs, mut culled) = (false, false);
         self.joint_bounds(plan, step, window, &mut scratch.joints, viol);
         let mut certain_found = false;
         if !leaf {
@@ -385,20 +395,43 @@ impl HeadPlanVerifier {
                 obstacles,
                 &self.obstacle_hulls,
                 &scratch.joints,
-                None,
+                among,
                 &mut scratch.cull,
                 &mut scratch.pairs,
             );
             // Pairs already confirmed at this step (by an earlier window) are reported once.
             scratch.pairs.retain(|p| !conf.contains(&(p.0, p.1)));
+            culled = true;
+            if !leaf {
+                if scratch.flagged_at.len() <= depth {
+                    scratch.flagged_at.resize_with(depth + 1, Vec::new);
+                }
+                scratch.flagged_at[depth].clone_from(&scratch.pairs);
+            }
             // Pairs overlapping at the mid configuration are conflicts without more work.
             let mut decided = false;
             let mut pairs = std::mem::take(&mut scratch.pairs);
             let at = MidFindings { leaf, stop_now };
             at.record(self, plan, step, &pairs, scratch, conf, &mut n_conf, &mut decided);
             pairs.retain(|p| !p.2 && !decided);
-            // The sub-windows cover the window and their joint boxes lie inside its box: a
-            // pair the cull clears on every one is clear, one that overlaps at a
+            // Above the leaves: a pair certainly overlapping at a knot is a finding of the step;
+            // any other is bisected (the window's halves re-cull it).
+            if !leaf && !pairs.is_empty() {
+                for &(link, oi, _) in &pairs {
+                    if self.certain_conflict(plan, step, (link, oi), scratch) {
+                        conf.insert(n_conf, (link, oi));
+                        n_conf += 1;
+                        if self.cfg.stop_at_first {
+                            break;
+                        }
+                    } else {
+                        bisect_pairs = true;
+                    }
+                }
+                pairs.clear();
+            }
+            // In a leaf, the sub-windows cover the window and their joint boxes lie inside its
+            // box: a pair the cull clears on every one is clear, one that overlaps at a
             // sub-window's mid configuration is a conflict.
             if !pairs.is_empty() {
                 scratch.flagged.clear();
@@ -434,13 +467,6 @@ impl HeadPlanVerifier {
                 at.record(self, plan, step, &pairs, scratch, conf, &mut n_conf, &mut decided);
                 pairs.retain(|p| !p.2 && !decided);
             }
-            // Above the leaves of a step where a link certainly overlaps an obstacle, the
-            // links near it seldom clear in a coarse window: bisect rather than build their
-            // zonotopes here (the leaves build them, as without the known conflict).
-            if !leaf && !pairs.is_empty() && scratch.certain_at == Some(step) {
-                pz_deferred = true;
-                pairs.clear();
-            }
             if !pairs.is_empty() {
                 let wanted = |l: usize| pairs.iter().any(|p| p.0 == l);
                 'links: for vo in forward_occupancy_of(robot, base, &scratch.joints, &self.cfg.occupancy, wanted) {
@@ -452,14 +478,6 @@ impl HeadPlanVerifier {
                             continue;
                         }
                         if zonotope_box_may_intersect(&vo.zonotope, obs) {
-                            if !leaf && self.certain_conflict(plan, step, (link, oi), scratch) {
-                                conf.insert(n_conf, (link, oi));
-                                n_conf += 1;
-                                if self.cfg.stop_at_first {
-                                    break 'links;
-                                }
-                                continue;
-                            }
                             conf.push((link, oi));
                             if stop_now {
                                 break 'links;
@@ -471,14 +489,22 @@ impl HeadPlanVerifier {
             scratch.pairs = pairs;
         }
         // Above the leaves, a window with an uncertain finding is replaced by its two halves.
-        if !leaf && (conf.len() > n_conf || viol.len() > n_viol || pz_deferred) {
+        // With `stop_at_first`, a certain finding here (kept in the known prefix) decides.
+        let certain_here = self.cfg.stop_at_first && (n_conf > entry.0 || n_viol > entry.1);
+        if !leaf && !certain_here && (conf.len() > n_conf || viol.len() > n_viol || bisect_pairs) {
             conf.truncate(n_conf);
             viol.truncate(n_viol);
+            // The halves are culled among this window's flagged pairs only, when its cull ran.
+            let flagged = culled.then(|| std::mem::take(&mut scratch.flagged_at[depth]));
             // Overflow-free midpoint (a window can end at f64::MAX).
             let mid = window.0 + 0.5 * (window.1 - window.0);
-            self.check_window(plan, step, (window.0, mid), depth + 1, scratch, conf, viol);
+            let among = flagged.as_deref();
+            self.check_window(plan, step, (window.0, mid), depth + 1, among, scratch, conf, viol);
             if !(self.cfg.stop_at_first && (conf.len() > n_conf || viol.len() > n_viol)) {
-                self.check_window(plan, step, (mid, window.1), depth + 1, scratch, conf, viol);
+                self.check_window(plan, step, (mid, window.1), depth + 1, among, scratch, conf, viol);
+            }
+            if let Some(f) = flagged {
+                scratch.flagged_at[depth] = f;
             }
         }
     }
@@ -517,9 +543,6 @@ impl HeadPlanVerifier {
             .knot_frames
             .iter()
             .any(|f| self.cull.certainly_overlaps(robot, f, link, &self.scene.obstacles[oi]));
-        if certain {
-            scratch.certain_at = Some(step);
-        }
         certain
     }
 
@@ -552,7 +575,7 @@ impl HeadPlanVerifier {
                     break;
                 }
                 let window = (plan.dt * part as f64 / m, plan.dt * (part + 1) as f64 / m);
-                self.check_window(plan, step, window, 0, &mut scratch, &mut conf, &mut viol);
+                self.check_window(plan, step, window, 0, None, &mut scratch, &mut conf, &mut viol);
             }
             // Findings of one step are distinct from every other step's, so de-duplicating
             // within the step keeps the cost linear in the plan length.
@@ -664,6 +687,7 @@ mod tests {
     use nalgebra::Vector3;
 
     const Q0: [f64; 7] = [0.0, -0.3, 0.0, -2.0, 0.0, 1.8, 0.8];
+    const Q_MAX3: f64 = crate::panda::Q_MAX[3];
 
     fn still_knots(q: [f64; 7], steps: usize) -> (Vec<Vec<f64>>, Vec<Vec<f64>>) {
         (vec![q.to_vec(); steps + 1], vec![vec![0.0; 7]; steps + 1])
@@ -760,6 +784,108 @@ mod tests {
         assert!(!v.safe);
         // A still arm within limits and no obstacles is safe.
         assert!(verifier.verify(&still_plan(Q0, 3)).safe);
+    }
+
+    /// Random constant-acceleration plans among boxes at the arm's reach (the README's batch,
+    /// smaller): the filter's early stop gives the full verification's verdict, and a plan it
+    /// certifies never overlaps a box at 20 times per step under rail-audit's independent
+    /// geometry.
+    #[test]
+    fn random_plans_early_stop_agrees_and_certified_plans_clear_the_audit() {
+        use crate::panda::{Q_MAX, Q_MIN};
+        use rand::{Rng, SeedableRng};
+        let mut rng = rand_chacha::ChaCha8Rng::seed_from_u64(10);
+        // (centre, half extents, quaternion w x y z) of each box, for both geometries.
+        let boxes: Vec<([f64; 3], [f64; 3], [f64; 4])> = (0..10)
+            .map(|_| {
+                let (r, th, z) = (
+                    rng.gen_range(0.6..0.9),
+                    rng.gen_range(-3.1..3.1),
+                    rng.gen_range(0.1..0.9),
+                );
+                let yaw: f64 = rng.gen_range(-3.1..3.1);
+                let h = [0; 3].map(|_| rng.gen_range(0.05..0.15));
+                let quat = [(yaw / 2.0).cos(), 0.0, 0.0, (yaw / 2.0).sin()];
+                ([r * f64::cos(th), r * f64::sin(th), z], h, quat)
+            })
+            .collect();
+        let obstacles = boxes
+            .iter()
+            .map(|(c, h, quat)| OrientedBox::from_quaternion(Vector3::from(*c), Vector3::from(*h), *quat).unwrap())
+            .collect();
+        let scene = scene_with(obstacles);
+        let audit_boxes: Vec<_> = boxes
+            .iter()
+            .map(|(c, h, quat)| rail_audit::obb_from_quaternion(*c, *h, *quat))
+            .collect();
+        let collides = |q: &[f64]| {
+            let q: [f64; 7] = q.try_into().unwrap();
+            let links = rail_audit::panda_link_obbs(&q, [0.0; 3], [1.0, 0.0, 0.0, 0.0]);
+            links
+                .iter()
+                .any(|l| audit_boxes.iter().any(|o| rail_audit::obb_overlap(l, o)))
+        };
+        let full = HeadPlanVerifier::new(scene.clone(), VerifierConfig::default()).unwrap();
+        let early_cfg = VerifierConfig {
+            stop_at_first: true,
+            ..Default::default()
+        };
+        let early = HeadPlanVerifier::new(scene.clone(), early_cfg).unwrap();
+        let (dt, steps) = (0.05, 16);
+        let (mut safe, mut unsafe_) = (0, 0);
+        for _ in 0..150 {
+            let q0: Vec<f64> = (0..7).map(|j| rng.gen_range(Q_MIN[j] + 0.1..Q_MAX[j] - 0.1)).collect();
+            let v0: Vec<f64> = (0..7).map(|_| rng.gen_range(-0.5..0.5)).collect();
+            let acc: Vec<f64> = (0..7).map(|_| rng.gen_range(-2.0..2.0)).collect();
+            let at = |t: f64| -> Vec<f64> { (0..7).map(|j| q0[j] + v0[j] * t + 0.5 * acc[j] * t * t).collect() };
+            let q: Vec<Vec<f64>> = (0..=steps).map(|i| at(i as f64 * dt)).collect();
+            let qd: Vec<Vec<f64>> = (0..=steps)
+                .map(|i| (0..7).map(|j| v0[j] + acc[j] * i as f64 * dt).collect())
+                .collect();
+            let plan = HeadPlan::new(dt, q, qd, QDD_MAX.to_vec()).unwrap();
+            let (v, e) = (full.verify(&plan), early.verify(&plan));
+            assert_eq!(v.safe, e.safe, "{v:?} vs {e:?}");
+            if v.safe {
+                safe += 1;
+                for k in 0..=(steps * 20) {
+                    let t = k as f64 * dt / 20.0;
+                    assert!(!collides(&at(t)), "certified plan collides at t = {t}");
+                }
+            } else {
+                unsafe_ += 1;
+            }
+        }
+        // Both kinds occur, so the agreement is not vacuous.
+        assert!(safe >= 20 && unsafe_ >= 20, "{safe} safe, {unsafe_} unsafe");
+    }
+
+    /// Joint 3 rising and falling back 6.5 mrad below its upper limit (0.1 rad/s up at the
+    /// first knot, down at the second): the whole step's bound crosses the limit (by 0.9
+    /// mrad), the bisected windows' bounds stay 0.9 mrad below it. The filter's early stop
+    /// must bisect an uncertain finding too, not take it as the verdict.
+    #[test]
+    fn uncertain_limit_findings_are_bisected_with_early_stop() {
+        let (t, v) = (0.05, 0.1);
+        let (mut q, mut qd) = still_knots(Q0, 1);
+        q[0][3] = Q_MAX3 - 0.0065;
+        q[1][3] = Q_MAX3 - 0.0065;
+        qd[0][3] = v;
+        qd[1][3] = -v;
+        let plan = HeadPlan::new(t, q, qd, QDD_MAX.to_vec()).unwrap();
+        let verdict = |refine: usize, stop_at_first: bool| {
+            let cfg = VerifierConfig {
+                refine,
+                stop_at_first,
+                ..Default::default()
+            };
+            HeadPlanVerifier::new(scene_with(vec![]), cfg).unwrap().verify(&plan)
+        };
+        assert!(
+            !verdict(0, false).limits_ok,
+            "the unbisected bound should cross the limit"
+        );
+        assert!(verdict(3, false).safe, "{:?}", verdict(3, false));
+        assert!(verdict(3, true).safe, "{:?}", verdict(3, true));
     }
 
     #[test]
