@@ -27,19 +27,35 @@ impl fmt::Display for InputError {
 
 impl std::error::Error for InputError {}
 
+/// Parse `text` into `T`; errors carry the JSON path of the bad field. The path is tracked
+/// only when the plain parse fails (a second, tracked parse then names the field): tracking
+/// every value cost a fifth of the parse of a batch of plans.
+fn parse_tracked<T: DeserializeOwned>(path: &Path, text: &str) -> Result<T, InputError> {
+    if let Ok(v) = serde_json::from_str::<T>(text) {
+        return Ok(v);
+    }
+    let mut de = serde_json::Deserializer::from_str(text);
+    match serde_path_to_error::deserialize::<_, T>(&mut de) {
+        // The plain parse failed after the value: characters after it.
+        Ok(v) => match de.end() {
+            Ok(()) => Ok(v),
+            Err(e) => Err(InputError::new(path, format!("invalid JSON: {e}"))),
+        },
+        Err(e) => {
+            let p = e.path().to_string();
+            if p == "." || p == "?" || p.is_empty() {
+                Err(InputError::new(path, format!("invalid JSON: {}", e.inner())))
+            } else {
+                Err(InputError::new(path, format!("{p}: {}", e.inner())))
+            }
+        }
+    }
+}
+
 /// Parse a JSON file into `T`; errors carry the JSON path of the bad field.
 pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, InputError> {
     let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
-    let de = &mut serde_json::Deserializer::from_str(&text);
-    serde_path_to_error::deserialize(de).map_err(|e| {
-        let p = e.path().to_string();
-        let inner = e.into_inner();
-        if p == "." || p == "?" {
-            InputError::new(path, format!("invalid JSON: {inner}"))
-        } else {
-            InputError::new(path, format!("{p}: {inner}"))
-        }
-    })
+    parse_tracked(path, &text)
 }
 
 /// One object or an array of objects (then `batch`), parsed straight into the typed schema
@@ -47,20 +63,11 @@ pub fn read_json<T: DeserializeOwned>(path: &Path) -> Result<T, InputError> {
 pub fn one_or_many<T: serde::de::DeserializeOwned>(path: &Path) -> Result<(Vec<T>, bool), InputError> {
     let text = std::fs::read_to_string(path).map_err(|e| InputError::new(path, format!("cannot read: {e}")))?;
     let batch = text.trim_start().starts_with('[');
-    let de = &mut serde_json::Deserializer::from_str(&text);
     let items: Vec<T> = if batch {
-        serde_path_to_error::deserialize(de)
+        parse_tracked(path, &text)?
     } else {
-        serde_path_to_error::deserialize::<_, T>(de).map(|p| vec![p])
-    }
-    .map_err(|e| {
-        let p = e.path().to_string();
-        if p == "." || p == "?" || p.is_empty() {
-            InputError::new(path, format!("invalid JSON: {}", e.inner()))
-        } else {
-            InputError::new(path, format!("{p}: {}", e.inner()))
-        }
-    })?;
+        vec![parse_tracked::<T>(path, &text)?]
+    };
     if items.is_empty() {
         return Err(InputError::new(path, "an empty array: give at least one"));
     }

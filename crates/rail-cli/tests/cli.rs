@@ -137,6 +137,14 @@ fn bad_inputs_exit_2_naming_the_field() {
         ),
         (
             good_scene.clone(),
+            tmp(
+                "p1b.json",
+                &format!("{} trailing", plan_json("0.05", "[0, 0, 0, -1.5, 0, 1.5, 0]")),
+            ),
+            "trailing characters",
+        ),
+        (
+            good_scene.clone(),
             tmp("p2.json", &plan_json("-0.1", "[0, 0, 0, -1.5, 0, 1.5, 0]")),
             "dt",
         ),
