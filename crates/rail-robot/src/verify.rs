@@ -352,8 +352,8 @@ impl HeadPlanVerifier {
     /// Above the leaves only the cull runs: a pair it cannot clear is bisected, not given
     /// polynomial zonotopes, since the leaves build them anyway wherever the pair is still
     /// flagged and a cull costs a few microseconds against about a hundred for a link chain's
-    /// zonotopes (issue 10: 0.69 as many chain links and 0.4 as many sub-window culls on the
-    /// random batch, the same findings).
+    /// zonotopes (issue 10: on the README's random batch, per conflicting plan 0.63 as many
+    /// chain links and a third of the sub-window culls, with the same findings).
     ///
     /// Above the leaves, a finding that is certain at one of the step's knots ([`Self::certain_violation`], [`Self::certain_conflict`]) is
     /// kept as a known finding of the step instead of triggering a bisection: every leaf
