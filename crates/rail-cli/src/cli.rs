@@ -398,6 +398,18 @@ pub struct DataMazeArgs {
     /// maze) or `pass` (the ball goes through, contact counted only)
     #[arg(long, value_enum, default_value_t = WallsArg::Stop)]
     pub walls: WallsArg,
+    /// The action each frame records: `executed` (the expert's action, noise included, as
+    /// D4RL records it) or `intended` (what the expert meant before its noise: the noise still
+    /// widens the states seen, the labels are the controller's; DART-style noise injection)
+    #[arg(long, value_enum, default_value_t = LabelsArg::Executed)]
+    pub labels: LabelsArg,
+}
+
+/// `--labels` of `rail data maze`.
+#[derive(Clone, Copy, Debug, PartialEq, Eq, ValueEnum)]
+pub enum LabelsArg {
+    Executed,
+    Intended,
 }
 
 #[derive(clap::Args)]

@@ -26,7 +26,9 @@ pub fn disk_bytes(steps: usize) -> f64 {
 }
 
 /// Generate `steps` steps of demonstrations and write them as they come; returns (episodes,
-/// frames).
+/// frames). `intended`: each frame's action is what the expert meant before its noise
+/// ([`rail_env::Episode::intended`]) rather than the action executed; the states are the same.
+#[allow(clippy::too_many_arguments)]
 pub fn write_maze_dataset(
     layout: &MazeLayout,
     maze: &str,
@@ -34,6 +36,7 @@ pub fn write_maze_dataset(
     steps: usize,
     noise: f64,
     seed: u64,
+    intended: bool,
     out: &Path,
 ) -> Result<(usize, usize), DatasetError> {
     let mut rng = ChaCha8Rng::seed_from_u64(seed);
@@ -71,7 +74,10 @@ pub fn write_maze_dataset(
                 .collect();
             let ep = EpisodeData {
                 observation: obs.iter().map(|o| o[..4].to_vec()).collect(),
-                action: d.actions.iter().map(|a| vec![a[0] as f32, a[1] as f32]).collect(),
+                action: if intended { &d.intended } else { &d.actions }
+                    .iter()
+                    .map(|a| vec![a[0] as f32, a[1] as f32])
+                    .collect(),
                 task: TASK.to_string(),
             };
             let goal: Vec<Vec<f32>> = obs.iter().map(|o| o[4..].to_vec()).collect();

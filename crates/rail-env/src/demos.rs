@@ -18,8 +18,11 @@ pub struct Episode {
     /// `states[i]` is the state before `actions[i]`; the extra last state is where the
     /// segment ended (and the next one starts), so `states.len() == actions.len() + 1`.
     pub states: Vec<[f64; 4]>,
-    /// Actions taken, in `[-1, 1]^2`.
+    /// Actions taken, in `[-1, 1]^2` (the expert's, noise included).
     pub actions: Vec<[f64; 2]>,
+    /// `intended[i]`: what the expert meant at `states[i]` before its action noise
+    /// ([`WaypointExpert::act_with_intent`]); equal to `actions[i]` without noise.
+    pub intended: Vec<[f64; 2]>,
     /// The goal (a cell centre).
     pub goal: [f64; 2],
     /// The segment ended within [`GOAL_SWITCH_RADIUS`] of its goal, rather than at the
@@ -77,12 +80,13 @@ pub fn for_each_demonstration_with<R: Rng + ?Sized>(
     let mut expert = WaypointExpert::new(layout, goal_cell, noise_sigma);
     let mut ep = Episode::new(state, expert.goal());
     for _ in 0..steps {
-        let u = expert.act(state, rng);
+        let (u, intended) = expert.act_with_intent(state, rng);
         state = dynamics::step(&params, state, u);
         if walls == crate::Walls::Stop {
             state = crate::walls::stop_at_walls(layout, params.radius, state);
         }
         ep.actions.push(u);
+        ep.intended.push(intended);
         ep.states.push(state);
         let reached = (state[0] - ep.goal[0]).hypot(state[1] - ep.goal[1]) <= GOAL_SWITCH_RADIUS;
         if reached || ep.actions.len() >= limit {
@@ -102,6 +106,7 @@ impl Episode {
         Self {
             states: vec![state],
             actions: Vec::new(),
+            intended: Vec::new(),
             goal,
             reached_goal: false,
         }

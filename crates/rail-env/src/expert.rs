@@ -83,6 +83,14 @@ impl WaypointExpert {
     /// `clip(P_GAIN (wp - pos) - D_GAIN vel, -1, 1)`, plus noise and clipped again.
     /// Plans (drawing the waypoint jitter from `rng`) when there is no current path.
     pub fn act<R: Rng + ?Sized>(&mut self, state: [f64; 4], rng: &mut R) -> [f64; 2] {
+        self.act_with_intent(state, rng).0
+    }
+
+    /// [`act`](Self::act) and the action the controller meant before its noise:
+    /// `(executed, intended)`, from the same draws as `act`. A dataset labelled with the
+    /// intended actions (DART-style noise injection: the noise widens the states seen, the
+    /// labels stay the controller's) teaches a policy the controller, not its noise.
+    pub fn act_with_intent<R: Rng + ?Sized>(&mut self, state: [f64; 4], rng: &mut R) -> ([f64; 2], [f64; 2]) {
         let pos = [state[0], state[1]];
         if self.plan.is_none() {
             self.plan = Some(self.make_plan(pos, rng));
@@ -97,12 +105,13 @@ impl WaypointExpert {
         if plan.next + 1 < plan.waypoints.len() && (wp[0] - pos[0]).hypot(wp[1] - pos[1]) < SWITCH_RADIUS {
             plan.next += 1;
         }
+        let intended = u;
         if self.noise_sigma > 0.0 {
             for u in &mut u {
                 *u = (*u + self.noise_sigma * standard_normal(rng)).clamp(-CTRL_LIMIT, CTRL_LIMIT);
             }
         }
-        u
+        (u, intended)
     }
 
     /// Greedy rollout of the Q-values from the free cell nearest to `pos`. Every waypoint

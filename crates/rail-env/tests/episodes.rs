@@ -246,3 +246,33 @@ fn demonstrations_with_stopping_walls_never_enter_a_wall() {
     assert!(pass < 0.1 - 1e-3, "without walls the noisy expert overlaps one: {pass}");
     assert!(stop >= 0.1 - 1e-9, "{stop}");
 }
+
+/// The intended actions are the noise-free PD law at each recorded state: the executed action
+/// is that plus the noise, clipped; without noise the two agree. The noise moves the states,
+/// so an intended action is the controller's answer there, not a cleaned-up executed one.
+#[test]
+fn intended_actions_are_the_controller_before_its_noise() {
+    let layout = MazeLayout::medium();
+    let clean = generate_demonstrations(&layout, 3000, 0.0, &mut ChaCha8Rng::seed_from_u64(5));
+    assert!(clean.iter().all(|e| e.intended == e.actions));
+    let noisy = generate_demonstrations(&layout, 3000, 0.5, &mut ChaCha8Rng::seed_from_u64(5));
+    let (mut differ, mut frames) = (0, 0);
+    for ep in &noisy {
+        assert_eq!(ep.intended.len(), ep.actions.len());
+        for (u, i) in ep.actions.iter().zip(&ep.intended) {
+            assert!(i.iter().all(|c| c.abs() <= 1.0));
+            differ += usize::from(u != i);
+            frames += 1;
+        }
+    }
+    assert!(differ * 10 >= frames * 9, "{differ} of {frames} frames differ");
+    // Labels change, the draws do not: the same states as the noisy run recorded by `act`.
+    let mut rng = ChaCha8Rng::seed_from_u64(5);
+    let mut expert = rail_env::WaypointExpert::new(&layout, (6, 6), 0.5);
+    let mut rng2 = rng.clone();
+    let mut twin = expert.clone();
+    for s in [[1.0, 1.0, 0.0, 0.0], [1.2, 1.1, 0.5, -0.3], [1.4, 1.2, 1.0, 0.2]] {
+        let (u, _) = expert.act_with_intent(s, &mut rng);
+        assert_eq!(u, twin.act(s, &mut rng2));
+    }
+}

@@ -15,6 +15,7 @@ pub fn maze(
         noise,
         out,
         walls,
+        labels,
     }: DataMazeArgs,
 ) -> Result<ExitCode> {
     let layout = load_layout(&name).or_bad()?;
@@ -23,10 +24,12 @@ pub fn maze(
     crate::limits::check_disk(&format!("--steps {steps}"), &out, crate::data::disk_bytes(steps)).or_bad()?;
     check_empty_out(&out)?;
     output::check_out_dir("out", &out).or_bad()?;
-    match crate::data::write_maze_dataset(&layout, &name, walls.into(), steps, noise, seed, &out) {
+    let intended = labels == crate::cli::LabelsArg::Intended;
+    match crate::data::write_maze_dataset(&layout, &name, walls.into(), steps, noise, seed, intended, &out) {
         Ok((episodes, frames)) => {
+            let what = if intended { "intended" } else { "executed" };
             println!(
-                "wrote {episodes} episodes, {frames} frames to {} (LeRobotDataset v3.0)",
+                "wrote {episodes} episodes, {frames} frames to {} (LeRobotDataset v3.0; actions: the expert's {what})",
                 out.display()
             );
             Ok(ExitCode::SUCCESS)
