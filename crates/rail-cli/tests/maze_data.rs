@@ -53,3 +53,47 @@ fn maze_dataset_writes_the_goal_as_environment_state() {
     }
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// `--labels intended` records the expert's action before its noise: the same draws give the
+/// same frames (states, goals, episodes), only the actions differ, and they are the PD law's.
+#[test]
+fn intended_labels_keep_the_frames_and_change_only_the_actions() {
+    let dir = std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR"))
+        .join(format!("rail-maze-labels-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    let write = |labels: &str| {
+        let ds = dir.join(labels);
+        let (code, out, err) = rail(&[
+            "data",
+            "maze",
+            "--maze",
+            "u",
+            "--steps",
+            "1500",
+            "--seed",
+            "4",
+            "--labels",
+            labels,
+            "--out",
+            ds.to_str().unwrap(),
+        ]);
+        assert_eq!(code, 0, "{err}");
+        assert!(out.contains(&format!("the expert's {labels}")), "{out}");
+        rail_policy::dataset::read_dataset(&ds).unwrap()
+    };
+    let (executed, intended) = (write("executed"), write("intended"));
+    assert_eq!(executed.episodes.len(), intended.episodes.len());
+    let (mut frames, mut differ) = (0, 0);
+    for (e, i) in executed.episodes.iter().zip(&intended.episodes) {
+        assert_eq!(e.observation, i.observation);
+        for ((a, b), o) in e.action.iter().zip(&i.action).zip(&i.observation) {
+            frames += 1;
+            differ += usize::from(a != b);
+            // The noise-free law cannot exceed the control limit, and nor can the noisy one.
+            assert!(b.iter().chain(a).all(|u| u.abs() <= 1.0), "{a:?} {b:?} at {o:?}");
+        }
+    }
+    assert_eq!(frames, 1500);
+    assert!(differ * 10 >= frames * 9, "{differ} of {frames} actions differ");
+    let _ = std::fs::remove_dir_all(&dir);
+}

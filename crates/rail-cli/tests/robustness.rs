@@ -118,6 +118,7 @@ fn numeric_options_out_of_range_exit_2_naming_the_option() {
         ),
         (&["data", "maze", "--steps", "0", "--out", "x"], "--steps"),
         (&["data", "maze", "--steps", "1e12", "--out", "x"], "--steps"),
+        (&["data", "maze", "--labels", "clean", "--out", "x"], "--labels"),
         (
             &["train", "--dataset", "x", "--out", "y", "--down-dims", "0"],
             "--down-dims",
