@@ -203,10 +203,14 @@ impl Cull {
                     for k in 0..3 {
                         apart_aabb |= (lo[k] > hull[k].hi()) | (hi[k] < hull[k].lo());
                     }
-                    if apart_aabb || !wanted(li, oi) || separated(&c, &axes, h, grow, obs) {
+                    if apart_aabb || !wanted(li, oi) {
                         continue;
                     }
-                    out.push((li, oi, !separated(&c, &axes, h, 0.0, obs)));
+                    match separated(&c, &axes, h, grow, obs) {
+                        Separation::Grown => {}
+                        Separation::AtMid => out.push((li, oi, false)),
+                        Separation::None => out.push((li, oi, true)),
+                    }
                 }
             }
         }
@@ -323,37 +327,72 @@ fn placed_box(
     (c, axes, slack)
 }
 
-/// Is `box(c, axes, h) + ball(g)` certainly apart from `obs` along one of the 15 axes?
-fn separated(c: &Vector3<f64>, axes: &Matrix3<f64>, h: &Vector3<f64>, g: f64, obs: &OrientedBox) -> bool {
+/// What the separating-axis test found for a link box and an obstacle.
+#[derive(Clone, Copy, Debug, PartialEq, Eq)]
+enum Separation {
+    /// `box(c, axes, h) + ball(g)` is certainly apart from the obstacle: the pair is clear.
+    Grown,
+    /// Only the box itself (`g = 0`, the mid configuration) is certainly apart.
+    AtMid,
+    /// Neither: no axis among the 15 separates even the box at the mid configuration.
+    None,
+}
+
+/// Is `box(c, axes, h) + ball(g)` certainly apart from `obs` along one of the 15 axes, and if
+/// not, is `box(c, axes, h)` itself? One pass: each axis's sums are shared by the two tests
+/// (the same operations, in the same order, as two separate passes would do).
+fn separated(c: &Vector3<f64>, axes: &Matrix3<f64>, h: &Vector3<f64>, g: f64, obs: &OrientedBox) -> Separation {
     let ro = obs.rotation();
     let ho = obs.half_extents();
     let d = c - obs.center();
-    let test = |n: Vector3<f64>| -> bool {
+    let cm = c.abs() + obs.center().abs();
+    // (grown box apart, bare box apart) along `n`.
+    let test = |n: Vector3<f64>| -> (bool, bool) {
         let nn = n.norm();
         if !(nn > 1e-9) {
-            return false;
+            return (false, false);
         }
         let lhs = n.dot(&d).abs();
-        let mut rhs = nn * g;
+        let (mut rhs_g, mut rhs_0) = (nn * g, 0.0);
         for k in 0..3 {
-            rhs += n.dot(&axes.column(k)).abs() * h[k] + n.dot(&ro.column(k)).abs() * ho[k];
+            let s = n.dot(&axes.column(k)).abs() * h[k] + n.dot(&ro.column(k)).abs() * ho[k];
+            rhs_g += s;
+            rhs_0 += s;
         }
-        let mag = n.abs().dot(&(c.abs() + obs.center().abs())) + rhs;
-        lhs > rhs + decision_slack(16, mag)
+        let na = n.abs().dot(&cm);
+        (
+            lhs > rhs_g + decision_slack(16, na + rhs_g),
+            lhs > rhs_0 + decision_slack(16, na + rhs_0),
+        )
     };
+    let mut at_mid = false;
+    let mut axis = |n: Vector3<f64>| {
+        let (grown, bare) = test(n);
+        at_mid |= bare;
+        grown
+    };
+    let mut grown = false;
     for k in 0..3 {
-        if test(ro.column(k).into_owned()) || test(axes.column(k).into_owned()) {
-            return true;
+        if axis(ro.column(k).into_owned()) || axis(axes.column(k).into_owned()) {
+            grown = true;
+            break;
         }
     }
-    for i in 0..3 {
-        for k in 0..3 {
-            if test(axes.column(i).cross(&ro.column(k))) {
-                return true;
+    if !grown {
+        'cross: for i in 0..3 {
+            for k in 0..3 {
+                if axis(axes.column(i).cross(&ro.column(k))) {
+                    grown = true;
+                    break 'cross;
+                }
             }
         }
     }
-    false
+    match (grown, at_mid) {
+        (true, _) => Separation::Grown,
+        (false, true) => Separation::AtMid,
+        (false, false) => Separation::None,
+    }
 }
 
 #[cfg(test)]
