@@ -342,6 +342,10 @@ pub struct MazeEvalArgs {
     /// backup plan is certified and ends at rest either way
     #[arg(long, value_enum, default_value_t = BackupArg::Path)]
     pub backup: BackupArg,
+    /// Actions executed per re-plan (T_a; the head plan the filter certifies), 1..=the plan's
+    /// length [default: a learned policy's n_action_steps, else 16]
+    #[arg(long, value_parser = usize_in(1, 1000))]
+    pub action_steps: Option<usize>,
 }
 
 /// `--backup`.

@@ -120,3 +120,76 @@ fn walls_that_stop_the_ball() {
     assert_eq!(bad.status.code(), Some(2));
     assert!(String::from_utf8_lossy(&bad.stderr).contains("--walls"));
 }
+
+/// T_a (`EvalConfig::action_steps`, `--action-steps`): every re-plan runs that many actions
+/// (the last one of an episode maybe fewer), the filter certifies heads of that length, and a
+/// learned policy's own `n_action_steps` is the CLI's default.
+#[test]
+fn action_steps_set_the_head_length() {
+    let layout = MazeLayout::medium();
+    for t_a in [4, 16] {
+        let cfg = EvalConfig {
+            max_steps: Some(200),
+            action_steps: t_a,
+            ..EvalConfig::new(MazePolicy::Expert, true, 11)
+        };
+        let r = evaluate("medium", &layout, &cfg, 3, None).unwrap();
+        assert_eq!(r.collision_rate, 0.0);
+        for e in &r.episodes {
+            assert_eq!(e.replans, e.steps.div_ceil(t_a), "T_a {t_a}: {e:?}");
+        }
+    }
+    for bad in [0, 33] {
+        let cfg = EvalConfig {
+            action_steps: bad,
+            ..EvalConfig::new(MazePolicy::Expert, true, 11)
+        };
+        let e = evaluate("medium", &layout, &cfg, 1, None).unwrap_err();
+        assert!(e.to_string().contains("action_steps"), "{e}");
+    }
+    // A checkpoint whose config asks for 8 actions per re-plan runs 8 unless told otherwise.
+    let dir =
+        std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-ta-test-{}", std::process::id()));
+    let _ = std::fs::remove_dir_all(&dir);
+    std::fs::create_dir_all(&dir).unwrap();
+    let shipped = std::path::Path::new(env!("CARGO_MANIFEST_DIR")).join("../../models/diffusion-medium");
+    for f in ["model.safetensors", "config.json"] {
+        std::fs::copy(shipped.join(f), dir.join(f)).unwrap();
+    }
+    let config = std::fs::read_to_string(dir.join("config.json")).unwrap();
+    assert!(config.contains("\"n_action_steps\": 16"));
+    std::fs::write(
+        dir.join("config.json"),
+        config.replace("\"n_action_steps\": 16", "\"n_action_steps\": 8"),
+    )
+    .unwrap();
+    let run = |extra: &[&str]| {
+        let mut args = vec![
+            "maze",
+            "eval",
+            "--policy",
+            "diffusion",
+            "--checkpoint",
+            dir.to_str().unwrap(),
+            "--filter",
+            "none",
+            "--episodes",
+            "1",
+            "--max-steps",
+            "24",
+            "--inference-steps",
+            "2",
+        ];
+        args.extend_from_slice(extra);
+        Command::new(env!("CARGO_BIN_EXE_rail")).args(&args).output().unwrap()
+    };
+    for (extra, t_a) in [(&[][..], 8), (&["--action-steps", "12"][..], 12)] {
+        let out = run(extra);
+        assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
+        assert!(String::from_utf8_lossy(&out.stdout).contains(&format!("| T_a {t_a} |")));
+    }
+    let bad = run(&["--action-steps", "40"]);
+    assert_eq!(bad.status.code(), Some(2));
+    assert!(String::from_utf8_lossy(&bad.stderr).contains("--action-steps 40"));
+    let _ = std::fs::remove_dir_all(&dir);
+}

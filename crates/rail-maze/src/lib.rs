@@ -35,6 +35,9 @@ pub enum MazeError {
     MissingModel,
     #[error("time_scale: must be a finite number > 0, got {0}")]
     TimeScale(f64),
+    /// T_a outside `1..=` the plans' length.
+    #[error("action_steps: must be in 1..={max} (the policy's plan length), got {got}")]
+    ActionSteps { got: usize, max: usize },
 }
 
 use rail_env::{
@@ -49,7 +52,9 @@ use rand_chacha::ChaCha8Rng;
 use rayon::prelude::*;
 use serde::Serialize;
 
-/// Steps predicted per plan and executed per re-plan (the paper's maze: 32 and 16).
+/// Steps predicted per plan and executed per re-plan (the paper's maze: 32 and 16). The
+/// executed steps, the head plan the filter certifies, are [`EvalConfig::action_steps`]; this
+/// is their default.
 pub const PREDICTION_HORIZON: usize = 32;
 pub const ACTION_HORIZON: usize = 16;
 
@@ -302,6 +307,10 @@ pub struct EvalConfig {
     pub walls: rail_env::Walls,
     /// What the filter's backup plans aim for.
     pub backup: BackupObjective,
+    /// Actions executed per re-plan (T_a): the head plan the filter certifies, 1..=the plan's
+    /// length ([`ACTION_HORIZON`] by default; a learned policy's own `n_action_steps` is what
+    /// `rail maze eval` passes).
+    pub action_steps: usize,
 }
 
 impl EvalConfig {
@@ -319,6 +328,7 @@ impl EvalConfig {
             resample: 0,
             walls: rail_env::Walls::Stop,
             backup: BackupObjective::Path,
+            action_steps: ACTION_HORIZON,
         }
     }
 }
@@ -378,6 +388,18 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
         ref model,
         ..
     } = *cfg;
+    // The head is the plan's first T_a actions: the expert's and the learned plans must hold
+    // them (the backup policy pads its plan at rest).
+    let plan_len = match (policy, model) {
+        (MazePolicy::Learned { .. }, Some(m)) => m.chunk_len(),
+        _ => PREDICTION_HORIZON,
+    };
+    if cfg.action_steps == 0 || cfg.action_steps > plan_len {
+        return Err(MazeError::ActionSteps {
+            got: cfg.action_steps,
+            max: plan_len,
+        });
+    }
     let mut rng = ChaCha8Rng::seed_from_u64(seed.wrapping_mul(0x2545_F491_4F6C_DD1D) ^ index as u64);
     let mut env = PointMaze::new(layout.clone(), max_steps, success_radius).with_walls(cfg.walls);
     env.reset(&mut rng);
@@ -397,7 +419,7 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
                         goal,
                     }),
                 },
-                ACTION_HORIZON,
+                cfg.action_steps,
                 &env.state(),
             )
             .map_err(|source| MazeError::FilterStart { episode: index, source })?,
@@ -418,6 +440,7 @@ fn setup(layout: &MazeLayout, cfg: &EvalConfig, index: usize) -> Result<Setup, M
                 goal,
             },
             plan: Vec::new(),
+            head: cfg.action_steps,
         }),
         MazePolicy::Learned { .. } => {
             let model = model.clone().ok_or(MazeError::MissingModel)?;
@@ -483,7 +506,7 @@ fn episode(
         &mut plant,
         &mut *policy,
         rail.as_mut(),
-        ACTION_HORIZON,
+        cfg.action_steps,
         resample,
         |plant, r| {
             replans += 1;
@@ -503,7 +526,10 @@ fn episode(
                 let backup = match r.record {
                     Some(_) => {
                         let end = if head_executed {
-                            pm.rollout(s, &plan[..ACTION_HORIZON]).last().copied().unwrap_or(s)
+                            pm.rollout(s, &plan[..cfg.action_steps.min(plan.len())])
+                                .last()
+                                .copied()
+                                .unwrap_or(s)
                         } else {
                             pm.rollout(s, r.actions).last().copied().unwrap_or(s)
                         };
@@ -514,7 +540,7 @@ fn episode(
                 t.replans.push(ReplanTrace {
                     state: s,
                     proposed: positions(s, &pm.rollout(s, plan)),
-                    head: positions(s, &pm.rollout(s, &plan[..ACTION_HORIZON.min(plan.len())])),
+                    head: positions(s, &pm.rollout(s, &plan[..cfg.action_steps.min(plan.len())])),
                     head_executed,
                     backup,
                 });

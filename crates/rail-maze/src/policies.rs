@@ -42,6 +42,8 @@ pub(crate) struct BackupPolicy {
     pub(crate) model: MazeSafety,
     pub(crate) guide: PathGuide,
     pub(crate) plan: Vec<[f64; 2]>,
+    /// Actions per re-plan.
+    pub(crate) head: usize,
 }
 
 impl Policy<[f64; 4]> for BackupPolicy {
@@ -51,10 +53,10 @@ impl Policy<[f64; 4]> for BackupPolicy {
         if let Some(p) = self.model.planner.plan(*s, &path) {
             self.plan = p.actions;
         }
-        let n = ACTION_HORIZON.min(self.plan.len());
+        let n = self.head.min(self.plan.len());
         let mut head: Vec<[f64; 2]> = self.plan.drain(..n).collect();
         // Past its end the plan is at rest, where zero force keeps it.
-        head.resize(ACTION_HORIZON, [0.0, 0.0]);
+        head.resize(self.head, [0.0, 0.0]);
         head
     }
     fn observe(&mut self, _s: &[f64; 4]) {}

@@ -94,7 +94,7 @@ pub fn evaluate_realtime(
         late,
         latency_us_median: q(0.5),
         latency_us_p99: q(0.99),
-        deadline_us: ACTION_HORIZON as f64 * dt / time_scale * 1e6,
+        deadline_us: cfg.action_steps as f64 * dt / time_scale * 1e6,
     };
     Ok((report(maze, &cfg, rows), summary))
 }

@@ -28,10 +28,12 @@ pub fn plot(
     output::check_out_dir("out-dir", &out_dir).or_bad()?;
     let spec = rail_env::default_safety_spec();
     let rail_on = filter == FilterArg::Rail;
+    let action_steps = resolve_action_steps(None, model.as_deref()).or_bad()?;
     let cfg = maze::EvalConfig {
         noise,
         spec,
         model,
+        action_steps,
         ..maze::EvalConfig::new(policy, rail_on, seed)
     };
     let (rec, trace) = maze::trace_episode(&layout, &cfg, episode).or_bad()?;
@@ -83,6 +85,7 @@ pub fn eval(
         time_scale,
         walls,
         backup,
+        action_steps,
     }: MazeEvalArgs,
     given: &Given,
 ) -> Result<ExitCode> {
@@ -103,15 +106,16 @@ pub fn eval(
     if let Some(out) = &out {
         output::check_out_file("out", out, force).or_bad()?;
     }
-    // Per episode: its record and, per re-plan (every 16 steps), a step time and
+    let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale).or_bad()?;
+    let action_steps = resolve_action_steps(action_steps, model.as_deref()).or_bad()?;
+    // Per episode: its record and, per re-plan (every T_a steps), a step time and
     // possibly an intervention point.
     let steps = max_steps.unwrap_or(layout.default_max_steps()) as f64;
     crate::limits::check_memory(
         &format!("--episodes {episodes}"),
-        episodes as f64 * (160.0 + 24.0 * steps / maze::ACTION_HORIZON as f64),
+        episodes as f64 * (160.0 + 24.0 * steps / action_steps as f64),
     )
     .or_bad()?;
-    let (policy, model) = maze_policy(policy, checkpoint.as_ref(), inference_steps, guidance_scale).or_bad()?;
     let mut spec = rail_env::default_safety_spec();
     if let Some(m) = wall_margin {
         spec.wall_margin = m;
@@ -133,6 +137,7 @@ pub fn eval(
         resample,
         walls: walls.into(),
         backup: backup.into(),
+        action_steps,
         ..maze::EvalConfig::new(policy, filter == FilterArg::Rail, seed)
     };
     let (r, rt) = if realtime {
@@ -158,10 +163,11 @@ pub fn eval(
         }
     }
     println!(
-        "maze {} | {} episodes, seed {} | walls {} | spec: wall margin {} m, speed limit {} | paper Col/SSucc: the RAIL paper's spec (wall contact, 5 m/s)",
+        "maze {} | {} episodes, seed {} | T_a {} | walls {} | spec: wall margin {} m, speed limit {} | paper Col/SSucc: the RAIL paper's spec (wall contact, 5 m/s)",
         r.maze,
         episodes,
         seed,
+        action_steps,
         match walls {
             crate::cli::WallsArg::Pass => "pass (contact counted only)",
             crate::cli::WallsArg::Stop => "stop the ball",
@@ -204,7 +210,7 @@ pub fn eval(
         println!(
             "real time x{}: the filter on its own thread, one action every {:.2} ms; answer latency (policy + filter) p50/p99 {}/{} us against a deadline of {:.0} us per head; {} answers on time, {} chunks ran the backup plan because the answer was late",
             rt.time_scale,
-            rt.deadline_us / maze::ACTION_HORIZON as f64 / 1e3,
+            rt.deadline_us / action_steps as f64 / 1e3,
             us(rt.latency_us_median),
             us(rt.latency_us_p99),
             rt.deadline_us,
@@ -287,14 +293,6 @@ fn load_maze_policy(
             p.action_dim()
         ));
     }
-    if p.chunk_len() < maze::ACTION_HORIZON {
-        return Err(anyhow::anyhow!(
-            "--checkpoint {}: chunks of {} actions are shorter than the filter's action horizon {}",
-            dir.display(),
-            p.chunk_len(),
-            maze::ACTION_HORIZON
-        ));
-    }
     if let Some(n) = inference_steps {
         p.set_num_inference_steps(n)
             .map_err(|e| anyhow::anyhow!("--inference-steps: {e}"))?;
@@ -304,6 +302,27 @@ fn load_maze_policy(
             .map_err(|e| anyhow::anyhow!("--guidance-scale: {e}"))?;
     }
     Ok(std::sync::Arc::from(p))
+}
+
+/// T_a: `--action-steps` if given, else a learned policy's `n_action_steps`, else the maze's
+/// default; at most the policy's plan length.
+fn resolve_action_steps(given: Option<usize>, model: Option<&dyn rail_policy::ChunkPolicy>) -> Result<usize> {
+    let (t_a, max, what) = match model {
+        Some(p) => (
+            given.unwrap_or(p.n_action_steps()),
+            p.chunk_len(),
+            "the checkpoint's chunk",
+        ),
+        None => (
+            given.unwrap_or(maze::ACTION_HORIZON),
+            maze::PREDICTION_HORIZON,
+            "the plan",
+        ),
+    };
+    if t_a == 0 || t_a > max {
+        anyhow::bail!("--action-steps {t_a}: must be in 1..={max} ({what} of {max} actions)");
+    }
+    Ok(t_a)
 }
 
 /// The options of `maze eval`/`maze plot` that only some policies use.
