@@ -270,7 +270,14 @@ fn act_data_train_eval_pipeline() {
 
 #[test]
 fn shipped_checkpoint_runs_under_the_filter() {
-    let ck = concat!(env!("CARGO_MANIFEST_DIR"), "/../../models/diffusion-medium");
+    for ck in ["diffusion-medium", "act-medium", "act-large"] {
+        shipped_runs_under_the_filter(ck);
+    }
+}
+
+fn shipped_runs_under_the_filter(name: &str) {
+    let ck = &format!("{}/../../models/{name}", env!("CARGO_MANIFEST_DIR"));
+    let (policy, maze) = name.split_once('-').expect("models are named policy-maze");
     let dir =
         std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-shipped-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
@@ -279,9 +286,9 @@ fn shipped_checkpoint_runs_under_the_filter() {
         "maze",
         "eval",
         "--maze",
-        "medium",
+        maze,
         "--policy",
-        "diffusion",
+        policy,
         "--checkpoint",
         ck,
         "--filter",
@@ -290,8 +297,6 @@ fn shipped_checkpoint_runs_under_the_filter() {
         "2",
         "--max-steps",
         "200",
-        "--inference-steps",
-        "2",
         "--out",
         report.to_str().unwrap(),
     ]);
