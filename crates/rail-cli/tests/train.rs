@@ -270,14 +270,25 @@ fn act_data_train_eval_pipeline() {
 
 #[test]
 fn shipped_checkpoint_runs_under_the_filter() {
-    for ck in ["diffusion-medium", "act-medium", "act-large"] {
-        shipped_runs_under_the_filter(ck);
+    // Every checkpoint in models/ (the README's tables name them).
+    for (name, policy, maze) in [
+        ("diffusion-medium", "diffusion", "medium"),
+        ("diffusion-medium-stop", "diffusion", "medium"),
+        ("diffusion-medium-intended", "diffusion", "medium"),
+        ("diffusion-large", "diffusion", "large"),
+        ("act-medium", "act", "medium"),
+        ("act-large", "act", "large"),
+    ] {
+        shipped_runs_under_the_filter(name, policy, maze);
     }
+    let shipped = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
+        .unwrap()
+        .count();
+    assert_eq!(shipped, 6, "a checkpoint in models/ that this test does not run");
 }
 
-fn shipped_runs_under_the_filter(name: &str) {
+fn shipped_runs_under_the_filter(name: &str, policy: &str, maze: &str) {
     let ck = &format!("{}/../../models/{name}", env!("CARGO_MANIFEST_DIR"));
-    let (policy, maze) = name.split_once('-').expect("models are named policy-maze");
     let dir =
         std::path::PathBuf::from(env!("CARGO_TARGET_TMPDIR")).join(format!("rail-shipped-test-{}", std::process::id()));
     std::fs::create_dir_all(&dir).unwrap();
