@@ -71,12 +71,11 @@ pub fn load_scene(path: &Path) -> Result<Scene, InputError> {
 pub fn load_plans(path: &Path, scene: &Scene) -> Result<(Vec<HeadPlan>, bool), InputError> {
     let (specs, batch) = one_or_many::<PlanSpec>(path)?;
     let mut plans = Vec::with_capacity(specs.len());
-    for (i, spec) in specs.iter().enumerate() {
-        let prefix = if batch { format!("[{i}].") } else { String::new() };
-        plans.push(
-            spec.build(&scene.robot)
-                .map_err(|e| InputError::new(path, format!("{prefix}{e}")))?,
-        );
+    for (i, spec) in specs.into_iter().enumerate() {
+        plans.push(spec.into_plan(&scene.robot).map_err(|e| {
+            let prefix = if batch { format!("[{i}].") } else { String::new() };
+            InputError::new(path, format!("{prefix}{e}"))
+        })?);
     }
     Ok((plans, batch))
 }

@@ -52,19 +52,23 @@ impl Kinked {
             lin(self.a1, self.b1, 0.0, self.sb) + lin(self.a2, self.b2, self.sb, t)
         }
     }
-    /// Zeros of `f` in `(ta, tb)` on the piece where `f` has slope sign `slope_sign`.
-    fn sign_changes(&self, ta: f64, tb: f64, slope_sign: f64, out: &mut Candidates) {
-        for (a, b, lo, hi) in [
+    /// The zero of each piece of `f` where `f` has slope sign `slope_sign`, if it lies on that
+    /// piece (NaN otherwise, which no window comparison admits). Fixed by the knots, so
+    /// [`PreparedKnot`] finds them once per knot interval, not once per window.
+    fn piece_zeros(&self, slope_sign: f64) -> [f64; 2] {
+        [
             (self.a1, self.b1, f64::NEG_INFINITY, self.sb),
             (self.a2, self.b2, self.sb, f64::INFINITY),
-        ] {
+        ]
+        .map(|(a, b, lo, hi)| {
             if b * slope_sign > 0.0 {
                 let z = -a / b;
-                if z > ta && z < tb && z >= lo && z <= hi {
-                    out.push(z);
+                if z >= lo && z <= hi {
+                    return z;
                 }
             }
-        }
+            f64::NAN
+        })
     }
 }
 
@@ -82,9 +86,16 @@ impl Candidates {
             n: 2,
         }
     }
-    fn push(&mut self, z: f64) {
-        self.t[self.n] = z;
-        self.n += 1;
+    /// The window's ends and the zeros inside `(ta, tb)`.
+    fn with_zeros(ta: f64, tb: f64, zeros: &[f64; 2]) -> Self {
+        let mut c = Self::ends(ta, tb);
+        for &z in zeros {
+            if z > ta && z < tb {
+                c.t[c.n] = z;
+                c.n += 1;
+            }
+        }
+        c
     }
     fn as_slice(&self) -> &[f64] {
         &self.t[..self.n]
@@ -142,13 +153,64 @@ impl KnotInterval {
     /// Sound bounds of `q(t)` for `t in [ta, tb]` (times from the start of the interval).
     /// When the knots' magnitudes overflow binary64 nothing is known: the whole line (rule 5).
     pub fn position_bounds(&self, ta: f64, tb: f64) -> Interval {
-        let magnitude = self.magnitude();
-        if !magnitude.is_finite() || !(ta <= tb) {
+        self.prepare().position_bounds(ta, tb)
+    }
+
+    /// Sound bounds of `qd(t)` for `t in [ta, tb]`.
+    pub fn velocity_bounds(&self, ta: f64, tb: f64) -> Interval {
+        self.prepare().velocity_bounds(ta, tb)
+    }
+
+    /// What the bounds of every window of this knot interval share: the velocity envelopes,
+    /// their integrals over the interval, the zeros where extrema can be and the slacks.
+    pub fn prepare(&self) -> PreparedKnot {
+        let (vmax, vmin) = (self.vmax(), self.vmin());
+        let t = self.duration;
+        PreparedKnot {
+            q0: self.q0,
+            q1: self.q1,
+            vmax,
+            vmin,
+            vmin_t: vmin.integral(t),
+            vmax_t: vmax.integral(t),
+            zeros: [
+                vmax.piece_zeros(-1.0),
+                vmin.piece_zeros(-1.0),
+                vmin.piece_zeros(1.0),
+                vmax.piece_zeros(1.0),
+            ],
+            finite: self.magnitude().is_finite(),
+            q_slack: 64.0 * EPS * self.magnitude(),
+            v_slack: 64.0 * EPS * (self.v0.abs() + self.v1.abs() + self.accel * self.duration + 1.0),
+        }
+    }
+}
+
+/// A knot interval ready for the bounds of many windows ([`KnotInterval::prepare`]); the
+/// bounds are the same numbers, bit for bit, as [`KnotInterval`]'s own.
+#[derive(Clone, Copy, Debug)]
+pub struct PreparedKnot {
+    q0: f64,
+    q1: f64,
+    vmax: Kinked,
+    vmin: Kinked,
+    vmin_t: f64,
+    vmax_t: f64,
+    /// Zeros of: vmax's decreasing piece, vmin's decreasing piece, vmin's increasing piece,
+    /// vmax's increasing piece (NaN where a piece has none).
+    zeros: [[f64; 2]; 4],
+    finite: bool,
+    q_slack: f64,
+    v_slack: f64,
+}
+
+impl PreparedKnot {
+    /// Sound bounds of `q(t)` for `t in [ta, tb]` ([`KnotInterval::position_bounds`]).
+    pub fn position_bounds(&self, ta: f64, tb: f64) -> Interval {
+        if !self.finite || !(ta <= tb) {
             return Interval::ENTIRE;
         }
-        let t = self.duration;
-        let vmax = self.vmax();
-        let vmin = self.vmin();
+        let (vmax, vmin) = (&self.vmax, &self.vmin);
         // Generic, not `&dyn Fn`: this runs for every joint of every window and sub-window,
         // and the four closures inline into it.
         fn eval_max(f: impl Fn(f64) -> f64, c: &Candidates) -> f64 {
@@ -157,43 +219,32 @@ impl KnotInterval {
         fn eval_min(f: impl Fn(f64) -> f64, c: &Candidates) -> f64 {
             c.as_slice().iter().map(|&s| f(s)).fold(f64::INFINITY, f64::min)
         }
-        let (vmin_t, vmax_t) = (vmin.integral(t), vmax.integral(t));
+        let (vmin_t, vmax_t) = (self.vmin_t, self.vmax_t);
         let fwd_hi = |s: f64| self.q0 + vmax.integral(s);
         let bwd_hi = |s: f64| self.q1 - (vmin_t - vmin.integral(s));
         let fwd_lo = |s: f64| self.q0 + vmin.integral(s);
         let bwd_lo = |s: f64| self.q1 - (vmax_t - vmax.integral(s));
         // Maxima of fwd_hi where vmax goes + -> - (its decreasing piece), of bwd_hi where
         // vmin does; minima of fwd_lo where vmin goes - -> +, of bwd_lo where vmax does.
-        let mut cand = Candidates::ends(ta, tb);
-        vmax.sign_changes(ta, tb, -1.0, &mut cand);
-        let u1 = eval_max(fwd_hi, &cand);
-        let mut cand = Candidates::ends(ta, tb);
-        vmin.sign_changes(ta, tb, -1.0, &mut cand);
-        let u2 = eval_max(bwd_hi, &cand);
-        let mut cand = Candidates::ends(ta, tb);
-        vmin.sign_changes(ta, tb, 1.0, &mut cand);
-        let l1 = eval_min(fwd_lo, &cand);
-        let mut cand = Candidates::ends(ta, tb);
-        vmax.sign_changes(ta, tb, 1.0, &mut cand);
-        let l2 = eval_min(bwd_lo, &cand);
+        let u1 = eval_max(fwd_hi, &Candidates::with_zeros(ta, tb, &self.zeros[0]));
+        let u2 = eval_max(bwd_hi, &Candidates::with_zeros(ta, tb, &self.zeros[1]));
+        let l1 = eval_min(fwd_lo, &Candidates::with_zeros(ta, tb, &self.zeros[2]));
+        let l2 = eval_min(bwd_lo, &Candidates::with_zeros(ta, tb, &self.zeros[3]));
         let (hi, lo) = (u1.min(u2), l1.max(l2));
         // Nearly infeasible knots can cross the bounds by rounding: keep their hull.
-        let slack = 64.0 * EPS * magnitude;
-        Interval::hull_of(lo, hi).inflate(slack)
+        Interval::hull_of(lo, hi).inflate(self.q_slack)
     }
 
-    /// Sound bounds of `qd(t)` for `t in [ta, tb]`.
+    /// Sound bounds of `qd(t)` for `t in [ta, tb]` ([`KnotInterval::velocity_bounds`]).
     pub fn velocity_bounds(&self, ta: f64, tb: f64) -> Interval {
-        if !self.magnitude().is_finite() || !(ta <= tb) {
+        if !self.finite || !(ta <= tb) {
             return Interval::ENTIRE;
         }
-        let vmax = self.vmax();
-        let vmin = self.vmin();
+        let (vmax, vmin) = (&self.vmax, &self.vmin);
         // max/min rather than clamp: clamp panics on NaN bounds.
         let hi = vmax.at(vmax.sb.max(ta).min(tb));
         let lo = vmin.at(vmin.sb.max(ta).min(tb));
-        let slack = 64.0 * EPS * (self.v0.abs() + self.v1.abs() + self.accel * self.duration + 1.0);
-        Interval::hull_of(lo, hi).inflate(slack)
+        Interval::hull_of(lo, hi).inflate(self.v_slack)
     }
 }
 

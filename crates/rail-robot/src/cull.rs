@@ -155,15 +155,17 @@ impl Cull {
         scratch
             .axis_world
             .resize(joints.len(), (Vector3::zeros(), Vector3::zeros()));
+        // Links are in topological order: the chain is followed up to the last link asked for.
+        let end = among.map_or(model.links.len(), |a| a.iter().map(|p| p.0 + 1).max().unwrap_or(0));
         point_fk(
-            model,
+            &model.links[..end],
             base,
             |j| mid_half[j].0,
             &mut scratch.rot,
             &mut scratch.pos,
             Some(&mut scratch.axis_world),
         );
-        for (li, l) in model.links.iter().enumerate() {
+        for (li, l) in model.links[..end].iter().enumerate() {
             if !wanted_link(li) {
                 continue;
             }
@@ -232,7 +234,7 @@ impl Cull {
     pub fn knot_frames(&self, model: &RobotModel, base: &Pose, q: &[f64], out: &mut KnotFrames) {
         out.valid = self.enabled && q.len() == model.n_joints && q.iter().all(|x| x.is_finite());
         if out.valid {
-            point_fk(model, base, |j| q[j], &mut out.rot, &mut out.pos, None);
+            point_fk(&model.links, base, |j| q[j], &mut out.rot, &mut out.pos, None);
         }
     }
 
@@ -280,11 +282,12 @@ impl Cull {
     }
 }
 
-/// Point forward kinematics with the joint angles `angle(j)`: each link's frame into `rot`,
-/// `pos` (cleared first) and, with `axis_world`, each joint's axis (origin, direction) in
-/// the world. The products are the ones [`Cull::new`]'s error bounds are derived for.
+/// Point forward kinematics with the joint angles `angle(j)`: the frame of each of `links` (a
+/// prefix of the model's, in its topological order) into `rot`, `pos` (cleared first) and,
+/// with `axis_world`, each joint's axis (origin, direction) in the world. The products are the
+/// ones [`Cull::new`]'s error bounds are derived for.
 fn point_fk(
-    model: &RobotModel,
+    links: &[crate::model::Link],
     base: &Pose,
     angle: impl Fn(usize) -> f64,
     rot: &mut Vec<Matrix3<f64>>,
@@ -293,7 +296,7 @@ fn point_fk(
 ) {
     rot.clear();
     pos.clear();
-    for l in &model.links {
+    for l in links {
         let (rp, tp) = match l.parent {
             Some(p) => (rot[p], pos[p]),
             None => (*base.rotation(), *base.translation()),

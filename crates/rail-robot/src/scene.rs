@@ -127,8 +127,14 @@ impl SceneSpec {
 impl PlanSpec {
     /// Validate against `robot`; `accel_bound` defaults to the robot's acceleration limits.
     pub fn build(&self, robot: &RobotModel) -> Result<HeadPlan, RobotError> {
-        let accel_bound = match (&self.accel_bound, &robot.limits.qdd_max) {
-            (Some(a), _) => a.clone(),
+        self.clone().into_plan(robot)
+    }
+
+    /// As [`PlanSpec::build`], moving the knots instead of copying them (a batch of plans
+    /// read from a file is consumed this way).
+    pub fn into_plan(self, robot: &RobotModel) -> Result<HeadPlan, RobotError> {
+        let accel_bound = match (self.accel_bound, &robot.limits.qdd_max) {
+            (Some(a), _) => a,
             (None, Some(a)) => a.clone(),
             (None, None) => {
                 return Err(RobotError::invalid(
@@ -137,6 +143,6 @@ impl PlanSpec {
                 ))
             }
         };
-        HeadPlan::for_robot(self.dt, self.q.clone(), self.qd.clone(), accel_bound, robot.n_joints)
+        HeadPlan::for_robot(self.dt, self.q, self.qd, accel_bound, robot.n_joints)
     }
 }

@@ -7,7 +7,7 @@
 //! equal sub-intervals; on each, sound joint bounds ([`crate::bounds`]) feed the forward
 //! occupancy enclosure ([`crate::occupancy`]), which is tested exactly against every box.
 
-use crate::bounds::KnotInterval;
+use crate::bounds::{KnotInterval, PreparedKnot};
 use crate::cull::{Cull, CullScratch, KnotFrames};
 use crate::error::RobotError;
 use crate::model::{Pose, RobotModel};
@@ -273,6 +273,8 @@ struct Scratch {
     knot_frames: [KnotFrames; 2],
     /// The pairs each depth's cull flagged: a window's halves are culled among them only.
     flagged_at: Vec<Vec<(usize, usize, bool)>>,
+    /// Each joint's knot interval of the step being checked, prepared once for its windows.
+    prepared: Vec<PreparedKnot>,
 }
 
 /// Sub-windows the cull alone re-examines in a leaf before a zonotope is built: a cull costs a
@@ -310,16 +312,14 @@ impl HeadPlanVerifier {
     /// recording which in `viol`.
     fn joint_bounds(
         &self,
-        plan: &HeadPlan,
-        step: usize,
+        prepared: &[PreparedKnot],
         (ta, tb): (f64, f64),
         out: &mut Vec<Interval>,
         viol: &mut Vec<(usize, ViolationKind)>,
     ) {
         let lim = &self.scene.robot.limits;
         out.clear();
-        for j in 0..plan.accel_bound.len() {
-            let k = knot_interval(plan, step, j);
+        for (j, k) in prepared.iter().enumerate() {
             let qb = k.position_bounds(ta, tb);
             let vb = k.velocity_bounds(ta, tb);
             // Written as "certainly within", so a bound that overflowed cannot pass (rule 5);
@@ -336,10 +336,10 @@ impl HeadPlanVerifier {
         }
     }
 
-    /// Joint bounds on the window `[ta, tb]` of `step`, without the limit checks.
-    fn joint_intervals(&self, plan: &HeadPlan, step: usize, (ta, tb): (f64, f64), out: &mut Vec<Interval>) {
+    /// Joint bounds on the window `[ta, tb]` of the step of `prepared`, without the limit checks.
+    fn joint_intervals(prepared: &[PreparedKnot], (ta, tb): (f64, f64), out: &mut Vec<Interval>) {
         out.clear();
-        out.extend((0..plan.accel_bound.len()).map(|j| knot_interval(plan, step, j).position_bounds(ta, tb)));
+        out.extend(prepared.iter().map(|k| k.position_bounds(ta, tb)));
     }
 
     /// Check the window `[ta, tb]` of `step`: limits, then every link volume against every
@@ -375,7 +375,7 @@ impl HeadPlanVerifier {
         let (mut n_conf, mut n_viol) = (conf.len(), viol.len());
         let entry = (n_conf, n_viol);
         let (mut bisect_pairs, mut culled) = (false, false);
-        self.joint_bounds(plan, step, window, &mut scratch.joints, viol);
+        self.joint_bounds(&scratch.prepared, window, &mut scratch.joints, viol);
         let mut certain_found = false;
         if !leaf {
             let k = partition_front(viol, n_viol, |v| self.certain_violation(plan, step, v));
@@ -444,7 +444,7 @@ impl HeadPlanVerifier {
                     } else {
                         window.0 + w * (sub + 1) as f64 / SUB_CULLS as f64
                     };
-                    self.joint_intervals(plan, step, (a, b), &mut scratch.sub_joints);
+                    Self::joint_intervals(&scratch.prepared, (a, b), &mut scratch.sub_joints);
                     self.cull.flagged_pairs(
                         robot,
                         base,
@@ -565,10 +565,13 @@ impl HeadPlanVerifier {
         for step in 0..plan.n_steps() {
             conf.clear();
             viol.clear();
+            scratch.prepared.clear();
             for j in 0..robot.n_joints {
-                if !knot_interval(plan, step, j).feasible() {
+                let k = knot_interval(plan, step, j);
+                if !k.feasible() {
                     viol.push((j, ViolationKind::InfeasibleKnots));
                 }
+                scratch.prepared.push(k.prepare());
             }
             for part in 0..self.cfg.partitions {
                 if self.cfg.stop_at_first && !(conf.is_empty() && viol.is_empty()) {
