@@ -304,10 +304,23 @@ fn point_fk(
         let mut r = rp * l.origin.rotation;
         let t = tp + rp * l.origin.translation;
         if let Joint::Revolute { axis, index } = l.joint {
-            if let Some(aw) = axis_world.as_deref_mut() {
-                aw[index] = (t, r * axis);
+            if axis == Vector3::z() {
+                // DH joints turn about their frame's z: `r Rz(q)` changes two columns, each
+                // entry one rounded sum of two rounded products (within the gamma_3 bound of
+                // `Cull::new`), and cos, sin are libm's (within its rotation error bound).
+                if let Some(aw) = axis_world.as_deref_mut() {
+                    aw[index] = (t, r.column(2).into_owned());
+                }
+                let (s, c) = angle(index).sin_cos();
+                let (c0, c1) = (r.column(0).into_owned(), r.column(1).into_owned());
+                r.set_column(0, &(c0 * c + c1 * s));
+                r.set_column(1, &(c1 * c - c0 * s));
+            } else {
+                if let Some(aw) = axis_world.as_deref_mut() {
+                    aw[index] = (t, r * axis);
+                }
+                r *= rotation(&axis, angle(index));
             }
-            r *= rotation(&axis, angle(index));
         }
         rot.push(r);
         pos.push(t);
