@@ -2,7 +2,7 @@
 //! acceleration-bounded trajectories and boxes near the arm from `rail-audit`, judged by
 //! its dense-time exact geometry, against the verifier's certificates.
 
-use indicatif::ProgressBar;
+use crate::progress::Progress;
 use nalgebra::{Matrix3, Vector3};
 use rail_audit::{make_case, CampaignConfig, Case};
 use rail_robot::{panda, HeadPlan, HeadPlanVerifier, OccupancyConfig, Pose, Scene, VerifierConfig};
@@ -75,7 +75,7 @@ pub fn run_campaign(
     cfg: &CampaignConfig,
     configs: &[(usize, usize)],
     arc: ArcEnclosure,
-    progress: Option<&ProgressBar>,
+    progress: Option<&Progress>,
 ) -> AuditReport {
     let rows: Vec<(bool, bool, bool, Vec<bool>)> = (0..n_cases as u64)
         .into_par_iter()

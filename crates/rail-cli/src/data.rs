@@ -4,7 +4,6 @@
 //! `[fx, fy]`, 100 fps). `read_dataset` gives the goal-conditioned observation
 //! `[x, y, vx, vy, gx, gy]` back.
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rail_env::{for_each_demonstration_with, MazeLayout};
 use rail_policy::dataset::{DatasetError, DatasetMeta, DatasetWriter, EpisodeData, FRAMES_PER_FILE};
 use rand::SeedableRng;
@@ -46,8 +45,7 @@ pub fn write_maze_dataset(
         observation_names: ["x", "y", "vx", "vy"].iter().map(|s| s.to_string()).collect(),
         action_names: vec!["fx".into(), "fy".into()],
     };
-    let pb = ProgressBar::new(steps as u64);
-    pb.set_style(ProgressStyle::with_template("writing {bar:40} {pos}/{len} frames ({elapsed}, eta {eta})").unwrap());
+    let pb = crate::progress::Progress::new("writing", "frames", steps as u64);
     // Written into a temporary sibling, then renamed: a full disk or a kill leaves no
     // truncated parquet under `out`.
     let name = out
@@ -103,7 +101,7 @@ pub fn write_maze_dataset(
         })?;
         Ok(counts)
     })();
-    pb.finish_and_clear();
+    pb.finish();
     if written.is_err() {
         let _ = std::fs::remove_dir_all(&tmp);
     }

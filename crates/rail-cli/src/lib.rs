@@ -14,6 +14,7 @@ pub mod output;
 pub mod pickplace;
 pub mod plan_cmd;
 pub mod plot;
+pub mod progress;
 pub mod train;
 pub mod train_act;
 pub mod train_guided;

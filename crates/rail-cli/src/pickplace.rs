@@ -259,19 +259,13 @@ fn data(episodes: usize, seed: u64, out: PathBuf) -> Result<ExitCode, String> {
             .filter(|p| !p.as_os_str().is_empty())
             .unwrap_or(std::path::Path::new(".")),
     )?;
-    let pb = indicatif::ProgressBar::new(episodes as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template(
-            "demonstrating {bar:40} {pos}/{len} episodes ({msg}; {elapsed}, eta {eta})",
-        )
-        .unwrap(),
-    );
+    let pb = crate::progress::Progress::new("demonstrating", "episodes", episodes as u64);
     let t0 = std::time::Instant::now();
     let r = rail_pickplace::data::write_dataset(&out, episodes, seed, |kept, tried| {
-        pb.set_position(kept as u64);
         pb.set_message(format!("{tried} candidates"));
+        pb.set_position(kept as u64);
     });
-    pb.finish_and_clear();
+    pb.finish();
     match r {
         Ok(s) => {
             println!(
@@ -329,18 +323,21 @@ fn eval(
         .build()
         .map_err(|e| format!("--threads: {e}"))?;
     let period = realtime.map(|scale| rail_pickplace::realtime::REAL_PERIOD.div_f64(scale));
+    let pb = crate::progress::Progress::new("pickplace eval", "episodes", episodes as u64);
+    let done = || pb.inc(1);
     let report = pool
         .install(|| match period {
-            None => evaluate(policy, make, episodes, seed, cfg),
+            None => evaluate(policy, make, episodes, seed, cfg, Some(&done)),
             Some(period) => {
                 let push = match filter {
                     PickplaceFilter::RailPaper => rail_pickplace::safety::PushRule::Ignored,
                     _ => rail_pickplace::safety::PushRule::Certified,
                 };
-                rail_pickplace::realtime::evaluate_realtime(policy, push, episodes, seed, cfg, period)
+                rail_pickplace::realtime::evaluate_realtime(policy, push, episodes, seed, cfg, period, Some(&done))
             }
         })
         .map_err(|e| e.to_string())?;
+    pb.finish();
     let json = serde_json::to_string_pretty(&report).expect("the report serialises");
     crate::output::write_atomic(out, json.as_bytes()).map_err(|e| format!("--out {}: {e}", out.display()))?;
     let s = &report.summary;

@@ -432,18 +432,7 @@ struct PlainLog {
     last: Option<Instant>,
 }
 
-/// Seconds between plain progress lines.
-const PLAIN_EVERY_S: f64 = 30.0;
-
-/// A duration as `1h02m`, `3m05s` or `12s`.
-fn hms(secs: f64) -> String {
-    let s = secs.max(0.0).round() as u64;
-    match (s / 3600, (s / 60) % 60, s % 60) {
-        (0, 0, s) => format!("{s}s"),
-        (0, m, s) => format!("{m}m{s:02}s"),
-        (h, m, _) => format!("{h}h{m:02}m"),
-    }
-}
+use crate::progress::{hms, PLAIN_EVERY_S};
 
 impl TrainProgress {
     /// A bar over `steps` steps, `done` of them (with losses `previous`) already done.

@@ -5,7 +5,6 @@
 //! `rail maze eval`; a noisy-input classifier is trained on them (spec `policies.md`,
 //! "Classifier-guided diffusion") and saved with the base as a guided checkpoint.
 
-use indicatif::{ProgressBar, ProgressStyle};
 use rail_env::MazeLayout;
 use rail_maze::label::{label_plans, Balance};
 use rail_policy::dataset::Dataset;
@@ -154,12 +153,11 @@ pub fn train_guided(a: &TrainArgs, g: &GuidedArgs, given: &Given) -> Result<Stri
         labelled
     } else {
         let n_frames = g.plans.div_ceil(2);
-        let pb = ProgressBar::new(2 * n_frames as u64);
-        pb.set_style(ProgressStyle::with_template("label {bar:40} {pos}/{len} plans ({elapsed}, eta {eta})").unwrap());
+        let pb = crate::progress::Progress::new("label", "plans", 2 * n_frames as u64);
         let (plans, policy, demonstrations) =
             label_plans(&ds, &base, &layout, &spec, n_frames, a.seed, Some(&|n| pb.inc(n)))
                 .map_err(|e| format!("labelling plans (--dataset, --base): {e}"))?;
-        pb.finish_and_clear();
+        pb.finish();
         let labelled = Labelled {
             plans,
             policy,

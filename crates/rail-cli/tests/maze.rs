@@ -113,6 +113,12 @@ fn walls_that_stop_the_ball() {
         .unwrap();
     assert!(out.status.success(), "{}", String::from_utf8_lossy(&out.stderr));
     assert!(String::from_utf8_lossy(&out.stdout).contains("walls stop the ball"));
+    // Without a terminal the progress is plain lines on stderr, the last one at the end.
+    let err = String::from_utf8_lossy(&out.stderr);
+    assert!(
+        err.lines().any(|l| l.starts_with("maze eval: 2/2 episodes (elapsed ")),
+        "{err}"
+    );
     let bad = Command::new(env!("CARGO_BIN_EXE_rail"))
         .args(["maze", "eval", "--walls", "soft"])
         .output()

@@ -97,7 +97,7 @@ fn main() -> Result<(), Box<dyn std::error::Error>> {
             ("rail", &rail),
             ("rail-paper", &rail_paper),
         ] {
-            let r = evaluate(p, ex, episodes, seed, &cfg)?;
+            let r = evaluate(p, ex, episodes, seed, &cfg, None)?;
             let s = &r.summary;
             let mut sums = std::collections::BTreeMap::<String, f64>::new();
             for e in &r.episodes {

@@ -467,6 +467,7 @@ pub fn evaluate(
     episodes: usize,
     seed: u64,
     cfg: &EpisodeConfig,
+    progress: Option<&(dyn Fn() + Sync)>,
 ) -> Result<EvalReport, EvalError> {
     use rayon::prelude::*;
     let t0 = Instant::now();
@@ -475,7 +476,11 @@ pub fn evaluate(
         .map(|k| {
             let mut world = World::new(episode_seed(seed, k as u64))?;
             let mut ex = make_executor(&world)?;
-            run_episode(&mut world, policy, ex.as_mut(), cfg, k)
+            let r = run_episode(&mut world, policy, ex.as_mut(), cfg, k);
+            if let Some(done) = progress {
+                done();
+            }
+            r
         })
         .collect::<Result<_, _>>()?;
     Ok(EvalReport {

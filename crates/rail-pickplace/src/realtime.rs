@@ -248,6 +248,7 @@ pub fn evaluate_realtime(
     seed: u64,
     cfg: &EpisodeConfig,
     period: Duration,
+    progress: Option<&(dyn Fn() + Sync)>,
 ) -> Result<crate::eval::EvalReport, EvalError> {
     use rayon::prelude::*;
     let t0 = Instant::now();
@@ -256,7 +257,11 @@ pub fn evaluate_realtime(
         .map(|k| {
             let mut world = World::new(crate::data::episode_seed(seed, k as u64))?;
             let exec = RailExecutor::with_push_rule(&world, push);
-            run_episode_realtime(&mut world, policy, exec, cfg, k, period)
+            let r = run_episode_realtime(&mut world, policy, exec, cfg, k, period);
+            if let Some(done) = progress {
+                done();
+            }
+            r
         })
         .collect::<Result<_, _>>()?;
     Ok(crate::eval::EvalReport {

@@ -209,7 +209,7 @@ fn evaluations_do_not_depend_on_the_thread_count() {
     let unfiltered = |_: &World| -> Result<Box<dyn Executor>, EvalError> { Ok(Box::new(Unfiltered)) };
     let run = |threads: usize, policy: &dyn rail_pickplace::eval::Policy, cfg: &EpisodeConfig| {
         pool(threads)
-            .install(|| evaluate(policy, &unfiltered, 3, 21, cfg))
+            .install(|| evaluate(policy, &unfiltered, 3, 21, cfg, None))
             .unwrap()
     };
     let timeless = |r: &rail_pickplace::eval::EvalReport| r.episodes.iter().map(|e| e.timeless()).collect::<Vec<_>>();

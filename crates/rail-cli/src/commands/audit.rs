@@ -28,12 +28,9 @@ pub fn run(
     )
     .or_bad()?;
     let cfg = rail_audit::CampaignConfig::default();
-    let pb = indicatif::ProgressBar::new(cases as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("audit {bar:40} {pos}/{len} cases, {elapsed} (eta {eta})").unwrap(),
-    );
+    let pb = crate::progress::Progress::new("audit", "cases", cases as u64);
     let report = audit_run::run_campaign(seed, cases, &cfg, &configs, arc.into(), Some(&pb));
-    pb.finish_and_clear();
+    pb.finish();
     // The report first: a reader that closes stdout early must not cost the file.
     let json = serde_json::to_string_pretty(&report).expect("report serialises");
     if let Some(out) = out {

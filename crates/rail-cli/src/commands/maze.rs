@@ -49,9 +49,9 @@ pub fn plot(
     }
     println!("wrote {}", ep_path.display());
     if heatmap_episodes > 0 && rail_on {
-        let pb = indicatif::ProgressBar::new(heatmap_episodes as u64);
+        let pb = crate::progress::Progress::new("heatmap episodes", "episodes", heatmap_episodes as u64);
         let r = maze::evaluate(&name, &layout, &cfg, heatmap_episodes, Some(&|| pb.inc(1))).or_bad()?;
-        pb.finish_and_clear();
+        pb.finish();
         let hm_path = out_dir.join("interventions.svg");
         let title = format!("{name} maze, {method}: where the filter intervened, {heatmap_episodes} episodes");
         if let Err(e) = crate::plot::plot_intervention_heatmap(&layout, &r.intervened_at, 4, &title, &hm_path) {
@@ -123,11 +123,7 @@ pub fn eval(
     if let Some(v) = speed_limit {
         spec.speed_limit = Some(v);
     }
-    let pb = indicatif::ProgressBar::new(episodes as u64);
-    pb.set_style(
-        indicatif::ProgressStyle::with_template("maze eval {bar:40} {pos}/{len} episodes, {elapsed} (eta {eta})")
-            .unwrap(),
-    );
+    let pb = crate::progress::Progress::new("maze eval", "episodes", episodes as u64);
     let cfg = maze::EvalConfig {
         noise,
         max_steps,
@@ -150,7 +146,7 @@ pub fn eval(
             None,
         )
     };
-    pb.finish_and_clear();
+    pb.finish();
     // The report first: a reader that closes stdout early must not cost the file.
     if let Some(out) = &out {
         let json = match &rt {
