@@ -7,9 +7,6 @@ use clap::{CommandFactory, FromArgMatches};
 use rail_cli::cli::Cli;
 use std::process::ExitCode;
 
-#[global_allocator]
-static GLOBAL: mimalloc::MiMalloc = mimalloc::MiMalloc;
-
 fn main() -> ExitCode {
     rail_cli::output::quiet_on_closed_pipe();
     let matches = Cli::command().get_matches();
