@@ -20,6 +20,12 @@ pub fn hms(secs: f64) -> String {
     }
 }
 
+/// Writes one progress line to stderr, ignoring a failure to write it.
+pub fn plain_log(line: &str) {
+    use std::io::Write;
+    let _ = writeln!(std::io::stderr(), "{line}");
+}
+
 /// When the last plain line was written, and since when the work runs.
 struct Plain {
     started: Instant,
@@ -94,7 +100,9 @@ impl Progress {
     fn plain_line(&self) {
         let Some(plain) = &self.plain else { return };
         if let Some(line) = self.due_line(&mut plain.lock().unwrap_or_else(|e| e.into_inner()), Instant::now()) {
-            eprintln!("{line}");
+            // Progress is not worth the run: a stderr that cannot be written (a full disk,
+            // `2>/dev/full`) loses the line, not the report (`eprintln!` would panic).
+            plain_log(&line);
         }
     }
 

@@ -477,13 +477,13 @@ impl TrainProgress {
                 let secs = now.duration_since(log.started).as_secs_f64();
                 let rate = (step - log.start_step) as f64 / secs.max(1e-9);
                 let eta = (log.steps - step.min(log.steps)) as f64 / rate.max(1e-9);
-                eprintln!(
+                crate::progress::plain_log(&format!(
                     "train step {step}/{}: loss {mean:.4} (mean of the last {}), {rate:.2} steps/s, elapsed {}, eta {}",
                     log.steps,
                     self.recent.len(),
                     hms(secs),
                     hms(eta)
-                );
+                ));
             }
         }
     }

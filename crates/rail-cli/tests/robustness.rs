@@ -582,3 +582,18 @@ fn resume_refuses_changed_options_and_names_a_corrupt_state() {
     assert!(err.contains("state.json is corrupt"), "{err}");
     let _ = std::fs::remove_dir_all(&dir);
 }
+
+/// Progress lines on a stderr that cannot be written (a full disk) are lost, not the run:
+/// the report is still printed and the exit code is 0.
+#[cfg(target_os = "linux")]
+#[test]
+fn an_unwritable_stderr_costs_the_progress_not_the_report() {
+    let full = std::fs::OpenOptions::new().write(true).open("/dev/full").unwrap();
+    let out = Command::new(env!("CARGO_BIN_EXE_rail"))
+        .args(["maze", "eval", "--maze", "u", "--episodes", "2"])
+        .stderr(Stdio::from(full))
+        .output()
+        .unwrap();
+    assert_eq!(out.status.code(), Some(0));
+    assert!(String::from_utf8_lossy(&out.stdout).contains("Succ %"));
+}
