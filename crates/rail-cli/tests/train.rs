@@ -276,6 +276,7 @@ fn shipped_checkpoint_runs_under_the_filter() {
         ("diffusion-medium-stop", "diffusion", "medium"),
         ("diffusion-medium-intended", "diffusion", "medium"),
         ("diffusion-large", "diffusion", "large"),
+        ("diffusion-large-intended", "diffusion", "large"),
         ("guided-medium-intended", "guided", "medium"),
         ("act-medium", "act", "medium"),
         ("act-large", "act", "large"),
@@ -285,7 +286,7 @@ fn shipped_checkpoint_runs_under_the_filter() {
     let shipped = std::fs::read_dir(concat!(env!("CARGO_MANIFEST_DIR"), "/../../models"))
         .unwrap()
         .count();
-    assert_eq!(shipped, 7, "a checkpoint in models/ that this test does not run");
+    assert_eq!(shipped, 8, "a checkpoint in models/ that this test does not run");
 }
 
 fn shipped_runs_under_the_filter(name: &str, policy: &str, maze: &str) {
