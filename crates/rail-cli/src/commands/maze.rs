@@ -180,13 +180,19 @@ pub fn eval(
         r.config.policy.name(),
         if r.config.filter { "+rail" } else { "" }
     );
+    // The horizon is a mean over successful episodes: none, no number.
+    let horizon = if r.mean_horizon.is_finite() {
+        format!("{:.1}", r.mean_horizon)
+    } else {
+        "-".to_string()
+    };
     println!(
-        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9.1} {:>14.2} {:>12.2} {:>14.1}",
+        "{:<16} {:>8.1} {:>8.2} {:>8.1} {:>9} {:>14.2} {:>12.2} {:>14.1}",
         method,
         r.success_rate,
         r.collision_rate,
         r.safe_success_rate,
-        r.mean_horizon,
+        horizon,
         r.interventions_per_episode,
         r.paper_collision_rate,
         r.paper_safe_success_rate
