@@ -32,6 +32,8 @@ use rail_sets::{Interval, OrientedBox};
 
 /// Longest chain the constant error bounds are derived for.
 const MAX_CHAIN: usize = 100;
+/// Most joints moving one link that [`separated_swept`] handles (others keep the ball).
+const MAX_SWEEP: usize = 16;
 /// Tolerated orthonormality defect of the model's constant rotations.
 const ORTHONORMAL_TOL: f64 = 1e-9;
 /// Relative growth covering every operator norm `<= (1 + 1e-9)^100`.
@@ -63,6 +65,22 @@ pub struct CullScratch {
     axis_world: Vec<(Vector3<f64>, Vector3<f64>)>,
     /// `(m_j, h_j)` of each joint interval.
     mid_half: Vec<(f64, f64)>,
+    /// The link box's sweep per joint, `(g_j, w_j, t_j)` ([`separated_swept`]).
+    sweeps: Vec<Sweep>,
+}
+
+/// How turning one joint over the window moves a link box ([`separated_swept`]).
+#[derive(Clone, Copy, Debug)]
+struct Sweep {
+    /// `h_j`, the joint interval's half-width.
+    half_width: f64,
+    /// Distance of the box's centre to the axis at the mid configuration, plus its error.
+    centre_reach: f64,
+    /// The axis's direction `w_j` at the mid configuration (computed).
+    axis: Vector3<f64>,
+    /// `t_j >= |w'_j - w_j|`: the joints before `j` turn the axis by at most the sum of their
+    /// half-widths, and `w_j` carries the frame error.
+    tilt: f64,
 }
 
 fn orthonormal(m: &Matrix3<f64>) -> bool {
@@ -173,20 +191,7 @@ impl Cull {
             for vol in &l.volumes {
                 let (c, axes, slack) = placed_box(info, &scratch.rot[li], &scratch.pos[li], vol);
                 let h = vol.half_extents();
-                let half_diag = h.norm();
-                let mut grow = slack;
-                for &j in &info.joints {
-                    let (o, w) = &scratch.axis_world[j];
-                    let d = c - o;
-                    // |d|_1 >= |d|_2: an upper bound without a square root (it only scales
-                    // the error term).
-                    let len = d.abs().sum() + half_diag;
-                    // Distance of the box to the axis (|w| = 1 up to the frame error), and
-                    // the error of computing it.
-                    let err = 2.0 * (info.eps + slack) + (info.delta + NORM_GROWTH + 16.0 * EPS) * len;
-                    let reach = d.cross(w).norm() + half_diag + err;
-                    grow += mid_half[j].1 * reach;
-                }
+                let grow = slack + sweeps_of(info, &c, h, slack, &scratch.axis_world, mid_half, &mut scratch.sweeps);
                 let grow = grow * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE;
                 if !grow.is_finite() {
                     out.extend((0..obstacles.len()).filter(|&o| wanted(li, o)).map(|o| (li, o, false)));
@@ -210,7 +215,14 @@ impl Cull {
                     }
                     match separated(&c, &axes, h, grow, obs) {
                         Separation::Grown => {}
-                        Separation::AtMid => out.push((li, oi, false)),
+                        // The ball over-covers the sweep: each joint moves the box across
+                        // its axis only (a second, costlier test, for the pairs the ball
+                        // leaves flagged).
+                        Separation::AtMid(candidates) => {
+                            if !separated_swept(&c, &axes, h, slack, &scratch.sweeps, obs, candidates) {
+                                out.push((li, oi, false))
+                            }
+                        }
                         Separation::None => out.push((li, oi, true)),
                     }
                 }
@@ -348,8 +360,9 @@ fn placed_box(
 enum Separation {
     /// `box(c, axes, h) + ball(g)` is certainly apart from the obstacle: the pair is clear.
     Grown,
-    /// Only the box itself (`g = 0`, the mid configuration) is certainly apart.
-    AtMid,
+    /// Only the box itself (`g = 0`, the mid configuration) is certainly apart, along the
+    /// axes of this mask ([`Axes::of`]'s order).
+    AtMid(u16),
     /// Neither: no axis among the 15 separates even the box at the mid configuration.
     None,
 }
@@ -381,34 +394,173 @@ fn separated(c: &Vector3<f64>, axes: &Matrix3<f64>, h: &Vector3<f64>, g: f64, ob
             lhs > rhs_0 + decision_slack(16, na + rhs_0),
         )
     };
-    let mut at_mid = false;
-    let mut axis = |n: Vector3<f64>| {
+    let mut at_mid = 0u16;
+    for (i, n) in Axes::of(axes, ro).enumerate() {
         let (grown, bare) = test(n);
-        at_mid |= bare;
-        grown
+        if grown {
+            return Separation::Grown;
+        }
+        at_mid |= u16::from(bare) << i;
+    }
+    if at_mid != 0 {
+        Separation::AtMid(at_mid)
+    } else {
+        Separation::None
+    }
+}
+
+/// The 15 candidate separating axes of two boxes, in a fixed order: each obstacle face
+/// normal then the link box's, then the 9 edge cross products.
+struct Axes<'a> {
+    link: &'a Matrix3<f64>,
+    obstacle: &'a Matrix3<f64>,
+    next: usize,
+}
+
+impl<'a> Axes<'a> {
+    fn of(link: &'a Matrix3<f64>, obstacle: &'a Matrix3<f64>) -> Self {
+        Axes {
+            link,
+            obstacle,
+            next: 0,
+        }
+    }
+}
+
+impl Iterator for Axes<'_> {
+    type Item = Vector3<f64>;
+    fn next(&mut self) -> Option<Vector3<f64>> {
+        let i = self.next;
+        self.next += 1;
+        match i {
+            0..6 if i.is_multiple_of(2) => Some(self.obstacle.column(i / 2).into_owned()),
+            0..6 => Some(self.link.column(i / 2).into_owned()),
+            6..15 => Some(self.link.column((i - 6) / 3).cross(&self.obstacle.column((i - 6) % 3))),
+            _ => None,
+        }
+    }
+}
+
+/// The sweeps of a link box with centre `c` (placed with error `slack`) over the window
+/// `mid_half`, one per joint moving it, into `out`; returns `sum_j h_j r_j` with the box's
+/// extent across each axis bounded by its half diagonal (the module's ball).
+fn sweeps_of(
+    info: &LinkInfo,
+    c: &Vector3<f64>,
+    h: &Vector3<f64>,
+    slack: f64,
+    axis_world: &[(Vector3<f64>, Vector3<f64>)],
+    mid_half: &[(f64, f64)],
+    out: &mut Vec<Sweep>,
+) -> f64 {
+    let half_diag = h.norm();
+    // The computed axes' direction error (the frame error, `|w| != 1` included).
+    let axis_err = info.delta + NORM_GROWTH + 16.0 * EPS;
+    out.clear();
+    let mut grow = 0.0;
+    // Sum of the half-widths of the joints before `j` on the chain.
+    let mut tilt = 0.0;
+    for &j in &info.joints {
+        let (o, w) = &axis_world[j];
+        let d = c - o;
+        // |d|_1 >= |d|_2: an upper bound without a square root (it only scales the error term).
+        let len = d.abs().sum() + half_diag;
+        // Distance of the box's centre to the axis (|w| = 1 up to the frame error), plus the
+        // error of computing it.
+        let centre_reach = d.cross(w).norm() + 2.0 * (info.eps + slack) + axis_err * len;
+        let hj = mid_half[j].1;
+        grow += hj * (centre_reach + half_diag);
+        out.push(Sweep {
+            half_width: hj,
+            centre_reach,
+            axis: *w,
+            tilt: tilt + axis_err,
+        });
+        tilt += hj;
+    }
+    grow
+}
+
+/// `g_j = h_j r_j` of each sweep into `g`, `r_j` the centre's reach plus the box's extent
+/// across the axis: the largest `|x x w|` over its points `x` (from the centre) is at a
+/// corner (a convex function); opposite corners give the same value, so four sums (their
+/// rounding: `16 EPS sum h`); the half diagonal when smaller. False for more than
+/// [`MAX_SWEEP`] sweeps.
+fn sweep_reaches(axes: &Matrix3<f64>, h: &Vector3<f64>, sweeps: &[Sweep], g: &mut [f64; MAX_SWEEP]) -> bool {
+    if sweeps.len() > MAX_SWEEP {
+        return false;
+    }
+    let half_diag = h.norm();
+    for (gj, s) in g.iter_mut().zip(sweeps) {
+        let v: [Vector3<f64>; 3] = std::array::from_fn(|k| axes.column(k).cross(&s.axis) * h[k]);
+        let across = [
+            v[0] + v[1] + v[2],
+            v[0] + v[1] - v[2],
+            v[0] - v[1] + v[2],
+            v[0] - v[1] - v[2],
+        ]
+        .iter()
+        .fold(0.0f64, |m, x| m.max(x.norm()))
+            + 16.0 * EPS * h.sum();
+        *gj = s.half_width * (s.centre_reach + across.min(half_diag));
+    }
+    true
+}
+
+/// Support along `n` (`|n| = nn`) of `ball(slack) + sum_j D_j` ([`separated_swept`]), rounded up.
+fn sweep_support(n: &Vector3<f64>, nn: f64, slack: f64, sweeps: &[Sweep], g: &[f64]) -> f64 {
+    let mut sweep = slack * nn;
+    for (g, s) in g.iter().zip(sweeps) {
+        let across = n.cross(&s.axis).norm() + nn * (s.tilt + 16.0 * EPS);
+        sweep += g * across.min(nn);
+    }
+    (sweep * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE) * (1.0 + NORM_GROWTH)
+}
+
+/// Is the link box swept over the window certainly apart from `obs` along one of the 15
+/// axes? The sweep (module bound, joints moved root first): turning joint `j` moves every
+/// point of the box by at most `g_j = h_j r_j` *across its axis at that moment*, whose
+/// direction is the mid configuration's `w_j` turned by the joints before it, by at most the
+/// sum of their half-widths (angles of rotations add along a product), plus the computed
+/// axis's error: `t_j` bounds `|w'_j - w_j|`. The moved box is inside `box(c, axes, h) +
+/// ball(slack) + sum_j D_j`, `D_j` a disc of radius `g_j` normal to `w'_j`, whose support
+/// along `n` is `g_j |n x w'_j| <= g_j min(|n|, |n x w_j| + |n| t_j)` (the cross product's
+/// rounding, `16 EPS |n|`, is added to `t_j`; the rounded sums are covered by
+/// `1 + NORM_GROWTH`). Tighter than [`separated`]'s ball along directions near the axes.
+/// Only the axes in `candidates` are tried: those along which the box at the mid
+/// configuration is apart (no other can separate the swept box, which contains it).
+fn separated_swept(
+    c: &Vector3<f64>,
+    axes: &Matrix3<f64>,
+    h: &Vector3<f64>,
+    slack: f64,
+    sweeps: &[Sweep],
+    obs: &OrientedBox,
+    candidates: u16,
+) -> bool {
+    let mut g = [0.0f64; MAX_SWEEP];
+    if !sweep_reaches(axes, h, sweeps, &mut g) {
+        return false;
+    }
+    let ro = obs.rotation();
+    let ho = obs.half_extents();
+    let d = c - obs.center();
+    let cm = c.abs() + obs.center().abs();
+    let apart = |n: Vector3<f64>| -> bool {
+        let nn = n.norm();
+        if !(nn > 1e-9) {
+            return false;
+        }
+        let mut rhs = sweep_support(&n, nn, slack, sweeps, &g);
+        for k in 0..3 {
+            rhs += n.dot(&axes.column(k)).abs() * h[k] + n.dot(&ro.column(k)).abs() * ho[k];
+        }
+        let na = n.abs().dot(&cm);
+        n.dot(&d).abs() > rhs + decision_slack(16, na + rhs)
     };
-    let mut grown = false;
-    for k in 0..3 {
-        if axis(ro.column(k).into_owned()) || axis(axes.column(k).into_owned()) {
-            grown = true;
-            break;
-        }
-    }
-    if !grown {
-        'cross: for i in 0..3 {
-            for k in 0..3 {
-                if axis(axes.column(i).cross(&ro.column(k))) {
-                    grown = true;
-                    break 'cross;
-                }
-            }
-        }
-    }
-    match (grown, at_mid) {
-        (true, _) => Separation::Grown,
-        (false, true) => Separation::AtMid,
-        (false, false) => Separation::None,
-    }
+    Axes::of(axes, ro)
+        .enumerate()
+        .any(|(i, n)| candidates >> i & 1 == 1 && apart(n))
 }
 
 #[cfg(test)]
@@ -498,6 +650,134 @@ mod tests {
             let inside = OrientedBox::axis_aligned(at, Vector3::repeat(0.01)).unwrap();
             prop_assert!(cull.certainly_overlaps(&m, &frames, li, &inside), "link {}", m.links[li].name);
         }
+    }
+
+    proptest! {
+        #![proptest_config(ProptestConfig::with_cases(512))]
+        /// Soundness of `separated_swept`'s bound: every corner of a link box, at
+        /// configurations sampled in the window (most at the window's corners, where the
+        /// motion is largest), lies within the sweep's support along `n`: a random direction,
+        /// a joint's axis at the mid configuration (where a turned axis matters most), or the
+        /// direction a box corner moves in when that joint turns (where the bound is
+        /// tightest). One to three joints move (`moving`), so no other joint's share hides
+        /// an error. The corners come from `link_poses` (not the cull's point kinematics);
+        /// 1e-12 m covers their rounding.
+        #[test]
+        fn swept_boxes_stay_inside_the_sweep_support(center in proptest::array::uniform7(-2.5f64..2.5),
+                                                      width in proptest::array::uniform7(0.0f64..0.6),
+                                                      moving in proptest::collection::vec(0usize..7, 1..=3),
+                                                      link in 0usize..9,
+                                                      pick in 0usize..7,
+                                                      how in 0usize..3,
+                                                      corner_pick in 0usize..8,
+                                                      dir in proptest::array::uniform3(-1.0f64..=1.0),
+                                                      ts in proptest::collection::vec(proptest::array::uniform7(0.0f64..=1.0), 8)) {
+            let m = panda();
+            let base = Pose::identity();
+            let cull = Cull::new(&m, &base);
+            let joints: Vec<Interval> = (0..7)
+                .map(|i| Interval::centered(center[i], if moving.contains(&i) { width[i] } else { 0.0 }))
+                .collect();
+            let mid_half: Vec<(f64, f64)> = joints.iter().map(|q| rail_sets::arc::mid_half(*q)).collect();
+            let (mut rot, mut pos, mut axis_world) = (Vec::new(), Vec::new(), vec![(Vector3::zeros(), Vector3::zeros()); 7]);
+            point_fk(&m.links, &base, |j| mid_half[j].0, &mut rot, &mut pos, Some(&mut axis_world));
+            let li = (0..m.links.len()).filter(|&i| !m.links[i].volumes.is_empty()).nth(link).unwrap();
+            let (info, vol) = (&cull.links[li], &m.links[li].volumes[0]);
+            let (c, axes, slack) = placed_box(info, &rot[li], &pos[li], vol);
+            let h = vol.half_extents();
+            let mut sweeps = Vec::new();
+            sweeps_of(info, &c, h, slack, &axis_world, &mid_half, &mut sweeps);
+            let mut g = [0.0; MAX_SWEEP];
+            prop_assert!(sweep_reaches(&axes, h, &sweeps, &mut g));
+            let corner_of = |pose: &Pose, corner: usize| {
+                let sign = |b: usize| if corner >> b & 1 == 1 { 1.0 } else { -1.0 };
+                pose.apply(&(vol.center() + vol.rotation() * Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z)))
+            };
+            let j = moving[pick % moving.len()];
+            let (o, w) = axis_world[j];
+            let n = match how {
+                0 if info.joints.contains(&j) => w,
+                1 => w.cross(&(corner_of(&Pose { rotation: rot[li], translation: pos[li] }, corner_pick) - o)),
+                _ => Vector3::from(dir),
+            };
+            prop_assume!(n.norm() > 1e-3);
+            let mut bound = n.dot(&c) + sweep_support(&n, n.norm(), slack, &sweeps, &g);
+            for k in 0..3 {
+                bound += n.dot(&axes.column(k)).abs() * h[k];
+            }
+            for t in &ts {
+                let q: Vec<f64> = (0..7).map(|i| {
+                    let s = if t[i] < 0.3 { 0.0 } else if t[i] > 0.7 { 1.0 } else { (t[i] - 0.3) / 0.4 };
+                    joints[i].lo() + s * joints[i].width()
+                }).collect();
+                let pose = link_poses(&m, &base, &q)[li];
+                for corner in 0..8 {
+                    let x = corner_of(&pose, corner);
+                    prop_assert!(n.dot(&x) <= bound + 1e-12, "link {} corner {corner}: {} > {bound}", m.links[li].name, n.dot(&x));
+                }
+            }
+        }
+    }
+
+    /// The sweep's tilt term is needed: the Panda upright, joints 1 and 2 turning by +-0.4
+    /// rad; along joint 2's axis at the mid configuration, joint 2's own disc has no extent
+    /// without the tilt (its axis turned by joint 1), and the hand's corners go past that
+    /// bound, while the bound with the tilt holds.
+    #[test]
+    fn the_tilt_of_an_axis_turned_by_earlier_joints_is_needed() {
+        let m = panda();
+        let base = Pose::identity();
+        let cull = Cull::new(&m, &base);
+        let mut center = [0.0; 7];
+        center[3] = -0.3;
+        let joints: Vec<Interval> = (0..7)
+            .map(|i| Interval::centered(center[i], if i < 2 { 0.4 } else { 0.0 }))
+            .collect();
+        let mid_half: Vec<(f64, f64)> = joints.iter().map(|q| rail_sets::arc::mid_half(*q)).collect();
+        let (mut rot, mut pos, mut axis_world) =
+            (Vec::new(), Vec::new(), vec![(Vector3::zeros(), Vector3::zeros()); 7]);
+        point_fk(
+            &m.links,
+            &base,
+            |j| mid_half[j].0,
+            &mut rot,
+            &mut pos,
+            Some(&mut axis_world),
+        );
+        let li = m.link_index("hand").unwrap();
+        let (info, vol) = (&cull.links[li], &m.links[li].volumes[0]);
+        let (c, axes, slack) = placed_box(info, &rot[li], &pos[li], vol);
+        let h = vol.half_extents();
+        let mut sweeps = Vec::new();
+        sweeps_of(info, &c, h, slack, &axis_world, &mid_half, &mut sweeps);
+        let mut g = [0.0; MAX_SWEEP];
+        assert!(sweep_reaches(&axes, h, &sweeps, &mut g));
+        let n = axis_world[1].1;
+        let bound = |sweeps: &[Sweep]| {
+            let mut b = n.dot(&c) + sweep_support(&n, n.norm(), slack, sweeps, &g);
+            for k in 0..3 {
+                b += n.dot(&axes.column(k)).abs() * h[k];
+            }
+            b
+        };
+        let untilted: Vec<Sweep> = sweeps.iter().map(|s| Sweep { tilt: 0.0, ..*s }).collect();
+        let mut highest = f64::NEG_INFINITY;
+        for a in [-0.4, 0.4] {
+            for b in [-0.4, 0.4] {
+                let mut q = center;
+                q[0] += a;
+                q[1] += b;
+                let pose = link_poses(&m, &base, &q)[li];
+                for corner in 0..8 {
+                    let sign = |k: usize| if corner >> k & 1 == 1 { 1.0 } else { -1.0 };
+                    let local =
+                        vol.center() + vol.rotation() * Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z);
+                    highest = highest.max(n.dot(&pose.apply(&local)));
+                }
+            }
+        }
+        assert!(highest <= bound(&sweeps), "{highest} > {}", bound(&sweeps));
+        assert!(highest > bound(&untilted), "{highest} <= {}", bound(&untilted));
     }
 
     #[test]
