@@ -32,7 +32,7 @@ use rail_sets::{Interval, OrientedBox};
 
 /// Longest chain the constant error bounds are derived for.
 const MAX_CHAIN: usize = 100;
-/// Most joints moving one link that [`separated_swept`] handles (others keep the ball).
+/// Most joints moving one link that [`SweptBox`] handles (others keep the ball).
 const MAX_SWEEP: usize = 16;
 /// Tolerated orthonormality defect of the model's constant rotations.
 const ORTHONORMAL_TOL: f64 = 1e-9;
@@ -65,22 +65,6 @@ pub struct CullScratch {
     axis_world: Vec<(Vector3<f64>, Vector3<f64>)>,
     /// `(m_j, h_j)` of each joint interval.
     mid_half: Vec<(f64, f64)>,
-    /// The link box's sweep per joint, `(g_j, w_j, t_j)` ([`separated_swept`]).
-    sweeps: Vec<Sweep>,
-}
-
-/// How turning one joint over the window moves a link box ([`separated_swept`]).
-#[derive(Clone, Copy, Debug)]
-struct Sweep {
-    /// `h_j`, the joint interval's half-width.
-    half_width: f64,
-    /// Distance of the box's centre to the axis at the mid configuration, plus its error.
-    centre_reach: f64,
-    /// The axis's direction `w_j` at the mid configuration (computed).
-    axis: Vector3<f64>,
-    /// `t_j >= |w'_j - w_j|`: the joints before `j` turn the axis by at most the sum of their
-    /// half-widths, and `w_j` carries the frame error.
-    tilt: f64,
 }
 
 fn orthonormal(m: &Matrix3<f64>) -> bool {
@@ -191,8 +175,15 @@ impl Cull {
             for vol in &l.volumes {
                 let (c, axes, slack) = placed_box(info, &scratch.rot[li], &scratch.pos[li], vol);
                 let h = vol.half_extents();
-                let grow = slack + sweeps_of(info, &c, h, slack, &scratch.axis_world, mid_half, &mut scratch.sweeps);
+                let half_diag = h.norm();
+                let mut grow = slack;
+                for &j in &info.joints {
+                    let (o, w) = &scratch.axis_world[j];
+                    grow += mid_half[j].1 * (centre_reach(info, &c, o, w, half_diag, slack) + half_diag);
+                }
                 let grow = grow * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE;
+                // Built when a pair first needs it (most volumes never do).
+                let mut swept: Option<Option<SweptBox>> = None;
                 if !grow.is_finite() {
                     out.extend((0..obstacles.len()).filter(|&o| wanted(li, o)).map(|o| (li, o, false)));
                     continue;
@@ -219,7 +210,10 @@ impl Cull {
                         // its axis only (a second, costlier test, for the pairs the ball
                         // leaves flagged).
                         Separation::AtMid(candidates) => {
-                            if !separated_swept(&c, &axes, h, slack, &scratch.sweeps, obs, candidates) {
+                            let sw = swept.get_or_insert_with(|| {
+                                SweptBox::new(info, (&c, &axes, h, slack), &scratch.axis_world, mid_half)
+                            });
+                            if !sw.as_ref().is_some_and(|sw| sw.apart_from(obs, candidates)) {
                                 out.push((li, oi, false))
                             }
                         }
@@ -441,126 +435,133 @@ impl Iterator for Axes<'_> {
     }
 }
 
-/// The sweeps of a link box with centre `c` (placed with error `slack`) over the window
-/// `mid_half`, one per joint moving it, into `out`; returns `sum_j h_j r_j` with the box's
-/// extent across each axis bounded by its half diagonal (the module's ball).
-fn sweeps_of(
+/// The computed axes' direction error bound (the frame error, `|w| != 1` included).
+fn axis_err(info: &LinkInfo) -> f64 {
+    info.delta + NORM_GROWTH + 16.0 * EPS
+}
+
+/// Distance of a box's centre `c` (placed with error `slack`) to the axis `(o, w)`, plus the
+/// error of computing it (`|w| = 1` up to the frame error).
+#[inline]
+fn centre_reach(
     info: &LinkInfo,
     c: &Vector3<f64>,
-    h: &Vector3<f64>,
+    o: &Vector3<f64>,
+    w: &Vector3<f64>,
+    half_diag: f64,
     slack: f64,
-    axis_world: &[(Vector3<f64>, Vector3<f64>)],
-    mid_half: &[(f64, f64)],
-    out: &mut Vec<Sweep>,
 ) -> f64 {
-    let half_diag = h.norm();
-    // The computed axes' direction error (the frame error, `|w| != 1` included).
-    let axis_err = info.delta + NORM_GROWTH + 16.0 * EPS;
-    out.clear();
-    let mut grow = 0.0;
-    // Sum of the half-widths of the joints before `j` on the chain.
-    let mut tilt = 0.0;
-    for &j in &info.joints {
-        let (o, w) = &axis_world[j];
-        let d = c - o;
-        // |d|_1 >= |d|_2: an upper bound without a square root (it only scales the error term).
-        let len = d.abs().sum() + half_diag;
-        // Distance of the box's centre to the axis (|w| = 1 up to the frame error), plus the
-        // error of computing it.
-        let centre_reach = d.cross(w).norm() + 2.0 * (info.eps + slack) + axis_err * len;
-        let hj = mid_half[j].1;
-        grow += hj * (centre_reach + half_diag);
-        out.push(Sweep {
-            half_width: hj,
-            centre_reach,
-            axis: *w,
-            tilt: tilt + axis_err,
-        });
-        tilt += hj;
-    }
-    grow
+    let d = c - o;
+    // |d|_1 >= |d|_2: an upper bound without a square root (it only scales the error term).
+    let len = d.abs().sum() + half_diag;
+    d.cross(w).norm() + 2.0 * (info.eps + slack) + axis_err(info) * len
 }
 
-/// `g_j = h_j r_j` of each sweep into `g`, `r_j` the centre's reach plus the box's extent
-/// across the axis: the largest `|x x w|` over its points `x` (from the centre) is at a
-/// corner (a convex function); opposite corners give the same value, so four sums (their
-/// rounding: `16 EPS sum h`); the half diagonal when smaller. False for more than
-/// [`MAX_SWEEP`] sweeps.
-fn sweep_reaches(axes: &Matrix3<f64>, h: &Vector3<f64>, sweeps: &[Sweep], g: &mut [f64; MAX_SWEEP]) -> bool {
-    if sweeps.len() > MAX_SWEEP {
-        return false;
-    }
-    let half_diag = h.norm();
-    for (gj, s) in g.iter_mut().zip(sweeps) {
-        let v: [Vector3<f64>; 3] = std::array::from_fn(|k| axes.column(k).cross(&s.axis) * h[k]);
-        let across = [
-            v[0] + v[1] + v[2],
-            v[0] + v[1] - v[2],
-            v[0] - v[1] + v[2],
-            v[0] - v[1] - v[2],
-        ]
-        .iter()
-        .fold(0.0f64, |m, x| m.max(x.norm()))
-            + 16.0 * EPS * h.sum();
-        *gj = s.half_width * (s.centre_reach + across.min(half_diag));
-    }
-    true
-}
-
-/// Support along `n` (`|n| = nn`) of `ball(slack) + sum_j D_j` ([`separated_swept`]), rounded up.
-fn sweep_support(n: &Vector3<f64>, nn: f64, slack: f64, sweeps: &[Sweep], g: &[f64]) -> f64 {
-    let mut sweep = slack * nn;
-    for (g, s) in g.iter().zip(sweeps) {
-        let across = n.cross(&s.axis).norm() + nn * (s.tilt + 16.0 * EPS);
-        sweep += g * across.min(nn);
-    }
-    (sweep * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE) * (1.0 + NORM_GROWTH)
-}
-
-/// Is the link box swept over the window certainly apart from `obs` along one of the 15
-/// axes? The sweep (module bound, joints moved root first): turning joint `j` moves every
-/// point of the box by at most `g_j = h_j r_j` *across its axis at that moment*, whose
-/// direction is the mid configuration's `w_j` turned by the joints before it, by at most the
-/// sum of their half-widths (angles of rotations add along a product), plus the computed
-/// axis's error: `t_j` bounds `|w'_j - w_j|`. The moved box is inside `box(c, axes, h) +
-/// ball(slack) + sum_j D_j`, `D_j` a disc of radius `g_j` normal to `w'_j`, whose support
-/// along `n` is `g_j |n x w'_j| <= g_j min(|n|, |n x w_j| + |n| t_j)` (the cross product's
-/// rounding, `16 EPS |n|`, is added to `t_j`; the rounded sums are covered by
-/// `1 + NORM_GROWTH`). Tighter than [`separated`]'s ball along directions near the axes.
-/// Only the axes in `candidates` are tried: those along which the box at the mid
-/// configuration is apart (no other can separate the swept box, which contains it).
-fn separated_swept(
-    c: &Vector3<f64>,
-    axes: &Matrix3<f64>,
-    h: &Vector3<f64>,
+/// A link box at the mid configuration and how the window's joints sweep it.
+///
+/// The sweep (module bound, joints moved root first): turning joint `j` moves every point of
+/// the box by at most `g_j = h_j r_j` *across its axis at that moment*, whose direction is the
+/// mid configuration's `w_j` turned by the joints before it, by at most the sum of their
+/// half-widths (angles of rotations add along a product), plus the computed axis's error:
+/// `t_j` bounds `|w'_j - w_j|`. The moved box is inside `box(c, axes, h) + ball(slack) + sum_j
+/// D_j`, `D_j` a disc of radius `g_j` normal to `w'_j`, whose support along `n` is `g_j |n x
+/// w'_j| <= g_j min(|n|, |n x w_j| + |n| t_j)`. Here `r_j` is the centre's reach plus the box's
+/// exact extent across the axis, the largest `|x x w_j|` over its points `x` (from the centre),
+/// at a corner (a convex function); opposite corners give the same value, so four sums. The
+/// ball of [`separated`] takes the half diagonal for that extent and `|n|` for `|n x w'_j|`.
+struct SweptBox {
+    c: Vector3<f64>,
+    axes: Matrix3<f64>,
+    h: Vector3<f64>,
     slack: f64,
-    sweeps: &[Sweep],
-    obs: &OrientedBox,
-    candidates: u16,
-) -> bool {
-    let mut g = [0.0f64; MAX_SWEEP];
-    if !sweep_reaches(axes, h, sweeps, &mut g) {
-        return false;
+    n: usize,
+    g: [f64; MAX_SWEEP],
+    axis: [Vector3<f64>; MAX_SWEEP],
+    tilt: [f64; MAX_SWEEP],
+}
+
+impl SweptBox {
+    /// The box `(c, axes, h)` placed with error `slack` on link `info`, over the window
+    /// `mid_half` (axes from the point kinematics at its mid configuration); `None` for a link
+    /// moved by more than [`MAX_SWEEP`] joints.
+    fn new(
+        info: &LinkInfo,
+        (c, axes, h, slack): (&Vector3<f64>, &Matrix3<f64>, &Vector3<f64>, f64),
+        axis_world: &[(Vector3<f64>, Vector3<f64>)],
+        mid_half: &[(f64, f64)],
+    ) -> Option<Self> {
+        if info.joints.len() > MAX_SWEEP {
+            return None;
+        }
+        let mut sw = SweptBox {
+            c: *c,
+            axes: *axes,
+            h: *h,
+            slack,
+            n: info.joints.len(),
+            g: [0.0; MAX_SWEEP],
+            axis: [Vector3::zeros(); MAX_SWEEP],
+            tilt: [0.0; MAX_SWEEP],
+        };
+        let half_diag = h.norm();
+        // Sum of the half-widths of the joints before `j` on the chain.
+        let mut turned = 0.0;
+        for (k, &j) in info.joints.iter().enumerate() {
+            let (o, w) = &axis_world[j];
+            let v: [Vector3<f64>; 3] = std::array::from_fn(|i| axes.column(i).cross(w) * h[i]);
+            // The four corner sums, and their rounding.
+            let across = [
+                v[0] + v[1] + v[2],
+                v[0] + v[1] - v[2],
+                v[0] - v[1] + v[2],
+                v[0] - v[1] - v[2],
+            ]
+            .iter()
+            .fold(0.0f64, |m, x| m.max(x.norm()))
+                + 16.0 * EPS * h.sum();
+            let hj = mid_half[j].1;
+            sw.g[k] = hj * (centre_reach(info, c, o, w, half_diag, slack) + across.min(half_diag));
+            sw.axis[k] = *w;
+            sw.tilt[k] = turned + axis_err(info);
+            turned += hj;
+        }
+        Some(sw)
     }
-    let ro = obs.rotation();
-    let ho = obs.half_extents();
-    let d = c - obs.center();
-    let cm = c.abs() + obs.center().abs();
-    let apart = |n: Vector3<f64>| -> bool {
-        let nn = n.norm();
-        if !(nn > 1e-9) {
-            return false;
+
+    /// Support along `n` (`|n| = nn`) of `ball(slack) + sum_j D_j`, rounded up (the cross
+    /// product's rounding, `16 EPS |n|`, joins `t_j`; `1 + NORM_GROWTH` covers the sums').
+    fn sweep_support(&self, n: &Vector3<f64>, nn: f64) -> f64 {
+        let mut sweep = self.slack * nn;
+        for k in 0..self.n {
+            let across = n.cross(&self.axis[k]).norm() + nn * (self.tilt[k] + 16.0 * EPS);
+            sweep += self.g[k] * across.min(nn);
         }
-        let mut rhs = sweep_support(&n, nn, slack, sweeps, &g);
-        for k in 0..3 {
-            rhs += n.dot(&axes.column(k)).abs() * h[k] + n.dot(&ro.column(k)).abs() * ho[k];
-        }
-        let na = n.abs().dot(&cm);
-        n.dot(&d).abs() > rhs + decision_slack(16, na + rhs)
-    };
-    Axes::of(axes, ro)
-        .enumerate()
-        .any(|(i, n)| candidates >> i & 1 == 1 && apart(n))
+        (sweep * (1.0 + NORM_GROWTH) + f64::MIN_POSITIVE) * (1.0 + NORM_GROWTH)
+    }
+
+    /// Is the swept box certainly apart from `obs` along one of the 15 axes? Only the axes in
+    /// `candidates` are tried ([`Axes::of`]'s order): those along which the box at the mid
+    /// configuration is apart (no other can separate the swept box, which contains it).
+    fn apart_from(&self, obs: &OrientedBox, candidates: u16) -> bool {
+        let (ro, ho) = (obs.rotation(), obs.half_extents());
+        let d = self.c - obs.center();
+        let cm = self.c.abs() + obs.center().abs();
+        let apart = |n: Vector3<f64>| -> bool {
+            let nn = n.norm();
+            if !(nn > 1e-9) {
+                return false;
+            }
+            let mut rhs = self.sweep_support(&n, nn);
+            for k in 0..3 {
+                rhs += n.dot(&self.axes.column(k)).abs() * self.h[k] + n.dot(&ro.column(k)).abs() * ho[k];
+            }
+            let na = n.abs().dot(&cm);
+            n.dot(&d).abs() > rhs + decision_slack(16, na + rhs)
+        };
+        Axes::of(&self.axes, ro)
+            .enumerate()
+            .any(|(i, n)| candidates >> i & 1 == 1 && apart(n))
+    }
 }
 
 #[cfg(test)]
@@ -654,7 +655,7 @@ mod tests {
 
     proptest! {
         #![proptest_config(ProptestConfig::with_cases(512))]
-        /// Soundness of `separated_swept`'s bound: every corner of a link box, at
+        /// Soundness of the sweep bound (`SweptBox`): every corner of a link box, at
         /// configurations sampled in the window (most at the window's corners, where the
         /// motion is largest), lies within the sweep's support along `n`: a random direction,
         /// a joint's axis at the mid configuration (where a turned axis matters most), or the
@@ -685,10 +686,7 @@ mod tests {
             let (info, vol) = (&cull.links[li], &m.links[li].volumes[0]);
             let (c, axes, slack) = placed_box(info, &rot[li], &pos[li], vol);
             let h = vol.half_extents();
-            let mut sweeps = Vec::new();
-            sweeps_of(info, &c, h, slack, &axis_world, &mid_half, &mut sweeps);
-            let mut g = [0.0; MAX_SWEEP];
-            prop_assert!(sweep_reaches(&axes, h, &sweeps, &mut g));
+            let sw = SweptBox::new(info, (&c, &axes, h, slack), &axis_world, &mid_half).unwrap();
             let corner_of = |pose: &Pose, corner: usize| {
                 let sign = |b: usize| if corner >> b & 1 == 1 { 1.0 } else { -1.0 };
                 pose.apply(&(vol.center() + vol.rotation() * Vector3::new(sign(0) * h.x, sign(1) * h.y, sign(2) * h.z)))
@@ -701,7 +699,7 @@ mod tests {
                 _ => Vector3::from(dir),
             };
             prop_assume!(n.norm() > 1e-3);
-            let mut bound = n.dot(&c) + sweep_support(&n, n.norm(), slack, &sweeps, &g);
+            let mut bound = n.dot(&c) + sw.sweep_support(&n, n.norm());
             for k in 0..3 {
                 bound += n.dot(&axes.column(k)).abs() * h[k];
             }
@@ -748,19 +746,19 @@ mod tests {
         let (info, vol) = (&cull.links[li], &m.links[li].volumes[0]);
         let (c, axes, slack) = placed_box(info, &rot[li], &pos[li], vol);
         let h = vol.half_extents();
-        let mut sweeps = Vec::new();
-        sweeps_of(info, &c, h, slack, &axis_world, &mid_half, &mut sweeps);
-        let mut g = [0.0; MAX_SWEEP];
-        assert!(sweep_reaches(&axes, h, &sweeps, &mut g));
+        let sw = SweptBox::new(info, (&c, &axes, h, slack), &axis_world, &mid_half).unwrap();
         let n = axis_world[1].1;
-        let bound = |sweeps: &[Sweep]| {
-            let mut b = n.dot(&c) + sweep_support(&n, n.norm(), slack, sweeps, &g);
+        let bound = |sw: &SweptBox| {
+            let mut b = n.dot(&c) + sw.sweep_support(&n, n.norm());
             for k in 0..3 {
                 b += n.dot(&axes.column(k)).abs() * h[k];
             }
             b
         };
-        let untilted: Vec<Sweep> = sweeps.iter().map(|s| Sweep { tilt: 0.0, ..*s }).collect();
+        let untilted = SweptBox {
+            tilt: [0.0; MAX_SWEEP],
+            ..SweptBox::new(info, (&c, &axes, h, slack), &axis_world, &mid_half).unwrap()
+        };
         let mut highest = f64::NEG_INFINITY;
         for a in [-0.4, 0.4] {
             for b in [-0.4, 0.4] {
@@ -776,7 +774,7 @@ mod tests {
                 }
             }
         }
-        assert!(highest <= bound(&sweeps), "{highest} > {}", bound(&sweeps));
+        assert!(highest <= bound(&sw), "{highest} > {}", bound(&sw));
         assert!(highest > bound(&untilted), "{highest} <= {}", bound(&untilted));
     }
 
