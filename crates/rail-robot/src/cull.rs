@@ -11,7 +11,7 @@
 //! The swept link is inside `box_L(m) + ball(G_L)`, tested against each obstacle along
 //! the 15 separating-axis candidates (support of the ball: `|n| G_L`), after an AABB check.
 //! A pair the ball leaves flagged is tried again with the sweep's shape: joint `j`'s share
-//! is a disc normal to its axis, not a ball ([`SweptBox`]).
+//! is a disc normal to its axis, not a ball (`SweptBox`).
 //!
 //! **Rounding** (the crate's rule, applied to the point forward kinematics). With `u` the
 //! unit roundoff and `gamma_3 <= 2 EPS`, a rotation product `fl(R~ M~)` is within
