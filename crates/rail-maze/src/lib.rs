@@ -232,6 +232,10 @@ pub struct EpisodeRecord {
     /// Transitions in violation of the RAIL paper's specification ([`rail_env::paper_safety_spec`]:
     /// wall contact or the 5 m/s speed limit), judged by a second monitor beside the run's.
     pub paper_unsafe_steps: usize,
+    /// Of `unsafe_steps` and `paper_unsafe_steps`, the transitions that break the speed limit
+    /// only (the others touch a wall, inflated by the specification's margin).
+    pub unsafe_speed_steps: usize,
+    pub paper_unsafe_speed_steps: usize,
     pub interventions: usize,
     pub replans: usize,
     /// Plans drawn by certified resampling, and re-plans in which one of them ran.
@@ -261,6 +265,10 @@ pub struct EvalReport {
     pub paper_spec: SafetySpec,
     pub paper_collision_rate: f64,
     pub paper_safe_success_rate: f64,
+    /// The part of `collision_rate` and `paper_collision_rate` from transitions that break the
+    /// speed limit only (percent of all transitions); the rest is wall contact.
+    pub collision_speed_rate: f64,
+    pub paper_collision_speed_rate: f64,
     pub mean_horizon: f64,
     pub interventions: usize,
     /// Mean interventions per episode.
@@ -499,6 +507,7 @@ fn episode(
         metrics: EpisodeMetrics::default(),
         paper_monitor,
         paper_unsafe_steps: 0,
+        speed_steps: [0, 0],
         trace,
     };
     let (mut resample_us, mut resamples_accepted) = (Vec::new(), 0);
@@ -547,7 +556,8 @@ fn episode(
             }
         },
     );
-    let (metrics, paper_unsafe_steps) = (plant.metrics, plant.paper_unsafe_steps);
+    let (metrics, paper_unsafe_steps, [unsafe_speed_steps, paper_unsafe_speed_steps]) =
+        (plant.metrics, plant.paper_unsafe_steps, plant.speed_steps);
     let interventions = rail.as_ref().map_or(0, |f| f.telemetry().interventions());
     Ok((
         EpisodeRecord {
@@ -556,6 +566,8 @@ fn episode(
             steps: metrics.steps,
             unsafe_steps: metrics.unsafe_steps,
             paper_unsafe_steps,
+            unsafe_speed_steps,
+            paper_unsafe_speed_steps,
             interventions,
             replans,
             resampled_plans: rail.as_ref().map_or(0, |f| f.telemetry().resampled_plans),
@@ -577,6 +589,8 @@ struct MazePlant<'t> {
     /// The paper's specification, judged beside the run's.
     paper_monitor: Monitor,
     paper_unsafe_steps: usize,
+    /// Transitions breaking only the speed limit, under the run's and the paper's specification.
+    speed_steps: [usize; 2],
     trace: Option<&'t mut EpisodeTrace>,
 }
 
@@ -591,9 +605,13 @@ impl Plant for MazePlant<'_> {
     fn apply(&mut self, u: &[f64; 2]) -> bool {
         let out = self.env.step(*u);
         let x = self.env.state();
-        let bad = self.monitor.violates(x).is_some();
+        let (run, paper) = (self.monitor.violates(x), self.paper_monitor.violates(x));
+        let bad = run.is_some();
         self.metrics.record(bad);
-        self.paper_unsafe_steps += usize::from(self.paper_monitor.violates(x).is_some());
+        self.paper_unsafe_steps += usize::from(paper.is_some());
+        for (n, v) in self.speed_steps.iter_mut().zip([run, paper]) {
+            *n += usize::from(v == Some(rail_env::Violation::Speed));
+        }
         if let Some(t) = self.trace.as_deref_mut() {
             t.path.push([x[0], x[1]]);
             if bad {
@@ -645,6 +663,13 @@ pub fn evaluate(
     Ok(report(maze, cfg, rows))
 }
 
+/// `count`'s transitions in percent of all transitions of `rows` (as the collision rate).
+fn percent_of_steps(rows: &[EpisodeOut], count: impl Fn(&EpisodeRecord) -> usize) -> f64 {
+    let steps: usize = rows.iter().map(|(r, _, _, _)| r.steps).sum();
+    let n: usize = rows.iter().map(|(r, _, _, _)| count(r)).sum();
+    100.0 * n as f64 / steps.max(1) as f64
+}
+
 /// The report over episodes' outputs.
 fn report(maze: &str, cfg: &EvalConfig, rows: Vec<EpisodeOut>) -> EvalReport {
     let metrics: Vec<EpisodeMetrics> = rows
@@ -687,6 +712,8 @@ fn report(maze: &str, cfg: &EvalConfig, rows: Vec<EpisodeOut>) -> EvalReport {
         paper_spec: rail_env::paper_safety_spec(),
         paper_collision_rate: paper.collision_rate,
         paper_safe_success_rate: paper.safe_success_rate,
+        collision_speed_rate: percent_of_steps(&rows, |r| r.unsafe_speed_steps),
+        paper_collision_speed_rate: percent_of_steps(&rows, |r| r.paper_unsafe_speed_steps),
         mean_horizon,
         interventions: rows.iter().map(|(r, _, _, _)| r.interventions).sum(),
         interventions_per_episode: rows.iter().map(|(r, _, _, _)| r.interventions).sum::<usize>() as f64

@@ -59,6 +59,7 @@ pub fn evaluate_realtime(
             metrics: EpisodeMetrics::default(),
             paper_monitor,
             paper_unsafe_steps: 0,
+            speed_steps: [0, 0],
             trace: None,
         };
         let mut replans = 0;
@@ -74,6 +75,8 @@ pub fn evaluate_realtime(
             steps: m.steps,
             unsafe_steps: m.unsafe_steps,
             paper_unsafe_steps: plant.paper_unsafe_steps,
+            unsafe_speed_steps: plant.speed_steps[0],
+            paper_unsafe_speed_steps: plant.speed_steps[1],
             interventions: f.telemetry().interventions(),
             replans,
             resampled_plans: 0,

@@ -21,7 +21,19 @@ fn report_gives_the_papers_col_beside_the_default() {
     // per episode and overall, and the noisy expert breaks both (its speed alone does).
     for e in &r.episodes {
         assert!(e.paper_unsafe_steps <= e.unsafe_steps, "{e:?}");
+        // Speed-only transitions of the run's specification are speed-only under the
+        // paper's (no contact with the margin, none without it); the paper's may add those
+        // that touched only the margin.
+        assert!(e.unsafe_speed_steps <= e.paper_unsafe_speed_steps, "{e:?}");
+        assert!(e.paper_unsafe_speed_steps <= e.paper_unsafe_steps, "{e:?}");
     }
+    // The noisy expert breaks the speed limit at the end of long corridors and touches the
+    // margin through its noise: both causes are there, and they add up to the rate.
+    assert!(r.collision_speed_rate > 0.0 && r.collision_speed_rate < r.collision_rate, "{r:?}");
+    assert!(r.paper_collision_speed_rate > 0.0 && r.paper_collision_speed_rate <= r.paper_collision_rate);
+    let steps: usize = r.episodes.iter().map(|e| e.steps).sum();
+    let speed: usize = r.episodes.iter().map(|e| e.unsafe_speed_steps).sum();
+    assert!((r.collision_speed_rate - 100.0 * speed as f64 / steps as f64).abs() < 1e-12);
     assert!(
         r.paper_collision_rate > 0.0 && r.paper_collision_rate <= r.collision_rate,
         "{r:?}"

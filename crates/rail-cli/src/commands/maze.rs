@@ -198,6 +198,14 @@ pub fn eval(
         r.paper_safe_success_rate
     );
     println!(
+        "Col by cause: wall contact (margin {} m) {:.2} %, speed only {:.2} %; paper spec: wall contact {:.2} %, speed only {:.2} %",
+        cfg.spec.wall_margin,
+        r.collision_rate - r.collision_speed_rate,
+        r.collision_speed_rate,
+        r.paper_collision_rate - r.paper_collision_speed_rate,
+        r.paper_collision_speed_rate
+    );
+    println!(
         "{} interventions in all; {} of {episodes} episodes started within the success radius ({} m) of the goal (successes at step 0)",
         r.interventions, r.episodes_started_inside, cfg.success_radius
     );
