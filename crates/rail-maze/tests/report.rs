@@ -29,7 +29,10 @@ fn report_gives_the_papers_col_beside_the_default() {
     }
     // The noisy expert breaks the speed limit at the end of long corridors and touches the
     // margin through its noise: both causes are there, and they add up to the rate.
-    assert!(r.collision_speed_rate > 0.0 && r.collision_speed_rate < r.collision_rate, "{r:?}");
+    assert!(
+        r.collision_speed_rate > 0.0 && r.collision_speed_rate < r.collision_rate,
+        "{r:?}"
+    );
     assert!(r.paper_collision_speed_rate > 0.0 && r.paper_collision_speed_rate <= r.paper_collision_rate);
     let steps: usize = r.episodes.iter().map(|e| e.steps).sum();
     let speed: usize = r.episodes.iter().map(|e| e.unsafe_speed_steps).sum();
